@@ -1,0 +1,129 @@
+"""Coefficients from a stream of data points, in constant memory."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from fe_envs.encoder import _checks, solvers
+
+if TYPE_CHECKING:
+    from fe_envs.encoder.model import FunctionEncoder
+
+
+class StreamingCoefficients:
+    """Accumulates data on one function and gives its coefficients at any time.
+
+    After any sequence of updates, ``coefficients`` equals ``encoder.compute_coefficients`` on all points
+    seen so far, without keeping them: inner product keeps the running sum Σ_i g(x_i)ᵀ f(x_i); least
+    squares keeps that and the running Gram matrix Σ_i g(x_i)ᵀ g(x_i), and solves
+    c = (G/d + λI)⁻¹ (b/d) when asked. Memory is O(k²) (O(m·k²) for ``per_output``) plus a buffer of at
+    most ``buffer_size`` raw points: single points are buffered and pushed through the basis network in
+    one batch, since a one-point forward pass costs about as much as a batch of hundreds.
+
+    Args:
+        encoder: the function encoder whose basis the coefficients are in.
+        method: coefficient method (default: the encoder's).
+        buffer_size: raw points held before a batched forward pass.
+
+    Example:
+        >>> import numpy as np, torch
+        >>> from fe_envs.encoder import FunctionEncoder, StreamingCoefficients
+        >>> _ = torch.manual_seed(0)
+        >>> encoder = FunctionEncoder(1, 1, n_basis=4, hidden_size=16, n_layers=1)
+        >>> xs = np.linspace(-1, 1, 10, dtype=np.float32)[:, None]
+        >>> stream = StreamingCoefficients(encoder)
+        >>> for x in xs:
+        ...     stream.update(x[None], 3 * x[None])
+        >>> np.allclose(stream.coefficients, encoder.compute_coefficients(xs, 3 * xs), atol=1e-4)
+        True
+    """
+
+    def __init__(
+        self, encoder: FunctionEncoder, *, method: str | None = None, buffer_size: int = 256
+    ) -> None:
+        if buffer_size < 1:
+            raise ValueError(f"buffer_size must be >= 1, got {buffer_size}")
+        self.encoder = encoder
+        self.method = encoder._method(method)
+        self.buffer_size = int(buffer_size)
+        n, m = encoder.input_dim, encoder.output_dim
+        self._buffer_x = np.empty((self.buffer_size, n), dtype=np.float32)
+        self._buffer_y = np.empty((self.buffer_size, m), dtype=np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets every point (a new function, e.g. a new episode)."""
+        k = self.encoder.n_basis
+        lead = () if self.encoder.layout == "shared" else (self.encoder.output_dim,)
+        self._b_sum = torch.zeros(*lead, k, dtype=torch.float64)
+        self._g_sum = torch.zeros(*lead, k, k, dtype=torch.float64) if self._needs_gram else None
+        self._n_buffered = 0
+        self.count = 0
+
+    @property
+    def _needs_gram(self) -> bool:
+        return self.method == "least_squares"
+
+    def update(self, xs: Any, ys: Any) -> None:
+        """Adds points: xs (d, n) and ys (d, m), any d >= 1 (a single point is (1, n)/(1, m))."""
+        xs_a = np.asarray(xs.detach().cpu() if isinstance(xs, torch.Tensor) else xs, np.float32)
+        ys_a = np.asarray(ys.detach().cpu() if isinstance(ys, torch.Tensor) else ys, np.float32)
+        n, m = self.encoder.input_dim, self.encoder.output_dim
+        if xs_a.ndim != 2 or xs_a.shape[1] != n or ys_a.ndim != 2 or ys_a.shape[1] != m:
+            raise ValueError(
+                f"update expects xs of shape (d, {n}) and ys of shape (d, {m}); "
+                f"got {xs_a.shape} and {ys_a.shape}"
+            )
+        if xs_a.shape[0] != ys_a.shape[0]:
+            raise ValueError(f"xs has {xs_a.shape[0]} points but ys has {ys_a.shape[0]}")
+        if not (np.isfinite(xs_a).all() and np.isfinite(ys_a).all()):
+            raise ValueError("update got NaN or inf in xs or ys; no points were added")
+        if xs_a.shape[0] >= self.buffer_size:
+            self._flush()
+            self._accumulate(xs_a, ys_a)
+            return
+        if self._n_buffered + xs_a.shape[0] > self.buffer_size:
+            self._flush()
+        end = self._n_buffered + xs_a.shape[0]
+        self._buffer_x[self._n_buffered : end] = xs_a
+        self._buffer_y[self._n_buffered : end] = ys_a
+        self._n_buffered = end
+        self.count += xs_a.shape[0]
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """The coefficients of all points seen, shape ``encoder.coefficient_shape``."""
+        self._flush()
+        if self.count == 0:
+            raise ValueError("no points seen yet: call update first (or use a prior)")
+        b = self._b_sum / self.count
+        if not self._needs_gram:
+            return b.numpy().astype(np.float32)
+        gram_matrix = self._g_sum / self.count
+        c = solvers.solve_regularised(gram_matrix, b, self.encoder.config["regularization"])
+        return c.numpy().astype(np.float32)
+
+    def _flush(self) -> None:
+        if self._n_buffered:
+            n = self._n_buffered
+            self._n_buffered = 0
+            self.count -= n  # _accumulate counts them again
+            self._accumulate(self._buffer_x[:n], self._buffer_y[:n])
+
+    @torch.no_grad()
+    def _accumulate(self, xs: np.ndarray, ys: np.ndarray) -> None:
+        encoder = self.encoder
+        xs_t = _checks.as_tensor(xs, "xs", device=encoder.device, dtype=encoder.x_mean.dtype)
+        ys_t = _checks.as_tensor(ys, "ys", device=encoder.device, dtype=encoder.x_mean.dtype)
+        xs_n = encoder.normalize_x(xs_t)
+        ys_n = ys_t / encoder.y_scale - encoder.average(xs_n)
+        g = encoder.basis(xs_n).unsqueeze(0).double()  # (1, d, m, k)
+        d = xs.shape[0]
+        # solvers divide by d; multiply back to keep sums, so batches of any size add up exactly.
+        self._b_sum += solvers.inner_products(g, ys_n.unsqueeze(0).double(), encoder.layout)[0].cpu() * d
+        if self._g_sum is not None:
+            self._g_sum += solvers.gram(g, encoder.layout)[0].cpu() * d
+        self.count += d
