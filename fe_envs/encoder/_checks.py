@@ -38,9 +38,7 @@ def check_finite(tensor: torch.Tensor, name: str) -> None:
         )
 
 
-def check_points(
-    tensor: torch.Tensor, name: str, last_dim: int, *, ranks: tuple[int, ...] = (2, 3)
-) -> None:
+def check_points(tensor: torch.Tensor, name: str, last_dim: int, *, ranks: tuple[int, ...] = (2, 3)) -> None:
     """Checks a (d, dim) or (f, d, dim) array of points against the model's dimension."""
     shapes = {2: "(d, {0})", 3: "(f, d, {0})", 1: "({0},)"}
     expected = " or ".join(shapes[r].format(last_dim) for r in ranks)

@@ -187,8 +187,7 @@ def fit(
     xs_t, ys_t, unbatched = model._data(xs, ys)
     if unbatched:
         raise ValueError(
-            f"fit needs several functions, xs of shape (F, D, {model.input_dim}); "
-            f"got {tuple(xs_t.shape[1:])}"
+            f"fit needs several functions, xs of shape (F, D, {model.input_dim}); got {tuple(xs_t.shape[1:])}"
         )
     if functions_per_step < 1:
         raise ValueError(f"functions_per_step must be >= 1, got {functions_per_step}")
@@ -236,4 +235,3 @@ def evaluate(
         "mse": float(((error / model.y_scale) ** 2).mean()),
         "mse_raw": float((error**2).mean()),
     }
-

@@ -56,9 +56,7 @@ def test_least_squares_equals_inner_product_on_an_orthonormal_basis(layout):
         g = torch.tensor(q.transpose(1, 0, 2)[None])  # (1, d, m, k)
     ys = torch.tensor(rng.normal(size=(1, d, m)))
     ip, _ = solvers.coefficients(g, ys, method="inner_product", layout=layout, regularization=0.0)
-    ls, gram_matrix = solvers.coefficients(
-        g, ys, method="least_squares", layout=layout, regularization=1e-10
-    )
+    ls, gram_matrix = solvers.coefficients(g, ys, method="least_squares", layout=layout, regularization=1e-10)
     eye = torch.eye(k, dtype=gram_matrix.dtype).expand_as(gram_matrix)
     torch.testing.assert_close(gram_matrix, eye, rtol=0, atol=1e-10)
     torch.testing.assert_close(ls, ip, rtol=1e-7, atol=1e-7)

@@ -26,7 +26,8 @@ def test_save_load_round_trip_predicts_identically(tmp_path, layout):
     assert loaded.config == model.config and loaded.trained_method == "least_squares"
     np.testing.assert_array_equal(loaded.x_mean.numpy(), model.x_mean.numpy())
     np.testing.assert_array_equal(
-        loaded.predict_from_examples(xs[0], ys[0], xs[1]), model.predict_from_examples(xs[0], ys[0], xs[1])
+        loaded.predict_from_examples(xs[0], ys[0], xs[1]),
+        model.predict_from_examples(xs[0], ys[0], xs[1]),
     )
 
 

@@ -10,9 +10,7 @@ from fe_envs.encoder.families import quadratics
 
 def trained(method="least_squares", residual=False, mean_function=False, n_steps=300, seed=0):
     torch.manual_seed(seed)
-    encoder = FunctionEncoder(
-        1, 1, n_basis=8, method=method, residual=residual, hidden_size=48, n_layers=2
-    )
+    encoder = FunctionEncoder(1, 1, n_basis=8, method=method, residual=residual, hidden_size=48, n_layers=2)
     xs, ys, _ = quadratics(500, 100, seed=seed, mean_function=mean_function)
     history = encoder.fit(xs, ys, n_steps=n_steps, progress=False, seed=seed)
     return encoder, history
@@ -41,7 +39,7 @@ def test_represents_unseen_linear_combinations(quadratic_encoder):
     grid = np.linspace(-1, 1, 200, dtype=np.float32)[:, None]
     # Two training-family members on one grid, and a combination far outside the training range.
     f1 = 2 * grid**2 - grid + 1
-    f2 = -grid**2 + 3 * grid - 2
+    f2 = -(grid**2) + 3 * grid - 2
     combo = 4 * f1 - 3 * f2  # coefficients up to 11, outside (-3, 3)
     pred = encoder.predict_from_examples(grid[::4], combo[::4], grid)
     relative_error = np.mean((pred - combo) ** 2) / np.mean(combo**2)
@@ -104,7 +102,11 @@ def test_gradient_clipping_happens_before_the_step(monkeypatch):
     calls = []
     clip = torch.nn.utils.clip_grad_norm_
     step = torch.optim.Adam.step
-    monkeypatch.setattr(torch.nn.utils, "clip_grad_norm_", lambda *a, **k: calls.append("clip") or clip(*a, **k))
-    monkeypatch.setattr(torch.optim.Adam, "step", lambda self, *a, **k: calls.append("step") or step(self, *a, **k))
+    monkeypatch.setattr(
+        torch.nn.utils, "clip_grad_norm_", lambda *a, **k: calls.append("clip") or clip(*a, **k)
+    )
+    monkeypatch.setattr(
+        torch.optim.Adam, "step", lambda self, *a, **k: calls.append("step") or step(self, *a, **k)
+    )
     encoder.fit(xs, ys, n_steps=2, progress=False)
     assert calls == ["clip", "step", "clip", "step"]

@@ -1,0 +1,270 @@
+"""fe/HalfCheetahHiP: Half-Cheetah whose dynamics (14 hidden parameters) change every episode."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from functools import lru_cache
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
+from gymnasium.utils import EzPickle
+
+from fe_envs.envs import _cheetah_params as params
+from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator
+
+STATE_POOL = os.path.join(os.path.dirname(__file__), "..", "assets", "half_cheetah", "state_pool.npz")
+RESET_OPTIONS = ("hidden_params",)
+
+
+@lru_cache(maxsize=1)
+def load_state_pool(path: str = STATE_POOL) -> tuple[np.ndarray, np.ndarray]:
+    """The shipped pool of visited states: qpos (S, 9) with rootx = 0, and qvel (S, 9)."""
+    with np.load(path) as pool:
+        qpos, qvel = pool["qpos"].astype(np.float64), pool["qvel"].astype(np.float64)
+    qpos.setflags(write=False)
+    qvel.setflags(write=False)
+    return qpos, qvel
+
+
+def _parameter_table() -> str:
+    rows = [
+        f"| `{p.name}` | {p.default:g} | {p.unit} | {p.train[0]}–{p.train[1]} | "
+        f"{p.ood[0]}–{p.ood[1]} outside the training range | {p.description} |"
+        for p in params.HIDDEN_PARAMETERS
+    ]
+    header = "| name | default | unit | train ratio | OOD ratio | effect |\n|---|---|---|---|---|---|"
+    return header + "\n" + "\n".join(rows)
+
+
+class HalfCheetahHiPEnv(HalfCheetahEnv):
+    """Half-Cheetah with hidden parameters: friction, segment lengths and gears change every episode.
+
+    ## Description
+    Gymnasium's MuJoCo Half-Cheetah (v5 observations, actions and rewards) whose transition function is
+    perturbed: at every reset 14 hidden parameters are drawn as ratios of their stock values. The agent
+    is not told them; it gets example transitions of this episode's dynamics in ``info`` (the paper's
+    hidden-parameter system-identification setting, "Zero-Shot Reinforcement Learning via Function
+    Encoders", Ingebrand, Zhang and Topcu, ICML 2024).
+
+    ## Action Space
+    ``Box(-1, 1, (6,), float32)``: torques of the back thigh, shin, foot and front thigh, shin, foot,
+    each multiplied by its (perturbed) gear.
+
+    ## Observation Space
+    ``Box(-max, max, (17,), float64)`` (max the largest float64): as HalfCheetah-v5, qpos without the x position (8) and qvel (9).
+
+    ## Rewards
+    As HalfCheetah-v5: forward velocity (weight ``forward_reward_weight``) minus
+    ``ctrl_cost_weight`` · |action|².
+
+    ## Starting State
+    As HalfCheetah-v5: uniform noise on qpos and Gaussian noise on qvel of scale ``reset_noise_scale``,
+    drawn from ``self.np_random``. Hidden parameters and example data come from two further streams
+    spawned from the same seed, so with every ratio at 1 the environment reproduces HalfCheetah-v5
+    exactly for the same seed and actions.
+
+    ## Episode End
+    Never terminates; truncated after 1000 steps by the registered time limit.
+
+    ## Perturbing Function
+    The transition function. Each parameter is a ratio of its default, uniform over its range (with the
+    ``-OOD`` variant, over a band outside the training range). The model is rebuilt with MjSpec when
+    lengths change (a capsule's half-length, its offset and its child joint scale together; the torso
+    spans -0.5r..0.5r with the head at 0.5r + 0.1 and the thighs at its ends) and total mass is kept at
+    14 kg; friction and gears are edited in place.
+
+    {table}
+
+    ``info`` carries, as every fe_envs environment does:
+
+    - on reset, ``info["function_data"] = {{"x": float32 (N, 23), "y": float32 (N, 17)}}``: N example
+      transitions of this episode's dynamics, x = (observation, action), y = next observation −
+      observation. States come from a shipped pool of visited states (``fe_envs/assets/half_cheetah``),
+      actions are uniform in [-1, 1]; each pair is simulated one step, in a batch, with ``mujoco.rollout``.
+      Omitted when ``n_example_points=0``.
+    - on every step, ``info["function_sample"] = {{"x": float32 (23,), "y": float32 (17,)}}``, the
+      transition the agent just made (the action clipped to the control range, as MuJoCo applies it).
+    - on reset and step, ``info["task"]``, float32 (14,), the true ratios in the order of
+      ``hidden_param_names``.
+
+    ``reset(options={{"hidden_params": ...}})`` sets an exact task: 14 ratios, or a name → ratio mapping
+    (unnamed parameters at 1).
+
+    ## Arguments
+    | parameter | type | default | description |
+    |---|---|---|---|
+    | `ranges` | `str \\| Mapping` | `"train"` | `"train"`, `"ood"`, or name → (low, high) / fixed ratio overrides (key `"base"` picks the preset they start from) |
+    | `n_example_points` | `int` | `200` | N example transitions in reset info (0 turns them off) |
+    | `n_threads` | `int \\| None` | `None` | threads simulating examples (None: up to 2, the CPU count) |
+    | `frame_skip` | `int` | `5` | physics steps per environment step |
+    | `forward_reward_weight` | `float` | `1.0` | as HalfCheetah-v5 |
+    | `ctrl_cost_weight` | `float` | `0.1` | as HalfCheetah-v5 |
+    | `reset_noise_scale` | `float` | `0.1` | as HalfCheetah-v5 |
+    | `render_mode` | `str \\| None` | `None` | as HalfCheetah-v5 (`"rgb_array"` needs `MUJOCO_GL=egl` headless) |
+
+    ## Registered Configurations
+    - ``fe/HalfCheetahHiP-v0``: training ranges, 1000 steps.
+    - ``fe/HalfCheetahHiP-OOD-v0``: ``ranges="ood"``, every ratio outside its training range.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    def __init__(
+        self,
+        ranges: str | Mapping[str, Any] = "train",
+        n_example_points: int = 200,
+        n_threads: int | None = None,
+        frame_skip: int = 5,
+        forward_reward_weight: float = 1.0,
+        ctrl_cost_weight: float = 0.1,
+        reset_noise_scale: float = 0.1,
+        **kwargs: Any,
+    ) -> None:
+        if not isinstance(n_example_points, int | np.integer) or n_example_points < 0:
+            raise ValueError(f"n_example_points must be an integer >= 0, got {n_example_points!r}")
+        if "xml_file" in kwargs or "exclude_current_positions_from_observation" in kwargs:
+            raise TypeError(
+                "HalfCheetahHiPEnv builds its own model and keeps v5's 17-dim observation; "
+                "xml_file and exclude_current_positions_from_observation are not arguments"
+            )
+        self._ranges = params.make_ranges(ranges)
+        self.n_example_points = int(n_example_points)
+        self._builder = CheetahModelBuilder(visual=kwargs.get("render_mode") is not None)
+        HalfCheetahEnv.__init__(
+            self,
+            frame_skip=frame_skip,
+            forward_reward_weight=forward_reward_weight,
+            ctrl_cost_weight=ctrl_cost_weight,
+            reset_noise_scale=reset_noise_scale,
+            **kwargs,
+        )
+        EzPickle.__init__(
+            self,
+            ranges=ranges,
+            n_example_points=n_example_points,
+            n_threads=n_threads,
+            frame_skip=frame_skip,
+            forward_reward_weight=forward_reward_weight,
+            ctrl_cost_weight=ctrl_cost_weight,
+            reset_noise_scale=reset_noise_scale,
+            **kwargs,
+        )
+        # Bounded by the largest float rather than inf: every finite observation lies inside, and
+        # check_env (which warns about infinite bounds) stays silent.
+        big = np.finfo(np.float64).max
+        self.observation_space = gym.spaces.Box(-big, big, (17,), np.float64)
+        self.hidden_param_names: tuple[str, ...] = params.NAMES
+        self._simulator = TransitionSimulator(frame_skip, n_threads or min(2, os.cpu_count() or 1))
+        self._task_rng: np.random.Generator | None = None
+        self._data_rng: np.random.Generator | None = None
+        self._obs = np.zeros(17)
+
+    # MujocoEnv.__init__ calls this to make the first model: the stock model, without its deprecated
+    # settotalmass (compiling it warns and writes MUJOCO_LOG.TXT into the working directory).
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        self.hidden_params = np.ones(len(params.NAMES))
+        model = self._builder.build(self.hidden_params)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, mujoco.MjData(model)
+
+    @property
+    def task(self) -> np.ndarray:
+        """The current hidden-parameter ratios, float32 (14,)."""
+        return self.hidden_params.astype(np.float32)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Draws new dynamics (or sets ``options["hidden_params"]``) and resets as HalfCheetah-v5.
+
+        Raises:
+            ValueError: on unknown options or invalid hidden parameters.
+        """
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(RESET_OPTIONS)}")
+        # Parse before touching any state, so a bad option leaves the environment as it was.
+        exact = params.parse_hidden_params(options["hidden_params"]) if "hidden_params" in options else None
+        gym.Env.reset(self, seed=seed)  # seeds self.np_random, used only for v5's start-state noise
+        if seed is not None or self._task_rng is None:
+            task_seed, data_seed = np.random.SeedSequence(seed).spawn(2)
+            self._task_rng, self._data_rng = (
+                np.random.default_rng(task_seed),
+                np.random.default_rng(data_seed),
+            )
+        # The task stream advances on every reset, exact or not, so later tasks do not depend on it.
+        sampled = self._ranges.sample(self._task_rng)
+        self._set_dynamics(sampled if exact is None else exact)
+        mujoco.mj_resetData(self.model, self.data)
+        self._obs = self.reset_model()
+        info: dict[str, Any] = {"x_position": self.data.qpos[0], "task": self.task}
+        if self.n_example_points > 0:
+            info["function_data"] = self.example_transitions(self.n_example_points, self._data_rng)
+        if self.render_mode == "human":
+            self.render()
+        return self._obs.copy(), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One HalfCheetah-v5 step under this episode's dynamics, with the transition in ``info``."""
+        checked = np.asarray(action, dtype=np.float64)
+        if checked.shape != (6,) or not np.isfinite(checked).all():
+            raise ValueError(f"action must be 6 finite numbers, got {action!r}")
+        previous = self._obs
+        # The action as given goes to v5's step: its control cost is computed in the action's dtype.
+        obs, reward, terminated, truncated, info = super().step(action)
+        self._obs = obs
+        applied = np.clip(checked, -1.0, 1.0)
+        info["function_sample"] = {
+            "x": np.concatenate([previous, applied]).astype(np.float32),
+            "y": (obs - previous).astype(np.float32),
+        }
+        info["task"] = self.task
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def example_transitions(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """N transitions of the current dynamics: x = (obs, action) float32 (N, 23), y = Δobs (N, 17)."""
+        pool_qpos, pool_qvel = load_state_pool()
+        index = rng.integers(len(pool_qpos), size=n)
+        qpos, qvel = pool_qpos[index], pool_qvel[index]
+        actions = rng.uniform(-1.0, 1.0, size=(n, self.action_space.shape[0]))
+        next_qpos, next_qvel = self._simulator.next_states(self.model, qpos, qvel, actions)
+        obs = np.concatenate([qpos[:, 1:], qvel], axis=1)
+        next_obs = np.concatenate([next_qpos[:, 1:], next_qvel], axis=1)
+        return {
+            "x": np.concatenate([obs, actions], axis=1).astype(np.float32),
+            "y": (next_obs - obs).astype(np.float32),
+        }
+
+    def _set_dynamics(self, ratios: np.ndarray) -> None:
+        lengths_changed = not np.array_equal(ratios[params.LENGTHS], self.hidden_params[params.LENGTHS])
+        if lengths_changed:
+            model = self._builder.build(ratios, self.data)
+            model.vis.global_.offwidth = self.model.vis.global_.offwidth
+            model.vis.global_.offheight = self.model.vis.global_.offheight
+            # The new model has the structure of the old one, so MjData is reused (allocating one
+            # costs as much as the compile); the renderer holds the model and must be told.
+            self.model = model
+            self._refresh_renderer()
+        else:
+            self._builder.set_in_place(self.model, ratios, self.data)
+        self.hidden_params = np.array(ratios, dtype=np.float64)
+
+    def _refresh_renderer(self) -> None:
+        renderer = getattr(self, "mujoco_renderer", None)
+        if renderer is None:
+            return
+        if renderer._viewers:
+            renderer.close()
+            renderer._viewers = {}
+            renderer.viewer = None
+        renderer.model = self.model
+
+
+HalfCheetahHiPEnv.__doc__ = HalfCheetahHiPEnv.__doc__.format(table=_parameter_table())
