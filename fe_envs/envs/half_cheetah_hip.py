@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from functools import lru_cache
@@ -163,11 +164,13 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         self._task_rng: np.random.Generator | None = None
         self._data_rng: np.random.Generator | None = None
         self._obs = np.zeros(17)
+        self._dt = self.dt
 
     # MujocoEnv.__init__ calls this to make the first model: the stock model, without its deprecated
     # settotalmass (compiling it warns and writes MUJOCO_LOG.TXT into the working directory).
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
         self.hidden_params = np.ones(len(params.NAMES))
+        self._task = self.hidden_params.astype(np.float32)
         model = self._builder.build(self.hidden_params)
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
@@ -175,8 +178,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
 
     @property
     def task(self) -> np.ndarray:
-        """The current hidden-parameter ratios, float32 (14,)."""
-        return self.hidden_params.astype(np.float32)
+        """The current hidden-parameter ratios, float32 (14,) (a copy)."""
+        return self._task.copy()
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -214,33 +217,68 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One HalfCheetah-v5 step under this episode's dynamics, with the transition in ``info``."""
         checked = np.asarray(action, dtype=np.float64)
-        if checked.shape != (6,) or not np.isfinite(checked).all():
+        # Checked on a Python list: for 6 numbers that is several times cheaper than numpy reductions,
+        # and this runs on every step. A sum is NaN or inf exactly when some entry is.
+        values = checked.tolist() if checked.shape == (6,) else None
+        if values is None or not math.isfinite(sum(values)):
             raise ValueError(f"action must be 6 finite numbers, got {action!r}")
         previous = self._obs
-        # The action as given goes to v5's step: its control cost is computed in the action's dtype.
-        obs, reward, terminated, truncated, info = super().step(action)
-        self._obs = obs
-        applied = np.clip(checked, -1.0, 1.0)
-        info["function_sample"] = {
-            "x": np.concatenate([previous, applied]).astype(np.float32),
-            "y": (obs - previous).astype(np.float32),
+        # HalfCheetah-v5's step, written out: the same observation, reward and info, without the
+        # mj_rnePostConstraint call MujocoEnv makes for envs whose observations use contact forces
+        # (this one's do not; the state it leaves is identical).
+        data = self.data
+        x_before = data.qpos[0]
+        data.ctrl[:] = checked
+        mujoco.mj_step(self.model, data, nstep=self.frame_skip)
+        x_velocity = (data.qpos[0] - x_before) / self._dt
+        obs = np.concatenate((data.qpos[1:], data.qvel))
+        forward_reward = self._forward_reward_weight * x_velocity
+        # The action as given: v5 computes the control cost in the action's own dtype.
+        # (np.square(a).sum() is what v5's np.sum(np.square(a)) computes, bit for bit, at a third of the cost.)
+        ctrl_cost = self._ctrl_cost_weight * np.square(action).sum()
+        info = {
+            "x_position": data.qpos[0],
+            "x_velocity": x_velocity,
+            "reward_forward": forward_reward,
+            "reward_ctrl": -ctrl_cost,
         }
-        info["task"] = self.task
-        return obs, float(reward), bool(terminated), bool(truncated), info
+        if self.render_mode == "human":
+            self.render()
+        self._obs = obs
+        x = np.empty(23, dtype=np.float32)
+        x[:17] = previous
+        # MuJoCo clamps controls to the control range; record the control it applied.
+        x[17:] = checked if -1.0 <= min(values) and max(values) <= 1.0 else np.clip(checked, -1.0, 1.0)
+        info["function_sample"] = {"x": x, "y": (obs - previous).astype(np.float32)}
+        info["task"] = self._task.copy()
+        return obs, float(forward_reward - ctrl_cost), False, False, info
 
     def example_transitions(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """N transitions of the current dynamics: x = (obs, action) float32 (N, 23), y = Δobs (N, 17)."""
+        """N transitions of the current dynamics: x = (obs, action) float32 (N, 23), y = Δobs (N, 17).
+
+        States are drawn from the shipped state pool and actions uniformly from [-1, 1], using ``rng``.
+        """
         pool_qpos, pool_qvel = load_state_pool()
         index = rng.integers(len(pool_qpos), size=n)
-        qpos, qvel = pool_qpos[index], pool_qvel[index]
+        obs = np.concatenate([pool_qpos[index, 1:], pool_qvel[index]], axis=1)
         actions = rng.uniform(-1.0, 1.0, size=(n, self.action_space.shape[0]))
+        x = np.concatenate([obs, actions], axis=1)
+        return {"x": x.astype(np.float32), "y": self.simulate_transitions(x).astype(np.float32)}
+
+    def simulate_transitions(self, x: np.ndarray) -> np.ndarray:
+        """Δobs of one step under the current dynamics from each x = (obs, action), (N, 23) → (N, 17).
+
+        Each step starts from a freshly reset simulator state at x position 0 (the dynamics do not depend
+        on x), all in one batched ``mujoco.rollout`` call.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 23 or not np.isfinite(x).all():
+            raise ValueError(f"x must be finite (obs, action) rows of shape (N, 23), got shape {x.shape}")
+        n = x.shape[0]
+        qpos = np.concatenate([np.zeros((n, 1)), x[:, :8]], axis=1)
+        qvel, actions = x[:, 8:17], x[:, 17:]
         next_qpos, next_qvel = self._simulator.next_states(self.model, qpos, qvel, actions)
-        obs = np.concatenate([qpos[:, 1:], qvel], axis=1)
-        next_obs = np.concatenate([next_qpos[:, 1:], next_qvel], axis=1)
-        return {
-            "x": np.concatenate([obs, actions], axis=1).astype(np.float32),
-            "y": (next_obs - obs).astype(np.float32),
-        }
+        return np.concatenate([next_qpos[:, 1:], next_qvel], axis=1) - x[:, :17]
 
     def _set_dynamics(self, ratios: np.ndarray) -> None:
         lengths_changed = not np.array_equal(ratios[params.LENGTHS], self.hidden_params[params.LENGTHS])
@@ -255,6 +293,7 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         else:
             self._builder.set_in_place(self.model, ratios, self.data)
         self.hidden_params = np.array(ratios, dtype=np.float64)
+        self._task = self.hidden_params.astype(np.float32)
 
     def _refresh_renderer(self) -> None:
         renderer = getattr(self, "mujoco_renderer", None)

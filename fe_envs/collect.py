@@ -1,0 +1,130 @@
+"""Multi-function datasets in the paper's layout: F functions sampled at D inputs each.
+
+File format: a NumPy ``.npz`` archive (``numpy.load``), with
+
+| key | dtype, shape | meaning |
+|---|---|---|
+| ``x`` | float32 (D, n), or (F, D, n) when inputs are not shared | inputs |
+| ``y`` | float32 (F, D, m) | outputs of function f at the inputs |
+| ``task`` | float32 (F, t) | each function's ``info["task"]`` (the cheetah's hidden ratios) |
+| ``is_test`` | bool (F,) | the train/test split, by function |
+| ``x_ood``, ``y_ood``, ``task_ood`` | as above | optional out-of-distribution functions (same x) |
+| ``task_names`` | str (t,) | names of the task entries, where the env has them |
+| ``env_id``, ``seed``, ``format_version`` | scalars | provenance |
+
+For fe/HalfCheetahHiP every function shares the same D (state, action) inputs: states from the shipped
+pool, actions uniform in [-1, 1], x = (obs, action), y = next obs − obs. For other environments each
+function's reset ``info["function_data"]`` is stored as it comes (inputs per function).
+
+The archive is written to a temporary file beside the target and renamed at the end, so an interrupted
+run never leaves a file that looks complete.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+FORMAT_VERSION = 1
+
+
+def collect(
+    env_id: str,
+    n_functions: int,
+    n_points: int,
+    path: str | os.PathLike[str],
+    *,
+    test_fraction: float = 0.5,
+    n_ood_functions: int = 0,
+    seed: int = 0,
+    progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, np.ndarray]:
+    """Collects a dataset and writes it to ``path`` (see the module docstring for the schema).
+
+    Args:
+        env_id: a registered fe/ environment id.
+        n_functions: F, functions (episodes with new tasks).
+        n_points: D, inputs per function.
+        path: the ``.npz`` file to write.
+        test_fraction: share of the functions marked ``is_test``.
+        n_ood_functions: functions from the env's ``-OOD`` variant (cheetah only), on the same inputs.
+        seed: seeds the task stream and the inputs.
+        progress: show a progress bar.
+        env_kwargs: extra ``gym.make`` arguments.
+
+    Returns:
+        The arrays written.
+    """
+    if n_functions < 1 or n_points < 1:
+        raise ValueError(f"n_functions and n_points must be >= 1, got {n_functions} and {n_points}")
+    if not 0.0 <= test_fraction <= 1.0:
+        raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    path = os.fspath(path)
+    if not path.endswith(".npz"):
+        raise ValueError(f"path must end in .npz, got {path!r}")
+    import fe_envs  # noqa: F401  (registers the ids)
+
+    kwargs = dict(env_kwargs or {})
+    env = gym.make(env_id, **{"n_example_points": 0, **kwargs}).unwrapped
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    arrays: dict[str, Any] = {"env_id": np.array(env_id), "seed": np.array(seed)}
+    if hasattr(env, "simulate_transitions"):
+        x = env.example_transitions(n_points, rng)["x"]
+        arrays["x"] = x
+        arrays["y"], arrays["task"] = _shared_inputs(env, x, n_functions, seed, progress, "functions")
+        if n_ood_functions:
+            ood_id = env_id.replace("-v", "-OOD-v", 1)
+            ood = gym.make(ood_id, **{"n_example_points": 0, **kwargs}).unwrapped
+            arrays["y_ood"], arrays["task_ood"] = _shared_inputs(
+                ood, x, n_ood_functions, seed + 1, progress, "OOD functions"
+            )
+    else:
+        if n_ood_functions:
+            raise ValueError(f"{env_id} has no OOD variant to collect from")
+        env = gym.make(env_id, n_example_points=n_points, **kwargs).unwrapped
+        xs, ys, tasks = [], [], []
+        for f in tqdm(range(n_functions), desc="functions", disable=not progress):
+            _, info = env.reset(seed=seed if f == 0 else None)
+            xs.append(info["function_data"]["x"])
+            ys.append(info["function_data"]["y"])
+            tasks.append(info["task"])
+        arrays["x"], arrays["y"], arrays["task"] = np.stack(xs), np.stack(ys), np.stack(tasks)
+    names = getattr(env, "hidden_param_names", None)
+    if names is not None:
+        arrays["task_names"] = np.array(names)
+    n_test = int(round(test_fraction * n_functions))
+    is_test = np.zeros(n_functions, dtype=bool)
+    is_test[rng.permutation(n_functions)[:n_test]] = True
+    arrays["is_test"] = is_test
+    arrays["format_version"] = np.array(FORMAT_VERSION)
+    tmp = path[: -len(".npz")] + ".partial.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+    return arrays
+
+
+def _shared_inputs(
+    env: Any, x: np.ndarray, n_functions: int, seed: int, progress: bool, what: str
+) -> tuple[np.ndarray, np.ndarray]:
+    ys = np.empty((n_functions, x.shape[0], env.observation_space.shape[0]), dtype=np.float32)
+    tasks = []
+    for f in tqdm(range(n_functions), desc=what, disable=not progress):
+        _, info = env.reset(seed=seed if f == 0 else None)
+        ys[f] = env.simulate_transitions(x)
+        tasks.append(info["task"])
+    return ys, np.stack(tasks).astype(np.float32)
+
+
+def load(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Reads a dataset written by ``collect`` (no pickled objects are loaded)."""
+    with np.load(os.fspath(path), allow_pickle=False) as archive:
+        data = {key: archive[key] for key in archive.files}
+    version = int(data.get("format_version", -1))
+    if version != FORMAT_VERSION:
+        raise ValueError(f"{path} has dataset format version {version}; this fe_envs reads {FORMAT_VERSION}")
+    return data
