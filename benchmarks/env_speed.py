@@ -87,9 +87,9 @@ def cheetah(quick: bool) -> dict:
         floor = _physics_floor(env, n)
         timings = _timing.interleaved(
             {
-                "ours": lambda n=n: _seconds(lambda: env.example_transitions(n, rng)),
+                "ours": lambda n=n, rng=rng: _seconds(lambda: env.example_transitions(n, rng)),
                 "floor": floor,
-                "ours_1_thread": lambda n=n: _seconds(lambda: _one_thread(env, n, rng)),
+                "ours_1_thread": lambda n=n, rng=rng: _seconds(lambda: _one_thread(env, n, rng)),
             },
             repeats,
         )

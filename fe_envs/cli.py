@@ -21,6 +21,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     gather.add_argument("--ood-functions", type=int, default=0, help="extra functions from the -OOD variant")
     gather.add_argument("--test-fraction", type=float, default=0.5)
     gather.add_argument("--seed", type=int, default=0)
+    trainer = commands.add_parser("train-encoder", help="train the encoder shipped for an environment")
+    trainer.add_argument("env_id", help="e.g. fe/HalfCheetahHiP-v0")
+    trainer.add_argument("--out-dir", default=None, help="default: the package's assets/encoders")
+    trainer.add_argument("--seed", type=int, default=0)
+    trainer.add_argument("--scale", type=float, default=1.0, help="multiplies steps and functions")
     args = parser.parse_args(argv)
     if args.command == "quickstart":
         from fe_envs.quickstart import main as quickstart
@@ -40,6 +45,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         shapes = ", ".join(f"{k} {v.shape}" for k, v in data.items() if v.ndim)
         print(f"wrote {args.out}: {shapes}")
+    elif args.command == "train-encoder":
+        from fe_envs.train_encoder import main as train_encoder
+
+        train_encoder(args.env_id, args.out_dir, args.seed, args.scale)
     return 0
 
 

@@ -19,7 +19,9 @@ def as_tensor(value: Any, name: str, *, device: torch.device, dtype: torch.dtype
     if isinstance(value, torch.Tensor):
         tensor = value
     elif isinstance(value, np.ndarray | list | tuple):
-        tensor = torch.as_tensor(np.asarray(value))
+        array = np.asarray(value)
+        # torch cannot share memory with a read-only array (e.g. from np.broadcast_to): copy it.
+        tensor = torch.as_tensor(array if array.flags.writeable else array.copy())
     else:
         raise TypeError(f"{name} must be a numpy array or a torch tensor, got {type(value).__name__}")
     if not (tensor.is_floating_point() or tensor.dtype in (torch.int32, torch.int64, torch.uint8)):

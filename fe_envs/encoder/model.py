@@ -146,6 +146,11 @@ class FunctionEncoder(nn.Module):
         self.register_buffer("x_mean", torch.zeros(input_dim))
         self.register_buffer("x_std", torch.ones(input_dim))
         self.register_buffer("y_scale", torch.ones(output_dim))
+        # Statistics of the training functions' coefficients: a prior for a function not seen yet, and
+        # the scale for normalised coefficients (set by `fit` or `fit_coefficient_statistics`).
+        shape = (n_basis,) if layout == "shared" else (output_dim, n_basis)
+        self.register_buffer("coefficient_mean", torch.zeros(shape))
+        self.register_buffer("coefficient_std", torch.ones(shape))
 
     # -- properties -----------------------------------------------------------------------------
 
@@ -203,6 +208,18 @@ class FunctionEncoder(nn.Module):
             torch.where(x_std > 1e-8, x_std, torch.ones_like(x_std)),
             torch.where(y_std > 1e-8, y_std, torch.ones_like(y_std)),
         )
+
+    @torch.no_grad()
+    def fit_coefficient_statistics(self, xs: Any, ys: Any) -> None:
+        """Sets ``coefficient_mean``/``coefficient_std`` from functions xs (F, D, n), ys (F, D, m)."""
+        coefficients = self.compute_coefficients(self._tensor(xs, "xs"), self._tensor(ys, "ys"))
+        if coefficients.dim() == len(self.coefficient_shape):
+            raise ValueError(
+                f"coefficient statistics need several functions, got xs of shape {tuple(xs.shape)}"
+            )
+        std = coefficients.std(0, correction=0)
+        self.coefficient_mean.copy_(coefficients.mean(0))
+        self.coefficient_std.copy_(torch.where(std > 1e-8, std, torch.ones_like(std)))
 
     # -- the maths, on normalised tensors -------------------------------------------------------
 

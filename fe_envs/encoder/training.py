@@ -43,7 +43,7 @@ def step_loss(
     f, d, _ = xs.shape
     n_examples, n_queries = _split(d, n_examples, n_queries)
     order = torch.randperm(d, generator=generator).to(xs.device)
-    ex, q = order[:n_examples], order[n_examples : n_examples + n_queries]
+    used = order[: n_examples + n_queries]  # examples first, then queries
     xs_n, ys_n = model.normalize_x(xs), ys / model.y_scale
     parts: dict[str, torch.Tensor] = {}
     mean = model.average(xs_n)
@@ -52,17 +52,20 @@ def step_loss(
         # fixed, so the two losses do not pull the average network in different directions.
         parts["average"] = torch.mean((mean - ys_n) ** 2)
         mean = mean.detach()
-    target = ys_n - mean
-    g = model.basis(xs_n)  # one forward pass for examples and queries together
+    target_ex, target_q = (ys_n - mean)[:, used].split([n_examples, n_queries], dim=1)
+    # One forward pass for examples and queries together, on the used points in split order. Indexing
+    # the (f, d, m, k) basis output instead costs a copy of it forward and a zero-filled scatter of its
+    # size backward: a tenth of a step at Half-Cheetah sizes (n = 23, m = 17, k = 100, 256×4).
+    g_ex, g_q = model.basis(xs_n[:, used]).split([n_examples, n_queries], dim=1)
     coefficients, gram_matrix = solvers.coefficients(
-        g[:, ex],
-        target[:, ex],
+        g_ex,
+        target_ex,
         method=model.method,
         layout=model.layout,
         regularization=model.config["regularization"],
     )
-    prediction = solvers.combine(g[:, q], coefficients, model.layout)
-    parts["prediction"] = torch.mean((prediction - target[:, q]) ** 2)
+    prediction = solvers.combine(g_q, coefficients, model.layout)
+    parts["prediction"] = torch.mean((prediction - target_q) ** 2)
     if gram_matrix is not None and model.config["gram_penalty"] > 0:
         diagonal = torch.diagonal(gram_matrix, dim1=-2, dim2=-1)
         parts["gram"] = model.config["gram_penalty"] * torch.mean((diagonal - 1.0) ** 2)

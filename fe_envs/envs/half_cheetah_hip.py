@@ -160,6 +160,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         big = np.finfo(np.float64).max
         self.observation_space = gym.spaces.Box(-big, big, (17,), np.float64)
         self.hidden_param_names: tuple[str, ...] = params.NAMES
+        # The space info["task"] lies in (every fe_envs env declares one; the oracle wrapper reads it).
+        self.task_space = gym.spaces.Box(0.0, np.finfo(np.float32).max, (len(params.NAMES),), np.float32)
         self._simulator = TransitionSimulator(frame_skip, n_threads or min(2, os.cpu_count() or 1))
         self._task_rng: np.random.Generator | None = None
         self._data_rng: np.random.Generator | None = None

@@ -1,0 +1,357 @@
+"""Goal-reward Ms. Pac-Man (``fe/MsPacmanGoal-v0``): reach a goal position in the maze."""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+from typing import Any, Literal
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from fe_envs.envs._pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, PacmanEmulator
+from fe_envs.envs._pacman_goals import (
+    POSITION_SCALE,
+    SUCCESS_RADIUS,
+    goal_reward,
+    load_goal_set,
+)
+
+__all__ = ["MsPacmanGoalEnv"]
+
+FRAME_SIZE = 84
+FRAME_STACK = 4
+CROP_ROWS = 170  # the maze; below it are the score and the lives
+DEATH_PENALTY = -1.0
+GOAL_BONUS = 1.0
+
+
+class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
+    """## Description
+
+    Ms. Pac-Man as a multi-task goal-reaching problem, after the goal-reward experiment of
+    Ingebrand et al., "Zero-Shot Reinforcement Learning via Function Encoders" (ICML 2024). Each
+    episode draws a goal position in the maze; the reward is the negative L1 distance from
+    Ms. Pac-Man to it. The agent is not told the goal: it has to infer it from example rewards
+    (`info["function_data"]`), which a function encoder turns into a task representation. Ghosts
+    move as in the game and end the episode when they catch her. The game runs in ale-py's Arcade
+    Learning Environment, one instance per environment.
+
+    ## Action Space
+
+    `Discrete(5)`: 0 NOOP (keep going), 1 UP, 2 RIGHT, 3 LEFT, 4 DOWN. Each action is held for 4
+    emulator frames. Anything outside the space raises `ValueError`.
+
+    ## Observation Space
+
+    - `obs_type="pixels"` (default): `Box(0, 255, (4, 84, 84), uint8)`, the paper's preprocessing:
+      the grayscale screen, max-pooled over the last two of the 4 frames, cropped to rows 0:170
+      (the maze), resized with `cv2.INTER_AREA`; the last 4 such frames stacked, oldest first. At
+      reset the first frame fills all 4 slots.
+    - `obs_type="ram"`: `Box(0, 255, (128,), uint8)`, the console RAM after the step, for
+      CPU-scale runs. Ms. Pac-Man's position is `(ram[10], ram[16])`.
+
+    ## Rewards
+
+    Positions are in pixels: x = `ram[10]` (rightwards), y = `ram[16]` (downwards). One unit is one
+    screen pixel; the sprite's centre is drawn at about (x - 8.5, y + 5.5), one frame late. With p
+    the position after the step and g the goal, both divided by 170,
+
+        r = -|p - g|_1 + 1[success] - 1[caught],
+
+    where success means a Chebyshev distance of at most 6 px to the goal without being caught.
+    Being caught wins when both happen on the same step. The dense term is the function of the
+    Perturbing Function section (the reward holds exactly the float32 value of
+    `info["function_sample"]["y"]` plus the terminal terms); the +1 and -1 are not part of it.
+
+    ## Starting State
+
+    Every episode starts from the same emulator state: 264 no-op frames after the game's reset, the
+    last frame of the intro tune, during which the joystick is ignored, so the first step's action
+    is the first that moves her. Ms. Pac-Man is at (88, 98), the ghosts at their starting places.
+    Only the goal differs between episodes.
+
+    ## Episode End
+
+    - Termination on success (Chebyshev distance <= 6 px from the goal).
+    - Termination when Ms. Pac-Man is caught: on the frame the death animation starts (RAM byte 39
+      enters 73..83), 75-81 frames (about 20 steps) before the game takes the life, or on a lost
+      life, whichever comes first. The step ends at that frame.
+    - Truncation after 50 steps by the registered `TimeLimit`. Every shipped goal has a stored
+      path of at most 50 steps.
+
+    ## Perturbing Function
+
+    The goal g = (x, y) in pixels, and with it the reward function r(p) = -|p - g|_1 / 170. Goals
+    are drawn uniformly with `self.np_random` from a shipped set of 144 reachable maze positions
+    (x in [18, 158], y in [2, 158]), split into 108 training and 36 held-out goals.
+    `reset(options={"goal": (x, y)})` sets any goal inside the explored maze's bounding box
+    (x in [12, 171], y in [2, 158]), reachable or not: an unreachable goal simply never succeeds.
+    `scripts/make_pacman_goals.py` derived the set; `fe_envs/assets/ms_pacman/README.md` says how.
+
+    `info` on reset and on every step:
+
+    - `"task"`: float32 (2,), the goal scaled by 1/170; `"goal"`: float32 (2,), the goal in
+      pixels; `"position"`: float32 (2,), Ms. Pac-Man's position in pixels.
+    - `"distance"`: float, the Chebyshev distance to the goal in pixels; `"is_success"`: bool,
+      distance <= 6 (on a step, and not caught).
+    - `"function_sample"`: `{"x": float32 (2,), "y": float32 (1,)}`, her scaled position and the
+      dense reward there.
+
+    On reset only, unless `n_example_points=0`, `"function_data"`: `{"x": float32 (N, 2),
+    "y": float32 (N, 1)}`, scaled positions and the dense reward at each. By default the paper's
+    100 x 100 grid over the bounding box of all goals (x varying fastest); with
+    `function_data="random"`, N uniform positions in that box from a generator spawned from the
+    reset seed, apart from the goal draws (the goal sequence does not depend on N).
+
+    ## Arguments
+
+    | Parameter | Type | Default | Description |
+    |---|---|---|---|
+    | `obs_type` | `"pixels"`, `"ram"` | `"pixels"` | stacked 84 x 84 frames or the RAM |
+    | `goal_set` | `"train"`, `"test"`, `"all"` | `"train"` | which shipped goals are drawn |
+    | `function_data` | `"grid"`, `"random"` | `"grid"` | layout of the example positions |
+    | `n_example_points` | `int` | `10_000` | N (a square for `"grid"`); 0 = no data |
+    | `repeat_action_probability` | `float` | `0.0` | sticky actions (ALE v5 rule), [0, 1) |
+    | `render_mode` | `"rgb_array"`, `None` | `None` | `render()` gives the RGB screen |
+
+    Sticky actions are off by default, as in the paper's code (a no-frameskip v4 base); 0.25 gives
+    v5 behaviour, with the per-frame draws from a generator spawned from the reset seed.
+    `render()` returns the (210, 160, 3) screen.
+
+    ## Registered Configurations
+
+    - `fe/MsPacmanGoal-v0`: the defaults, `max_episode_steps=50`. `import fe_envs` then
+      `gym.make("fe/MsPacmanGoal-v0")`, or `gym.make("fe_envs:fe/MsPacmanGoal-v0")`.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
+
+    def __init__(
+        self,
+        obs_type: Literal["pixels", "ram"] = "pixels",
+        goal_set: Literal["train", "test", "all"] = "train",
+        function_data: Literal["grid", "random"] = "grid",
+        n_example_points: int = 10_000,
+        repeat_action_probability: float = 0.0,
+        render_mode: Literal["rgb_array"] | None = None,
+    ) -> None:
+        """Creates the environment; see the class docstring for the arguments.
+
+        Raises:
+            ValueError: if an argument is outside the values listed in the Arguments table.
+        """
+        _check_choice("obs_type", obs_type, ("pixels", "ram"))
+        _check_choice("goal_set", goal_set, ("train", "test", "all"))
+        _check_choice("function_data", function_data, ("grid", "random"))
+        _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        if isinstance(n_example_points, bool) or not isinstance(n_example_points, int):
+            raise ValueError(f"n_example_points must be an int, got {n_example_points!r}")
+        if n_example_points < 0:
+            raise ValueError(f"n_example_points must be >= 0, got {n_example_points}")
+        if function_data == "grid" and math.isqrt(n_example_points) ** 2 != n_example_points:
+            raise ValueError(
+                f"function_data='grid' needs a square n_example_points (100 x 100 = 10000), "
+                f"got {n_example_points}"
+            )
+        EzPickle.__init__(
+            self,
+            obs_type=obs_type,
+            goal_set=goal_set,
+            function_data=function_data,
+            n_example_points=n_example_points,
+            repeat_action_probability=repeat_action_probability,
+            render_mode=render_mode,
+        )
+        self.obs_type = obs_type
+        self.goal_set = goal_set
+        self.function_data = function_data
+        self.n_example_points = n_example_points
+        self.render_mode = render_mode
+        self._emulator = PacmanEmulator(repeat_action_probability)
+
+        self._goal_data = load_goal_set()
+        self._goals = self._goal_data.select(goal_set)
+        self._box_low = self._goal_data.goal_low * POSITION_SCALE
+        self._box_high = self._goal_data.goal_high * POSITION_SCALE
+        self._grid = self._make_grid() if function_data == "grid" else None
+
+        self.action_space = spaces.Discrete(len(ACTION_NAMES))
+        # The space info["task"] lies in (every fe_envs env declares one; the oracle wrapper reads it):
+        # any goal that reset(options={"goal": ...}) accepts, scaled.
+        self.task_space = spaces.Box(
+            self._box_low.astype(np.float32), self._box_high.astype(np.float32), dtype=np.float32
+        )
+        if obs_type == "pixels":
+            shape = (FRAME_STACK, FRAME_SIZE, FRAME_SIZE)
+            self.observation_space = spaces.Box(0, 255, shape, np.uint8)
+            self._screens = (np.zeros(SCREEN_SHAPE, np.uint8), np.zeros(SCREEN_SHAPE, np.uint8))
+            self._stack = np.zeros(shape, np.uint8)
+        else:
+            self.observation_space = spaces.Box(0, 255, (128,), np.uint8)
+            self._ram = np.zeros(128, np.uint8)
+
+        self._data_rng: np.random.Generator | None = None
+        self._sticky_rng: np.random.Generator | None = None
+        self._goal_xy = (0.0, 0.0)
+        self._goal_f32 = np.zeros(2, np.float32)
+        self._task = np.zeros(2, np.float32)
+        self._task_xy = (0.0, 0.0)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Starts an episode from the fixed start state with a new goal.
+
+        Args:
+            seed: seeds the goal draws (``self.np_random``) and, through spawned generators,
+                the random example positions and the sticky actions.
+            options: ``{"goal": (x, y)}`` sets the goal in pixels instead of drawing one.
+
+        Returns:
+            The first observation and the info described in the class docstring.
+
+        Raises:
+            ValueError: on an unknown option or an invalid goal.
+        """
+        options = options or {}
+        unknown = set(options) - {"goal"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the only one is 'goal'")
+        goal = self._check_goal(options["goal"]) if "goal" in options else None
+        super().reset(seed=seed)
+        if seed is not None or self._data_rng is None:
+            # Spawned from the seed: they neither shift the goal draws nor depend on them.
+            self._data_rng, self._sticky_rng = (
+                np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)
+            )
+        if goal is None:
+            goal = self._goals[self.np_random.integers(len(self._goals))]
+        self._goal_xy = (float(goal[0]), float(goal[1]))
+        self._goal_f32 = goal.astype(np.float32)
+        self._task = (goal * POSITION_SCALE).astype(np.float32)
+        self._task_xy = (float(self._task[0]), float(self._task[1]))
+
+        self._emulator.reset()
+        if self.obs_type == "pixels":
+            self._emulator.grayscale(self._screens[0])
+            self._stack[:] = self._preprocess(self._screens[0])
+        info = self._info(caught=False)
+        if self.n_example_points:
+            info["function_data"] = self._example_data()
+        return self._observation(), info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Plays one agent step (4 frames).
+
+        Args:
+            action: an integer in [0, 5): NOOP, UP, RIGHT, LEFT, DOWN.
+
+        Returns:
+            ``(observation, reward, terminated, truncated, info)``; ``truncated`` is always
+            False here (the registered ``TimeLimit`` truncates).
+
+        Raises:
+            ValueError: if ``action`` is not in the action space.
+        """
+        # The common case (a plain int) skips the slower general check.
+        if not (type(action) is int and 0 <= action < len(ACTION_NAMES)) and (
+            isinstance(action, bool) or not self.action_space.contains(action)
+        ):
+            raise ValueError(
+                f"action must be an integer in [0, 5) ({', '.join(ACTION_NAMES)}), got {action!r}"
+            )
+        screens = self._screens if self.obs_type == "pixels" else None
+        caught = self._emulator.step(int(action), self._sticky_rng, screens)
+        if screens is not None:
+            np.maximum(screens[0], screens[1], out=screens[0])
+            self._stack[:-1] = self._stack[1:]
+            self._stack[-1] = self._preprocess(screens[0])
+        info = self._info(caught)
+        success = info["is_success"]
+        reward = float(info["function_sample"]["y"][0])
+        if success:
+            reward += GOAL_BONUS
+        if caught:
+            reward += DEATH_PENALTY
+        return self._observation(), reward, bool(success or caught), False, info
+
+    def render(self) -> np.ndarray | None:
+        """Returns the (210, 160, 3) RGB screen when ``render_mode="rgb_array"``, else None."""
+        if self.render_mode == "rgb_array":
+            return self._emulator.rgb()
+        return None
+
+    def _observation(self) -> np.ndarray:
+        if self.obs_type == "pixels":
+            return self._stack.copy()
+        self._emulator.ram(self._ram)
+        return self._ram.copy()
+
+    def _info(self, caught: bool) -> dict[str, Any]:
+        # Scalar Python arithmetic: this runs on every step, and numpy calls on 2-vectors cost more.
+        px, py = self._emulator.position()
+        gx, gy = self._goal_xy
+        distance = float(max(abs(px - gx), abs(py - gy)))
+        x, y = px * POSITION_SCALE, py * POSITION_SCALE
+        return {
+            "is_success": distance <= SUCCESS_RADIUS and not caught,
+            "distance": distance,
+            "function_sample": {
+                "x": np.array((x, y), dtype=np.float32),
+                "y": np.array((goal_reward(x, y, *self._task_xy),), dtype=np.float32),
+            },
+            "task": self._task.copy(),
+            "goal": self._goal_f32.copy(),
+            "position": np.array((px, py), dtype=np.float32),
+        }
+
+    def _example_data(self) -> dict[str, np.ndarray]:
+        if self._grid is not None:
+            x = self._grid.copy()
+        else:
+            x = self._data_rng.uniform(self._box_low, self._box_high, size=(self.n_example_points, 2))
+            x = x.astype(np.float32)
+        tx, ty = self._task
+        return {"x": x, "y": goal_reward(x[:, 0], x[:, 1], tx, ty)[:, None]}
+
+    def _make_grid(self) -> np.ndarray:
+        side = math.isqrt(self.n_example_points)
+        xs = np.linspace(self._box_low[0], self._box_high[0], side)
+        ys = np.linspace(self._box_low[1], self._box_high[1], side)
+        gx, gy = np.meshgrid(xs, ys)
+        return np.stack([gx.ravel(), gy.ravel()], axis=-1).astype(np.float32)
+
+    def _preprocess(self, screen: np.ndarray) -> np.ndarray:
+        return cv2.resize(screen[:CROP_ROWS], (FRAME_SIZE, FRAME_SIZE), interpolation=cv2.INTER_AREA)
+
+    def _check_goal(self, goal: Any) -> np.ndarray:
+        low, high = self._goal_data.maze_low, self._goal_data.maze_high
+        if (
+            isinstance(goal, (str, bytes))
+            or not hasattr(goal, "__len__")
+            or len(goal) != 2
+            or not all(isinstance(v, Real) and not isinstance(v, bool) for v in goal)
+        ):
+            raise ValueError(f"options['goal'] must be a pair of numbers (x, y), got {goal!r}")
+        xy = np.array([float(v) for v in goal])
+        if not np.all(np.isfinite(xy)):
+            raise ValueError(f"options['goal'] must be finite, got {goal!r}")
+        if np.any(xy < low) or np.any(xy > high):
+            raise ValueError(
+                f"options['goal'] must lie in the maze, x in [{low[0]:g}, {high[0]:g}] and "
+                f"y in [{low[1]:g}, {high[1]:g}] pixels, got {goal!r}"
+            )
+        return xy
+
+
+def _check_choice(name: str, value: Any, choices: tuple[Any, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")

@@ -1,0 +1,171 @@
+"""``fe-envs train-encoder ENV_ID``: trains the function encoder shipped for an environment.
+
+Each recipe collects a multi-function dataset from the environment (``fe_envs.collect``), trains an encoder
+on its training functions, measures held-out MSE (normalised units) on functions it never saw and the
+basis's orthonormality gap, and writes ``<name>.pt`` with a ``<name>.json`` card beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from fe_envs.collect import collect
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
+
+
+@dataclass
+class Recipe:
+    """How the shipped encoder of one environment is made."""
+
+    encoder: dict[str, Any]
+    n_functions: int
+    n_points: int
+    n_steps: int
+    functions_per_step: int = 10
+    n_examples: int | None = None
+    n_queries: int | None = None
+    lr: float = 1e-3
+    test_env_kwargs: dict[str, Any] = field(default_factory=dict)
+    n_test_functions: int = 50
+    ood: bool = False
+
+
+RECIPES: dict[str, Recipe] = {
+    # Shared layout, 64 coefficients: compact enough to append to a 17-dim observation. The residual
+    # variant (FE + MLP) was the paper's best system-identification model.
+    "fe/HalfCheetahHiP-v0": Recipe(
+        encoder={
+            "input_dim": 23,
+            "output_dim": 17,
+            "n_basis": 64,
+            "residual": True,
+            "hidden_size": 256,
+            "n_layers": 3,
+        },
+        n_functions=200,
+        n_points=2000,
+        n_steps=1500,
+        n_examples=100,
+        n_queries=400,
+        ood=True,
+    ),
+}
+
+
+def train(
+    env_id: str,
+    out_dir: str = ENCODER_DIR,
+    *,
+    seed: int = 0,
+    scale: float = 1.0,
+    progress: bool = True,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Trains the shipped encoder for ``env_id`` and writes it, returning the card.
+
+    Args:
+        env_id: an id with a recipe (see ``RECIPES``).
+        out_dir: where ``<name>.pt`` and ``<name>.json`` go.
+        seed: seeds data and initialisation.
+        scale: multiplies steps and functions (0.01 makes a smoke test).
+        progress: show progress bars.
+        command: the command line to record on the card.
+    """
+    if env_id not in RECIPES:
+        raise ValueError(f"no encoder recipe for {env_id!r}; recipes exist for {sorted(RECIPES)}")
+    recipe = RECIPES[env_id]
+    n_functions = max(4, int(recipe.n_functions * scale))
+    n_steps = max(2, int(recipe.n_steps * scale))
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        data = collect(
+            env_id,
+            n_functions,
+            recipe.n_points,
+            os.path.join(tmp, "data.npz"),
+            test_fraction=0.25,
+            n_ood_functions=max(2, int(recipe.n_test_functions * scale)) if recipe.ood else 0,
+            seed=seed,
+            progress=progress,
+        )
+    collect_s = time.perf_counter() - start
+    xs, ys = _functions(data["x"], data["y"])
+    train_x, train_y = xs[~data["is_test"]], ys[~data["is_test"]]
+    test_x, test_y = xs[data["is_test"]], ys[data["is_test"]]
+    torch.manual_seed(seed)
+    encoder = FunctionEncoder(**recipe.encoder)
+    start = time.perf_counter()
+    history = encoder.fit(
+        train_x,
+        train_y,
+        n_steps=n_steps,
+        functions_per_step=recipe.functions_per_step,
+        n_examples=recipe.n_examples,
+        n_queries=recipe.n_queries,
+        lr=recipe.lr,
+        seed=seed,
+        progress=progress,
+    )
+    train_s = time.perf_counter() - start
+    n_examples = recipe.n_examples or recipe.n_points // 2
+    card: dict[str, Any] = {
+        "env_id": env_id,
+        "command": command or f"fe-envs train-encoder {env_id} --seed {seed}",
+        "encoder": encoder.config,
+        "recipe": asdict(recipe),
+        "data": {
+            "train_functions": int(len(train_x)),
+            "test_functions": int(len(test_x)),
+            "points_per_function": int(recipe.n_points),
+        },
+        "n_steps": n_steps,
+        "final_train_loss": float(np.mean(history[-20:])),
+        "held_out_mse": encoder.evaluate(test_x, test_y, n_examples=n_examples, seed=seed)["mse"],
+        "held_out_examples_per_function": n_examples,
+        "orthonormality_gap": encoder.orthonormality_gap(train_x[0][:2000]),
+        "collect_seconds": round(collect_s, 1),
+        "train_seconds": round(train_s, 1),
+        "torch_threads": torch.get_num_threads(),
+    }
+    if "y_ood" in data:
+        ood_x, ood_y = _functions(data["x"], data["y_ood"])
+        card["ood_mse"] = encoder.evaluate(ood_x, ood_y, n_examples=n_examples, seed=seed)["mse"]
+    name = PRETRAINED[env_id]
+    os.makedirs(out_dir, exist_ok=True)
+    encoder.save(os.path.join(out_dir, f"{name}.pt"))
+    with open(os.path.join(out_dir, f"{name}.json"), "w") as out:
+        json.dump(card, out, indent=2)
+        out.write("\n")
+    return card
+
+
+def _functions(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F, D, n) inputs for (F, D, m) outputs, repeating shared (D, n) inputs without copying."""
+    if x.ndim == 2:
+        x = np.broadcast_to(x, (y.shape[0], *x.shape))
+    return x, y
+
+
+def main(env_id: str, out_dir: str | None, seed: int, scale: float) -> dict[str, Any]:
+    """Runs ``train`` and prints the card's summary."""
+    command = "fe-envs " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else None
+    card = train(env_id, out_dir or ENCODER_DIR, seed=seed, scale=scale, command=command)
+    print(
+        f"{env_id}: held-out MSE {card['held_out_mse']:.4f} (normalised, "
+        f"{card['held_out_examples_per_function']} examples per function)"
+        + (f", OOD MSE {card['ood_mse']:.4f}" if "ood_mse" in card else "")
+        + f", orthonormality gap {card['orthonormality_gap']:.4f}, "
+        f"trained in {card['train_seconds']:.0f} s on {card['data']['train_functions']} functions"
+    )
+    return card

@@ -1,0 +1,13 @@
+"""Wrappers that give agents task information: function-encoder coefficients, or the baselines."""
+
+from fe_envs.wrappers.context import NoContextWrapper, TaskContextWrapper, with_context
+from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
+from fe_envs.wrappers.spec import FunctionSpec
+
+__all__ = [
+    "FunctionEncodingWrapper",
+    "FunctionSpec",
+    "NoContextWrapper",
+    "TaskContextWrapper",
+    "with_context",
+]

@@ -1,0 +1,98 @@
+"""Baseline context wrappers, so every agent can switch between no context, the truth and the encoder."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+CONTEXTS = ("none", "fe", "oracle")
+
+
+class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """The oracle baseline: appends the true task, ``info["task"]``, to observations.
+
+    For fe/HalfCheetahHiP the true hidden-parameter ratios, for fe/TagPO the one-hot adversary id (the
+    paper's "OHE" baseline), for fe/MsPacmanGoal the scaled goal. The task is read from reset's info and
+    held for the episode.
+
+    Args:
+        env: an environment with a 1-D Box observation space that reports ``info["task"]`` at reset and
+            declares its space as ``env.unwrapped.task_space`` (every fe_envs environment does).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import fe_envs
+        >>> from fe_envs.wrappers import TaskContextWrapper
+        >>> env = TaskContextWrapper(gym.make("fe/HalfCheetahHiP-v0", n_example_points=0))
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape, bool((obs[17:] == info["task"]).all())
+        ((31,), True)
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ObservationWrapper.__init__(self, env)
+        base = env.observation_space
+        if not isinstance(base, spaces.Box) or len(base.shape) != 1:
+            raise ValueError(f"TaskContextWrapper needs a 1-D Box observation space, got {base}")
+        task_space = getattr(env.unwrapped, "task_space", None)
+        if not isinstance(task_space, spaces.Box) or len(task_space.shape) != 1:
+            raise ValueError(
+                f"the oracle needs env.unwrapped.task_space, a 1-D Box describing info['task']; "
+                f"{env.unwrapped} has {task_space!r}"
+            )
+        dtype = np.result_type(base.dtype, np.float32)
+        self.observation_space = spaces.Box(
+            np.concatenate([base.low, task_space.low]).astype(dtype),
+            np.concatenate([base.high, task_space.high]).astype(dtype),
+            dtype=dtype,
+        )
+        self._task = np.zeros(task_space.shape, np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if "task" not in info:
+            raise ValueError(
+                f"the oracle needs info['task'] at reset; {self.env.unwrapped} gave {sorted(info)}"
+            )
+        task = np.asarray(info["task"], np.float32).reshape(-1)
+        if task.shape != self._task.shape:
+            raise ValueError(f"info['task'] has shape {task.shape}, expected {self._task.shape}")
+        self._task = task
+        return self.observation(obs), info
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.concatenate([observation, self._task]).astype(self.observation_space.dtype, copy=False)
+
+
+class NoContextWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """The no-information baseline: observations pass through unchanged (``--context none``)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+
+def with_context(env: gym.Env, context: str, **fe_kwargs: Any) -> gym.Env:
+    """Wraps ``env`` for ``context`` in ``none | fe | oracle``; ``fe_kwargs`` go to FunctionEncodingWrapper.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import fe_envs
+        >>> from fe_envs.wrappers import with_context
+        >>> env = with_context(gym.make("fe/HalfCheetahHiP-v0", n_example_points=0), "oracle")
+        >>> env.observation_space.shape
+        (31,)
+    """
+    if context == "none":
+        return NoContextWrapper(env)
+    if context == "oracle":
+        return TaskContextWrapper(env)
+    if context == "fe":
+        from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
+
+        return FunctionEncodingWrapper(env, **fe_kwargs)
+    raise ValueError(f"context must be one of {CONTEXTS}, got {context!r}")

@@ -1,0 +1,225 @@
+"""FunctionEncodingWrapper: the coefficients of this episode's perturbing function, in the observation."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from fe_envs.wrappers.spec import FunctionSpec
+
+SOURCES = ("examples", "online")
+OBSERVATIONS = ("concat", "dict")
+BIG = float(np.finfo(np.float32).max)
+
+
+def resolve_encoder(encoder: Any, env: gym.Env) -> Any:
+    """A FunctionEncoder from an instance, a path to a saved one, or None (the shipped one for env's id)."""
+    from fe_envs.encoder import FunctionEncoder
+
+    if isinstance(encoder, FunctionEncoder):
+        return encoder
+    if isinstance(encoder, str | os.PathLike):
+        return FunctionEncoder.load(encoder)
+    if encoder is None:
+        from fe_envs.wrappers.pretrained import load_pretrained
+
+        env_id = env.spec.id if env.spec is not None else None
+        if env_id is None:
+            raise ValueError(
+                "encoder=None needs an env made with gym.make (to look up its id); pass encoder="
+            )
+        return load_pretrained(env_id)
+    raise TypeError(f"encoder must be a FunctionEncoder, a path or None, got {type(encoder).__name__}")
+
+
+def coefficient_space(encoder: Any) -> spaces.Box:
+    """The Box that flattened coefficients lie in (finite float32 bounds)."""
+    size = int(np.prod(encoder.coefficient_shape))
+    return spaces.Box(-BIG, BIG, (size,), np.float32)
+
+
+class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Appends the function-encoder coefficients of the episode's perturbing function to observations.
+
+    With them, any agent that reads a Box (or Dict) observation can act zero-shot on tasks it never
+    trained on: the coefficients say which function (dynamics, reward, adversary) this episode has.
+
+    - ``source="examples"`` (the paper's setting): at reset the coefficients are computed from the
+      example data the environment puts in ``info["function_data"]``, and held for the episode.
+    - ``source="online"``: the coefficients start at the training functions' mean coefficients (the
+      encoder's ``coefficient_mean``); every step's sample of the function is accumulated in constant
+      memory (``StreamingCoefficients``) and the coefficients are re-solved every ``update_every`` steps,
+      so the agent adapts within the episode. Samples come from ``info["function_sample"]`` or, for an
+      environment that is not ours, from ``function_spec``.
+
+    The coefficients (flattened, and normalised by the training coefficients' mean and std when
+    ``normalize``) are concatenated to the observation (``observation="concat"``; the observation
+    space's dtype is the wider of the base dtype and float32) or given as
+    ``{"observation": obs, "coefficients": c}`` (``observation="dict"``). ``info["coefficients"]`` holds the
+    unnormalised coefficients, shape ``encoder.coefficient_shape``.
+
+    Args:
+        env: the environment; for ``source="examples"`` it must provide ``info["function_data"]``.
+        encoder: a ``FunctionEncoder``, a path to one saved with ``save``, or None for the encoder shipped
+            for ``env.spec.id``.
+        source: ``"examples"`` or ``"online"``.
+        function_spec: how to read (x, y) from each transition for ``source="online"`` (default:
+            ``info["function_sample"]``). ``FunctionSpec.transition`` and ``FunctionSpec.reward`` cover
+            stock environments.
+        update_every: steps between re-solving the online coefficients (1 = every step).
+        normalize: standardise the coefficients with the encoder's training statistics.
+        observation: ``"concat"`` or ``"dict"``.
+
+    Raises:
+        ValueError: on an unknown source or observation mode, a non-Box observation space for
+            ``"concat"``, a function spec whose dimensions do not match the encoder, or (at reset) missing
+            or malformed ``function_data``.
+
+    Example:
+        >>> import gymnasium as gym, numpy as np, torch
+        >>> import fe_envs
+        >>> from fe_envs.encoder import FunctionEncoder
+        >>> from fe_envs.wrappers import FunctionEncodingWrapper
+        >>> _ = torch.manual_seed(0)
+        >>> encoder = FunctionEncoder(23, 17, n_basis=8, hidden_size=16, n_layers=1)
+        >>> env = FunctionEncodingWrapper(gym.make("fe/HalfCheetahHiP-v0", n_example_points=50), encoder)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape, info["coefficients"].shape
+        ((25,), (8,))
+        >>> env.observation_space.contains(obs)
+        True
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        encoder: Any = None,
+        *,
+        source: str = "examples",
+        function_spec: FunctionSpec | None = None,
+        update_every: int = 25,
+        normalize: bool = True,
+        observation: str = "concat",
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self,
+            encoder=encoder,
+            source=source,
+            function_spec=function_spec,
+            update_every=update_every,
+            normalize=normalize,
+            observation=observation,
+        )
+        gym.Wrapper.__init__(self, env)
+        if source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
+        if not isinstance(update_every, int | np.integer) or update_every < 1:
+            raise ValueError(f"update_every must be a positive integer, got {update_every!r}")
+        self.encoder = resolve_encoder(encoder, env).eval()
+        self.source = source
+        self.update_every = int(update_every)
+        self.normalize = normalize
+        self.observation_mode = observation
+        n, m = self.encoder.input_dim, self.encoder.output_dim
+        if function_spec is not None and (function_spec.input_dim, function_spec.output_dim) != (n, m):
+            raise ValueError(
+                f"function_spec {function_spec.name!r} reads x of dim {function_spec.input_dim} and y of dim "
+                f"{function_spec.output_dim}, but the encoder maps {n} -> {m}"
+            )
+        self.function_spec = function_spec or FunctionSpec.from_info(n, m)
+        base = env.observation_space
+        c_space = coefficient_space(self.encoder)
+        if observation == "concat":
+            if not isinstance(base, spaces.Box) or len(base.shape) != 1:
+                raise ValueError(
+                    f"observation='concat' needs a 1-D Box observation space, got {base}; "
+                    "use observation='dict' (or flatten the observations first)"
+                )
+            dtype = np.result_type(base.dtype, np.float32)
+            self.observation_space = spaces.Box(
+                np.concatenate([base.low, c_space.low]).astype(dtype),
+                np.concatenate([base.high, c_space.high]).astype(dtype),
+                dtype=dtype,
+            )
+        else:
+            self.observation_space = spaces.Dict({"observation": base, "coefficients": c_space})
+        mean = self.encoder.coefficient_mean.detach().cpu().numpy().astype(np.float32)
+        self._mean, self._std = mean, self.encoder.coefficient_std.detach().cpu().numpy().astype(np.float32)
+        self._coefficients = mean.copy()
+        self._stream = None
+        if source == "online":
+            from fe_envs.encoder import StreamingCoefficients
+
+            self._stream = StreamingCoefficients(self.encoder, buffer_size=self.update_every)
+        self._since_update = 0
+        self._last_obs: Any = None
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """The current (unnormalised) coefficients, shape ``encoder.coefficient_shape``."""
+        return self._coefficients.copy()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self.source == "examples":
+            self._coefficients = self._from_examples(info)
+        else:
+            self._stream.reset()
+            self._coefficients = self._mean.copy()
+            self._since_update = 0
+        self._last_obs = obs
+        info["coefficients"] = self.coefficients
+        return self._observe(obs), info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.source == "online":
+            try:
+                x, y = self.function_spec(self._last_obs, action, obs, reward, info)
+            except KeyError as error:
+                raise ValueError(
+                    f"source='online' reads {self.function_spec.name}, which this step's info lacks "
+                    f"({error!r}); pass function_spec= for an environment that does not provide it"
+                ) from error
+            self._stream.update(x[None], y[None])
+            self._since_update += 1
+            if self._since_update >= self.update_every:
+                self._coefficients = self._stream.coefficients
+                self._since_update = 0
+        self._last_obs = obs
+        info["coefficients"] = self.coefficients
+        return self._observe(obs), reward, terminated, truncated, info
+
+    def _from_examples(self, info: dict[str, Any]) -> np.ndarray:
+        data = info.get("function_data")
+        if not isinstance(data, dict) or "x" not in data or "y" not in data:
+            raise ValueError(
+                f"source='examples' needs info['function_data'] = {{'x': ..., 'y': ...}} at reset, but "
+                f"{self.env.unwrapped} gave info keys {sorted(info)}; set n_example_points > 0, or use "
+                "source='online'"
+            )
+        x, y = np.asarray(data["x"]), np.asarray(data["y"])
+        n, m = self.encoder.input_dim, self.encoder.output_dim
+        if x.ndim != 2 or y.ndim != 2 or x.shape[1] != n or y.shape[1] != m:
+            raise ValueError(
+                f"function_data must be x of shape (N, {n}) and y of shape (N, {m}) for this encoder; "
+                f"got x {x.shape} and y {y.shape}"
+            )
+        return self.encoder.compute_coefficients(x, y).astype(np.float32)
+
+    def _observe(self, obs: Any) -> Any:
+        c = self._coefficients
+        if self.normalize:
+            c = (c - self._mean) / self._std
+        flat = c.reshape(-1)
+        if not np.isfinite(flat).all():
+            raise FloatingPointError(f"the coefficients are not finite: {flat}")
+        if self.observation_mode == "dict":
+            return {"observation": obs, "coefficients": flat.astype(np.float32)}
+        return np.concatenate([obs, flat]).astype(self.observation_space.dtype, copy=False)

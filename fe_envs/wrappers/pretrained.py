@@ -1,0 +1,53 @@
+"""The pretrained encoders shipped with the package, one per environment family.
+
+Each ``fe_envs/assets/encoders/<name>.pt`` has a ``<name>.json`` beside it recording the command that
+trained it, the data size, the held-out MSE and the training time (see ``fe-envs train-encoder``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+ENCODER_DIR = os.path.join(os.path.dirname(__file__), "..", "assets", "encoders")
+
+# Environment id (without version suffix variants) → shipped encoder name.
+PRETRAINED = {
+    "fe/HalfCheetahHiP-v0": "half_cheetah_hip",
+    "fe/HalfCheetahHiP-OOD-v0": "half_cheetah_hip",  # the same dynamics family, other ranges
+    "fe/TagPO-v0": "tag_po",
+    "fe/MsPacmanGoal-v0": "ms_pacman_goal",
+}
+
+
+def pretrained_path(env_id: str) -> str:
+    """The shipped encoder file for ``env_id``.
+
+    Raises:
+        ValueError: when no encoder is shipped for that id (or it has not been trained yet).
+    """
+    name = PRETRAINED.get(env_id)
+    path = os.path.normpath(os.path.join(ENCODER_DIR, f"{name}.pt")) if name else None
+    if path is None or not os.path.exists(path):
+        available = sorted(
+            k for k, v in PRETRAINED.items() if os.path.exists(os.path.join(ENCODER_DIR, f"{v}.pt"))
+        )
+        raise ValueError(
+            f"no pretrained function encoder is shipped for {env_id!r}; pass encoder= (a FunctionEncoder or "
+            f"a path), or train one with `fe-envs train-encoder`. Shipped for: {available}"
+        )
+    return path
+
+
+def load_pretrained(env_id: str) -> Any:
+    """Loads the shipped encoder for ``env_id`` (a ``FunctionEncoder``)."""
+    from fe_envs.encoder import FunctionEncoder
+
+    return FunctionEncoder.load(pretrained_path(env_id))
+
+
+def pretrained_card(env_id: str) -> dict[str, Any]:
+    """The record stored beside the shipped encoder: command, data size, held-out MSE, time."""
+    with open(pretrained_path(env_id)[: -len(".pt")] + ".json") as card:
+        return json.load(card)

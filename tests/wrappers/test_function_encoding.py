@@ -1,0 +1,149 @@
+"""FunctionEncodingWrapper and the context wrappers, against a stub env with a known function."""
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers import (
+    FunctionEncodingWrapper,
+    FunctionSpec,
+    NoContextWrapper,
+    TaskContextWrapper,
+    with_context,
+)
+
+from .stub import LinearTaskEnv
+
+
+@pytest.fixture(scope="module")
+def linear_encoder():
+    """An encoder trained on the stub's family f(x) = w · x."""
+    torch.manual_seed(0)
+    encoder = FunctionEncoder(2, 1, n_basis=4, hidden_size=32, n_layers=2)
+    rng = np.random.default_rng(0)
+    w = rng.uniform(-2, 2, (200, 2))
+    xs = rng.uniform(-1, 1, (200, 100, 2))
+    encoder.fit(xs, (xs @ w[:, :, None]), n_steps=300, progress=False)
+    return encoder
+
+
+def test_appends_exactly_the_normalised_coefficients_of_the_example_data(linear_encoder):
+    env = FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder)
+    obs, info = env.reset(seed=3)
+    base_obs, base_info = LinearTaskEnv().reset(seed=3)
+    data = base_info["function_data"]
+    c = linear_encoder.compute_coefficients(data["x"], data["y"])
+    mean, std = linear_encoder.coefficient_mean.numpy(), linear_encoder.coefficient_std.numpy()
+    np.testing.assert_allclose(obs[:3], base_obs)
+    np.testing.assert_allclose(obs[3:], (c - mean) / std, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(info["coefficients"], c, rtol=1e-6)
+    assert env.observation_space.shape == (7,) and env.observation_space.contains(obs)
+    # Coefficients are held for the episode, and they identify the function: predictions match w · x.
+    step_obs, *_ = env.step(np.zeros(1, np.float32))
+    np.testing.assert_array_equal(step_obs[3:], obs[3:])
+    grid = np.random.default_rng(1).uniform(-1, 1, (50, 2)).astype(np.float32)
+    np.testing.assert_allclose(linear_encoder.predict(grid, c), grid @ base_info["task"][:, None], atol=0.15)
+
+
+def test_unnormalised_and_dict_observations(linear_encoder):
+    env = FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, normalize=False, observation="dict")
+    obs, info = env.reset(seed=0)
+    assert isinstance(env.observation_space, spaces.Dict) and env.observation_space.contains(obs)
+    np.testing.assert_allclose(obs["coefficients"], info["coefficients"])
+
+
+def test_online_coefficients_converge_to_the_example_coefficients(linear_encoder):
+    env = FunctionEncodingWrapper(
+        LinearTaskEnv(n_example_points=2000),
+        linear_encoder,
+        source="online",
+        update_every=10,
+        normalize=False,
+    )
+    _, info = env.reset(seed=5)
+    prior = info["coefficients"]
+    np.testing.assert_allclose(prior, linear_encoder.coefficient_mean.numpy())
+    target = FunctionEncodingWrapper(LinearTaskEnv(n_example_points=2000), linear_encoder).reset(seed=5)[1]
+    distances = []
+    for t in range(1, 501):
+        _, _, _, _, info = env.step(np.zeros(1, np.float32))
+        if t in (9, 10, 50, 500):
+            distances.append(np.linalg.norm(info["coefficients"] - target["coefficients"]))
+    assert distances[0] == pytest.approx(np.linalg.norm(prior - target["coefficients"]))  # not yet refreshed
+    assert distances[1] < distances[0] and distances[3] < distances[2] < distances[0]
+    assert distances[3] < 0.05 * distances[0]
+
+
+def test_online_with_a_function_spec_on_an_env_that_is_not_ours(linear_encoder):
+    # The reward of this stub is x·1 for a fresh x in info; read it through a spec instead of info.
+    spec = FunctionSpec(
+        x=lambda o, a, n, r, info: info["function_sample"]["x"],
+        y=lambda o, a, n, r, info: np.array([r]),
+        input_dim=2,
+        output_dim=1,
+        name="reward of the sample",
+    )
+    env = FunctionEncodingWrapper(
+        LinearTaskEnv(0), linear_encoder, source="online", function_spec=spec, update_every=1
+    )
+    env.reset(seed=0)
+    for _ in range(300):
+        *_, info = env.step(np.zeros(1, np.float32))
+    grid = np.random.default_rng(2).uniform(-1, 1, (50, 2)).astype(np.float32)
+    np.testing.assert_allclose(
+        linear_encoder.predict(grid, info["coefficients"]), grid.sum(1, keepdims=True), atol=0.1
+    )
+
+
+def test_bad_input_gives_clear_errors(linear_encoder):
+    with pytest.raises(ValueError, match=r"x of shape \(N, 2\) and y of shape \(N, 1\).*got x \(64, 4\)"):
+        FunctionEncodingWrapper(LinearTaskEnv(bad="dims"), linear_encoder).reset(seed=0)
+    with pytest.raises(ValueError, match="needs info\\['function_data'\\]"):
+        FunctionEncodingWrapper(LinearTaskEnv(n_example_points=0), linear_encoder).reset(seed=0)
+    with pytest.raises(ValueError, match="ys must be finite"):
+        FunctionEncodingWrapper(LinearTaskEnv(bad="nan"), linear_encoder).reset(seed=0)
+    with pytest.raises(ValueError, match="but the encoder maps 2 -> 1"):
+        FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, function_spec=FunctionSpec.transition(3, 1))
+    with pytest.raises(ValueError, match="source must be one of"):
+        FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="oracle")
+    with pytest.raises(ValueError, match="update_every must be a positive integer"):
+        FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, update_every=0)
+    with pytest.raises(TypeError, match="encoder must be a FunctionEncoder, a path or None"):
+        FunctionEncodingWrapper(LinearTaskEnv(), 3)
+    with pytest.raises(ValueError, match="no pretrained function encoder is shipped for 'CartPole-v1'"):
+        FunctionEncodingWrapper(gym.make("CartPole-v1"))
+    online = FunctionEncodingWrapper(gym.make("CartPole-v1"), linear_encoder, source="online")
+    online.reset(seed=0)
+    with pytest.raises(ValueError, match="pass function_spec="):
+        online.step(0)
+
+
+def test_a_saved_encoder_path_and_pickling(tmp_path, linear_encoder):
+    linear_encoder.save(tmp_path / "enc.pt")
+    env = FunctionEncodingWrapper(LinearTaskEnv(), str(tmp_path / "enc.pt"))
+    obs_a, _ = env.reset(seed=1)
+    clone = pickle.loads(pickle.dumps(env))
+    obs_b, _ = clone.reset(seed=1)
+    np.testing.assert_allclose(obs_a, obs_b, rtol=1e-6)
+
+
+def test_oracle_and_none_wrappers():
+    oracle = TaskContextWrapper(LinearTaskEnv())
+    obs, info = oracle.reset(seed=0)
+    np.testing.assert_array_equal(obs[3:], info["task"])
+    assert oracle.observation_space.shape == (5,) and oracle.observation_space.contains(obs)
+    step_obs, *_ = oracle.step(np.zeros(1, np.float32))
+    np.testing.assert_array_equal(step_obs[3:], info["task"])
+    plain = NoContextWrapper(LinearTaskEnv())
+    obs, _ = plain.reset(seed=0)
+    np.testing.assert_array_equal(obs, LinearTaskEnv().reset(seed=0)[0])
+    assert isinstance(with_context(LinearTaskEnv(), "oracle"), TaskContextWrapper)
+    with pytest.raises(ValueError, match="context must be one of"):
+        with_context(LinearTaskEnv(), "transformer")
+    with pytest.raises(ValueError, match="needs env.unwrapped.task_space"):
+        TaskContextWrapper(gym.make("CartPole-v1"))
