@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from fe_envs.encoder import FunctionEncoder
@@ -69,6 +70,37 @@ def _run(n_steps: int, n_examples: int, seed: int, progress: bool) -> Quickstart
     return QuickstartResult(mse, seconds)
 
 
+@torch.no_grad()
+def cheetah_identification(n_tasks: int = 4, seed: int = 100) -> np.ndarray | None:
+    """Encodes unseen fe/HalfCheetahHiP-v0 dynamics with the pretrained encoder and cross-predicts.
+
+    Returns the matrix M[i, j]: normalised MSE of predicting dynamics i's transitions with dynamics j's
+    coefficients (None when no pretrained encoder is shipped).
+    """
+    from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
+    from fe_envs.wrappers.pretrained import load_pretrained
+
+    try:
+        encoder = load_pretrained("fe/HalfCheetahHiP-v0")
+    except ValueError:
+        return None
+    env = HalfCheetahHiPEnv(n_example_points=200)
+    rng = np.random.default_rng(seed)
+    coefficients, queries = [], []
+    for i in range(n_tasks):
+        _, info = env.reset(seed=seed + i)  # seeds the tests never train on
+        data = info["function_data"]
+        coefficients.append(encoder.compute_coefficients(data["x"], data["y"]))
+        held_out = env.example_transitions(1000, rng)  # other states and actions, same dynamics
+        queries.append((held_out["x"], held_out["y"]))
+    scale = encoder.y_scale.numpy()
+    errors = np.empty((n_tasks, n_tasks))
+    for i, (x, y) in enumerate(queries):
+        for j, c in enumerate(coefficients):
+            errors[i, j] = np.mean(((encoder.predict(x, c) - y) / scale) ** 2)
+    return errors
+
+
 def main(n_steps: int = 1000, seed: int = 0) -> QuickstartResult:
     """Runs the quickstart and prints a table."""
     print("fe-envs quickstart: functions f(x) = a x^2 + b x + c + 3 + 2 sin(4x), a, b, c ~ U(-3, 3)")
@@ -80,5 +112,22 @@ def main(n_steps: int = 1000, seed: int = 0) -> QuickstartResult:
     print(
         f"\nThe MLP cannot tell functions apart and learns their mean; from 20 examples the function "
         f"encoder cuts its error {result.mse['MLP'] / result.mse['FE']:.0f}-fold."
+    )
+    errors = cheetah_identification()
+    if errors is None:
+        print("\n(no pretrained fe/HalfCheetahHiP-v0 encoder shipped: run `fe-envs train-encoder`)")
+        return result
+    print(
+        "\nThe pretrained fe/HalfCheetahHiP-v0 encoder on 4 unseen dynamics: coefficients from 200 example "
+        "transitions\nof dynamics j predict 1000 other transitions of dynamics i with normalised MSE:"
+    )
+    print("      " + "".join(f"  coeffs {j}" for j in range(len(errors))))
+    for i, row in enumerate(errors):
+        print(f"dyn {i}" + "".join(f"{e:>10.4f}" for e in row))
+    right = np.diag(errors).mean()
+    wrong = errors[~np.eye(len(errors), dtype=bool)].mean()
+    print(
+        f"Right episode's coefficients: MSE {right:.4f}; a wrong episode's: {wrong:.4f} "
+        f"({wrong / right:.1f}x worse). The coefficients identify the dynamics."
     )
     return result

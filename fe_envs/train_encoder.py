@@ -36,6 +36,9 @@ class Recipe:
     n_examples: int | None = None
     n_queries: int | None = None
     lr: float = 1e-3
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    # Where test functions come from: held-out tasks of the env (e.g. the league's test runners), or,
+    # when empty, a random quarter of the collected functions.
     test_env_kwargs: dict[str, Any] = field(default_factory=dict)
     n_test_functions: int = 50
     ood: bool = False
@@ -59,6 +62,30 @@ RECIPES: dict[str, Recipe] = {
         n_examples=100,
         n_queries=400,
         ood=True,
+    ),
+    # The paper's tag encoder: one vector-valued basis, 20 coefficients shared by the 5 action dims.
+    # Trained on the league's training runners, measured on the held-out ones.
+    "fe/TagPO-v0": Recipe(
+        encoder={"input_dim": 2, "output_dim": 5, "n_basis": 20, "hidden_size": 256, "n_layers": 3},
+        n_functions=100,
+        n_points=2000,
+        n_steps=1000,
+        n_examples=200,
+        n_queries=800,
+        test_env_kwargs={"adversary_set": "test"},
+        n_test_functions=20,
+    ),
+    # Reward functions r(p) = -|p - goal|_1 on a 50 x 50 grid of positions; held-out goals for the test.
+    "fe/MsPacmanGoal-v0": Recipe(
+        encoder={"input_dim": 2, "output_dim": 1, "n_basis": 32, "hidden_size": 128, "n_layers": 3},
+        n_functions=200,
+        n_points=2500,
+        n_steps=1000,
+        n_examples=250,
+        n_queries=750,
+        test_env_kwargs={"goal_set": "test", "obs_type": "ram"},
+        n_test_functions=50,
+        env_kwargs={"obs_type": "ram"},
     ),
 }
 
@@ -88,21 +115,38 @@ def train(
     n_functions = max(4, int(recipe.n_functions * scale))
     n_steps = max(2, int(recipe.n_steps * scale))
     start = time.perf_counter()
+    n_test = max(2, int(recipe.n_test_functions * scale))
     with tempfile.TemporaryDirectory() as tmp:
         data = collect(
             env_id,
             n_functions,
             recipe.n_points,
             os.path.join(tmp, "data.npz"),
-            test_fraction=0.25,
-            n_ood_functions=max(2, int(recipe.n_test_functions * scale)) if recipe.ood else 0,
+            test_fraction=0.0 if recipe.test_env_kwargs else 0.25,
+            n_ood_functions=n_test if recipe.ood else 0,
             seed=seed,
             progress=progress,
+            env_kwargs=recipe.env_kwargs,
         )
+        held_out = None
+        if recipe.test_env_kwargs:
+            held_out = collect(
+                env_id,
+                n_test,
+                recipe.n_points,
+                os.path.join(tmp, "test.npz"),
+                test_fraction=1.0,
+                seed=seed + 1,
+                progress=progress,
+                env_kwargs=recipe.test_env_kwargs,
+            )
     collect_s = time.perf_counter() - start
     xs, ys = _functions(data["x"], data["y"])
     train_x, train_y = xs[~data["is_test"]], ys[~data["is_test"]]
-    test_x, test_y = xs[data["is_test"]], ys[data["is_test"]]
+    if held_out is None:
+        test_x, test_y = xs[data["is_test"]], ys[data["is_test"]]
+    else:
+        test_x, test_y = _functions(held_out["x"], held_out["y"])
     torch.manual_seed(seed)
     encoder = FunctionEncoder(**recipe.encoder)
     start = time.perf_counter()

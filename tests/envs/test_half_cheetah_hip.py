@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 import fe_envs  # noqa: F401  (registers the ids)
 from fe_envs.envs import _cheetah_params as params
 from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
+from tests.conftest import make_stock_half_cheetah
 
 ONES = {name: 1.0 for name in params.NAMES}
 
@@ -47,7 +48,7 @@ def test_parameter_table_matches_the_paper():
 
 
 def test_all_ratios_one_reproduce_half_cheetah_v5_exactly():
-    stock = gym.make("HalfCheetah-v5")
+    stock = make_stock_half_cheetah()
     ours = gym.make("fe/HalfCheetahHiP-v0", ranges=ONES, n_example_points=0)
     for seed in (0, 7):
         obs_a, rew_a, _ = rollout(stock, seed, n_steps=200)

@@ -12,6 +12,7 @@ import fe_envs  # noqa: F401
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.wrappers import FunctionEncodingWrapper, FunctionSpec, TaskContextWrapper
 from fe_envs.wrappers.vector import FunctionEncodingVectorWrapper
+from tests.conftest import make_stock_half_cheetah
 
 CHEETAH = {"id": "fe/HalfCheetahHiP-v0", "kwargs": {"n_example_points": 32}, "dims": (23, 17)}
 PACMAN = {"id": "fe/MsPacmanGoal-v0", "kwargs": {"obs_type": "ram", "n_example_points": 100,
@@ -119,9 +120,7 @@ def test_encodes_a_stock_half_cheetah_with_a_user_xml_online(tmp_path):
         text = text.replace(f'gear="{gear}"', f'gear="{int(gear) // 2}"')
     xml = tmp_path / "weak_cheetah.xml"
     xml.write_text(text)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the stock model's own settotalmass deprecation
-        env = gym.make("HalfCheetah-v5", xml_file=str(xml))
+    env = make_stock_half_cheetah(xml_file=str(xml))
     wrapped = FunctionEncodingWrapper(
         env,
         small_encoder(23, 17),
@@ -134,4 +133,3 @@ def test_encodes_a_stock_half_cheetah_with_a_user_xml_online(tmp_path):
     for _ in range(20):
         obs, *_, info = wrapped.step(wrapped.action_space.sample())
     assert obs.shape == (25,) and not np.allclose(info["coefficients"], first)
-    os.chdir(tmp_path)  # MuJoCo's log of the stock model's warning must not reach the test's cwd later

@@ -1,0 +1,144 @@
+"""Cost of FunctionEncodingWrapper on fe/HalfCheetahHiP-v0, against the bare env in the same run.
+
+Usage:
+    python benchmarks/wrapper_overhead.py [--quick] [--encoder PATH] [--out PATH]
+
+Measures full 1000-step episodes (reset included) per second:
+- bare: fe/HalfCheetahHiP-v0 with ``n_example_points=0``, no wrapper (the reference);
+- examples: the wrapper with ``source="examples"`` at the env's default N (goal ≥ 0.8×), and for other N;
+- online: ``source="online"``, ``n_example_points=0``, for several ``update_every`` (goal ≥ 0.7×
+  at the default);
+and what a reset costs, split into simulating the example transitions and encoding them. Also the held-out
+MSE of the coefficients against N (how many examples the default needs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _timing  # noqa: E402
+
+import fe_envs  # noqa: E402, F401
+from fe_envs.collect import collect  # noqa: E402
+from fe_envs.encoder import FunctionEncoder  # noqa: E402
+from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv  # noqa: E402
+from fe_envs.wrappers import FunctionEncodingWrapper  # noqa: E402
+from fe_envs.wrappers.pretrained import pretrained_path  # noqa: E402
+
+DEFAULT_N = HalfCheetahHiPEnv.__init__.__defaults__[1]
+
+
+def episodes_per_second(env: gym.Env, n_episodes: int, episode_steps: int) -> float:
+    actions = np.random.default_rng(0).uniform(-1, 1, (episode_steps, 6)).astype(np.float32)
+    start = time.perf_counter()
+    for _ in range(n_episodes):
+        env.reset()
+        for action in actions:
+            env.step(action)
+    return n_episodes / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--quick", action="store_true", help="seconds, for tests")
+    parser.add_argument("--encoder", default=None, help="default: the shipped fe/HalfCheetahHiP-v0 encoder")
+    parser.add_argument(
+        "--out", default=os.path.join(os.path.dirname(__file__), "results", "wrapper_overhead.json")
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    encoder = FunctionEncoder.load(args.encoder or pretrained_path("fe/HalfCheetahHiP-v0"))
+    repeats, n_episodes, steps = (2, 1, 100) if args.quick else (5, 2, 1000)
+
+    def make(
+        source: str = "examples", n: int = DEFAULT_N, update_every: int = 25, wrap: bool = True
+    ) -> gym.Env:
+        env = gym.make("fe/HalfCheetahHiP-v0", n_example_points=0 if source == "online" else n)
+        if wrap:
+            env = FunctionEncodingWrapper(env, encoder, source=source, update_every=update_every)
+        env.reset(seed=0)
+        return env
+
+    candidates = {"bare": make(wrap=False, n=0), f"examples N={DEFAULT_N}": make()}
+    for n in (50, 1000) if not args.quick else ():
+        candidates[f"examples N={n}"] = make(n=n)
+    for every in (1, 5, 25, 100) if not args.quick else (25,):
+        candidates[f"online update_every={every}"] = make("online", update_every=every)
+    rates = _timing.interleaved(
+        {
+            name: lambda env=env: episodes_per_second(env, n_episodes, steps)
+            for name, env in candidates.items()
+        },
+        repeats,
+    )
+    ratios = {
+        name: _timing.median([r / b for r, b in zip(rates[name], rates["bare"], strict=True)])
+        for name in candidates
+        if name != "bare"
+    }
+
+    # A reset with examples, split into its parts.
+    env = HalfCheetahHiPEnv(n_example_points=DEFAULT_N)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    simulate, encode, bare_reset = [], [], []
+    for _ in range(5 if args.quick else 50):
+        start = time.perf_counter()
+        data = env.example_transitions(DEFAULT_N, rng)
+        simulate.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        encoder.compute_coefficients(data["x"], data["y"])
+        encode.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        env._set_dynamics(env._ranges.sample(rng))
+        bare_reset.append(time.perf_counter() - start)
+
+    # Held-out MSE of the coefficients against the number of examples.
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        data = collect("fe/HalfCheetahHiP-v0", 8 if args.quick else 40, 3000, os.path.join(tmp, "d.npz"),
+                       seed=12345, progress=False)  # fmt: skip
+    xs = np.broadcast_to(data["x"], (len(data["y"]), *data["x"].shape))
+    accuracy = {
+        str(n): encoder.evaluate(xs, data["y"], n_examples=n, seed=0)["mse"]
+        for n in (10, 25, 50, 100, 200, 500, 1000, 2000)
+    }
+    result = {
+        "machine": _timing.machine(),
+        "quick": args.quick,
+        "episode_steps": steps,
+        "default_n_example_points": DEFAULT_N,
+        "episodes_per_second": {name: _timing.median(v) for name, v in rates.items()},
+        "throughput_ratio_to_bare": ratios,
+        "goals": {f"examples N={DEFAULT_N}": 0.8, "online update_every=25": 0.7},
+        "reset_cost_ms": {
+            "new_dynamics": 1e3 * _timing.median(bare_reset),
+            "simulate_examples": 1e3 * _timing.median(simulate),
+            "encode_examples": 1e3 * _timing.median(encode),
+        },
+        "held_out_mse_vs_n_examples": accuracy,
+        "encoder": args.encoder or "shipped",
+    }
+    _timing.write_json(args.out, result)
+    for name, ratio in ratios.items():
+        print(f"{name:<28} {ratio:.3f}x the bare env's episodes/s")
+    cost = result["reset_cost_ms"]
+    print(f"reset: new dynamics {cost['new_dynamics']:.2f} ms, simulate {DEFAULT_N} examples "
+          f"{cost['simulate_examples']:.2f} ms, encode them {cost['encode_examples']:.2f} ms")  # fmt: skip
+    print("held-out MSE vs examples: " + ", ".join(f"N={n}: {m:.4f}" for n, m in accuracy.items()))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
