@@ -12,8 +12,6 @@ from torch import nn
 
 from fe_envs.encoder import _checks, solvers
 
-FORMAT_NAME = "fe_envs.FunctionEncoder"
-FORMAT_VERSION = 1
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "gelu": nn.GELU, "silu": nn.SiLU, "elu": nn.ELU}
 
 
@@ -154,12 +152,35 @@ class FunctionEncoder(nn.Module):
 
     # -- properties -----------------------------------------------------------------------------
 
-    input_dim = property(lambda self: self.config["input_dim"], doc="n, the input dimension.")
-    output_dim = property(lambda self: self.config["output_dim"], doc="m, the output dimension.")
-    n_basis = property(lambda self: self.config["n_basis"], doc="k, the number of basis functions.")
-    method = property(lambda self: self.config["method"], doc="The default coefficient method.")
-    layout = property(lambda self: self.config["layout"], doc="``shared`` or ``per_output``.")
-    residual = property(lambda self: self.config["residual"], doc="Whether this is FE + MLP.")
+    @property
+    def input_dim(self) -> int:
+        """n, the input dimension."""
+        return self.config["input_dim"]
+
+    @property
+    def output_dim(self) -> int:
+        """m, the output dimension."""
+        return self.config["output_dim"]
+
+    @property
+    def n_basis(self) -> int:
+        """k, the number of basis functions."""
+        return self.config["n_basis"]
+
+    @property
+    def method(self) -> str:
+        """The default coefficient method."""
+        return self.config["method"]
+
+    @property
+    def layout(self) -> str:
+        """``shared`` or ``per_output``."""
+        return self.config["layout"]
+
+    @property
+    def residual(self) -> bool:
+        """Whether this is the residual FE + MLP variant."""
+        return self.config["residual"]
 
     @property
     def coefficient_shape(self) -> tuple[int, ...]:
@@ -361,33 +382,16 @@ class FunctionEncoder(nn.Module):
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Writes weights, configuration and normalisation statistics to one file."""
-        payload = {
-            "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
-            "config": dict(self.config),
-            "trained_method": self.trained_method,
-            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
-        }
-        torch.save(payload, os.fspath(path))
+        from fe_envs.encoder.persistence import save
+
+        save(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], map_location: str = "cpu") -> FunctionEncoder:
         """Reads a file written by ``save``. Only tensors and plain data are unpickled."""
-        try:
-            payload = torch.load(os.fspath(path), map_location=map_location, weights_only=True)
-        except Exception as error:  # torch raises several types for a file that is not its format
-            raise ValueError(f"{path} is not a saved FunctionEncoder: {error}") from error
-        if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
-            raise ValueError(f"{path} is not a saved FunctionEncoder (no {FORMAT_NAME!r} header)")
-        if payload.get("version") != FORMAT_VERSION:
-            raise ValueError(
-                f"{path} was saved in FunctionEncoder format version {payload.get('version')!r}; "
-                f"this version of fe_envs reads version {FORMAT_VERSION}"
-            )
-        model = cls(**payload["config"])
-        model.load_state_dict(payload["state_dict"])
-        model.trained_method = payload["trained_method"]
-        return model
+        from fe_envs.encoder.persistence import load
+
+        return load(cls, path, map_location)
 
     def extra_repr(self) -> str:
         c = self.config

@@ -198,7 +198,12 @@ def fit(
         model.fit_normalization(xs_t, ys_t)
     generator = torch.Generator().manual_seed(seed)
     batches = _sample_batches(xs_t, ys_t, functions_per_step, generator)
-    return fit_batches(model, batches, n_steps=n_steps, seed=seed, **kwargs)
+    history = fit_batches(model, batches, n_steps=n_steps, seed=seed, **kwargs)
+    # Coefficient statistics from (a subsample of) the training functions: a prior and a scale.
+    functions = torch.randperm(xs_t.shape[0], generator=generator)[:1000]
+    points = torch.randperm(xs_t.shape[1], generator=generator)[:1000]
+    model.fit_coefficient_statistics(xs_t[functions][:, points], ys_t[functions][:, points])
+    return history
 
 
 @torch.no_grad()

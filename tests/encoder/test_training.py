@@ -110,3 +110,15 @@ def test_gradient_clipping_happens_before_the_step(monkeypatch):
     )
     encoder.fit(xs, ys, n_steps=2, progress=False)
     assert calls == ["clip", "step", "clip", "step"]
+
+
+def test_fit_records_the_training_coefficients_statistics(quadratic_encoder, tmp_path):
+    encoder, _ = quadratic_encoder
+    xs, ys, _ = quadratics(500, 100, seed=0)  # the training data of the fixture
+    coefficients = encoder.compute_coefficients(xs, ys)
+    np.testing.assert_allclose(encoder.coefficient_mean.numpy(), coefficients.mean(0), rtol=1e-3, atol=1e-3)
+    np.testing.assert_allclose(encoder.coefficient_std.numpy(), coefficients.std(0), rtol=1e-3, atol=1e-3)
+    assert encoder.coefficient_std.min() > 0
+    encoder.save(tmp_path / "e.pt")
+    loaded = FunctionEncoder.load(tmp_path / "e.pt")
+    np.testing.assert_array_equal(loaded.coefficient_mean.numpy(), encoder.coefficient_mean.numpy())

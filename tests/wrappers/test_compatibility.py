@@ -17,7 +17,10 @@ from tests.conftest import make_stock_half_cheetah
 CHEETAH = {"id": "fe/HalfCheetahHiP-v0", "kwargs": {"n_example_points": 32}, "dims": (23, 17)}
 PACMAN = {"id": "fe/MsPacmanGoal-v0", "kwargs": {"obs_type": "ram", "n_example_points": 100,
                                                  "function_data": "random"}, "dims": (2, 1)}  # fmt: skip
-ENVS = [CHEETAH, PACMAN]
+TAG = {"id": "fe/TagPO-v0", "kwargs": {"n_example_points": 64}, "dims": (2, 5)}
+ENVS = [CHEETAH, PACMAN, TAG]
+# Warnings that checking any wrapper (or the tag env's paper-given Box(0, 1) actions) brings.
+EXPECTED_WARNINGS = ("is different from the unwrapped version", "symmetric and normalized Box action space")
 
 
 def small_encoder(n, m, k=8):
@@ -39,10 +42,10 @@ def test_gymnasium_and_sb3_checkers_pass(case, source):
     env = make(case, source=source, update_every=5)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
+        check_env(env, skip_render_check=True)
         sb3_check_env(env, warn=True)
-    messages = [str(w.message) for w in caught]
-    assert not [m for m in messages if "fe_envs" in m or "coefficient" in m.lower()], messages
+    unexpected = [str(w.message) for w in caught if not any(e in str(w.message) for e in EXPECTED_WARNINGS)]
+    assert unexpected == []
     obs, _ = env.reset(seed=0)
     for _ in range(10):
         assert env.observation_space.contains(obs)
