@@ -37,8 +37,7 @@ class Recipe:
     n_queries: int | None = None
     lr: float = 1e-3
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    # Where test functions come from: held-out tasks of the env (e.g. the league's test runners), or,
-    # when empty, a random quarter of the collected functions.
+    # Env arguments for the held-out functions (e.g. the league's test runners); empty: env_kwargs.
     test_env_kwargs: dict[str, Any] = field(default_factory=dict)
     n_test_functions: int = 50
     ood: bool = False
@@ -56,8 +55,8 @@ RECIPES: dict[str, Recipe] = {
             "hidden_size": 256,
             "n_layers": 3,
         },
-        n_functions=200,
-        n_points=2000,
+        n_functions=150,
+        n_points=20000,
         n_steps=1500,
         n_examples=100,
         n_queries=400,
@@ -122,31 +121,28 @@ def train(
             n_functions,
             recipe.n_points,
             os.path.join(tmp, "data.npz"),
-            test_fraction=0.0 if recipe.test_env_kwargs else 0.25,
-            n_ood_functions=n_test if recipe.ood else 0,
+            test_fraction=0.0,
             seed=seed,
             progress=progress,
             env_kwargs=recipe.env_kwargs,
         )
-        held_out = None
-        if recipe.test_env_kwargs:
-            held_out = collect(
-                env_id,
-                n_test,
-                recipe.n_points,
-                os.path.join(tmp, "test.npz"),
-                test_fraction=1.0,
-                seed=seed + 1,
-                progress=progress,
-                env_kwargs=recipe.test_env_kwargs,
-            )
+        # Held-out functions come from a separate collection with another seed: new tasks and, where
+        # the env draws them, new inputs, so the MSE measures generalisation in both (functions that
+        # share the training inputs would flatter a basis that memorised those inputs).
+        held_out = collect(
+            env_id,
+            n_test,
+            recipe.n_points,
+            os.path.join(tmp, "test.npz"),
+            test_fraction=1.0,
+            n_ood_functions=n_test if recipe.ood else 0,
+            seed=seed + 1,
+            progress=progress,
+            env_kwargs=recipe.test_env_kwargs or recipe.env_kwargs,
+        )
     collect_s = time.perf_counter() - start
-    xs, ys = _functions(data["x"], data["y"])
-    train_x, train_y = xs[~data["is_test"]], ys[~data["is_test"]]
-    if held_out is None:
-        test_x, test_y = xs[data["is_test"]], ys[data["is_test"]]
-    else:
-        test_x, test_y = _functions(held_out["x"], held_out["y"])
+    train_x, train_y = _functions(data["x"], data["y"])
+    test_x, test_y = _functions(held_out["x"], held_out["y"])
     torch.manual_seed(seed)
     encoder = FunctionEncoder(**recipe.encoder)
     start = time.perf_counter()
@@ -182,8 +178,8 @@ def train(
         "train_seconds": round(train_s, 1),
         "torch_threads": torch.get_num_threads(),
     }
-    if "y_ood" in data:
-        ood_x, ood_y = _functions(data["x"], data["y_ood"])
+    if "y_ood" in held_out:
+        ood_x, ood_y = _functions(held_out["x"], held_out["y_ood"])
         card["ood_mse"] = encoder.evaluate(ood_x, ood_y, n_examples=n_examples, seed=seed)["mse"]
     name = PRETRAINED[env_id]
     os.makedirs(out_dir, exist_ok=True)
