@@ -45,15 +45,16 @@ class Recipe:
 
 RECIPES: dict[str, Recipe] = {
     # Shared layout, 64 coefficients: compact enough to append to a 17-dim observation. The residual
-    # variant (FE + MLP) was the paper's best system-identification model.
+    # variant (FE + MLP) was the paper's best system-identification model. A 128-wide trunk keeps the
+    # wrapper's online encoding (one forward pass per step's sample) cheap next to the physics.
     "fe/HalfCheetahHiP-v0": Recipe(
         encoder={
             "input_dim": 23,
             "output_dim": 17,
             "n_basis": 64,
             "residual": True,
-            "hidden_size": 256,
-            "n_layers": 3,
+            "hidden_size": 128,
+            "n_layers": 4,
         },
         n_functions=150,
         n_points=20000,

@@ -7,8 +7,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from fe_envs.encoder import _checks, solvers
-
 if TYPE_CHECKING:
     from fe_envs.encoder.model import FunctionEncoder
 
@@ -58,8 +56,9 @@ class StreamingCoefficients:
         """Forgets every point (a new function, e.g. a new episode)."""
         k = self.encoder.n_basis
         lead = () if self.encoder.layout == "shared" else (self.encoder.output_dim,)
-        self._b_sum = torch.zeros(*lead, k, dtype=torch.float64)
-        self._g_sum = torch.zeros(*lead, k, k, dtype=torch.float64) if self._needs_gram else None
+        # The sums live in numpy float64: a k × k solve there costs a fraction of torch's dispatch.
+        self._b_sum = np.zeros((*lead, k))
+        self._g_sum = np.zeros((*lead, k, k)) if self._needs_gram else None
         self._n_buffered = 0
         self.count = 0
 
@@ -101,10 +100,14 @@ class StreamingCoefficients:
             raise ValueError("no points seen yet: call update first (or use a prior)")
         b = self._b_sum / self.count
         if not self._needs_gram:
-            return b.numpy().astype(np.float32)
-        gram_matrix = self._g_sum / self.count
-        c = solvers.solve_regularised(gram_matrix, b, self.encoder.config["regularization"])
-        return c.numpy().astype(np.float32)
+            return b.astype(np.float32)
+        # c = (G + λI)⁻¹ b with the running means G = Σ gᵀg / d and b = Σ gᵀy / d.
+        system = self._g_sum / self.count + self.encoder.config["regularization"] * np.eye(b.shape[-1])
+        try:
+            c = np.linalg.solve(system, b[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
+            c = (np.linalg.pinv(system) @ b[..., None])[..., 0]
+        return c.astype(np.float32)
 
     def _flush(self) -> None:
         if self._n_buffered:
@@ -116,14 +119,22 @@ class StreamingCoefficients:
     @torch.no_grad()
     def _accumulate(self, xs: np.ndarray, ys: np.ndarray) -> None:
         encoder = self.encoder
-        xs_t = _checks.as_tensor(xs, "xs", device=encoder.device, dtype=encoder.x_mean.dtype)
-        ys_t = _checks.as_tensor(ys, "ys", device=encoder.device, dtype=encoder.x_mean.dtype)
+        xs_t = torch.from_numpy(np.ascontiguousarray(xs, dtype=np.float32)).to(encoder.device)
+        ys_t = torch.from_numpy(np.ascontiguousarray(ys, dtype=np.float32)).to(encoder.device)
         xs_n = encoder.normalize_x(xs_t)
         ys_n = ys_t / encoder.y_scale - encoder.average(xs_n)
-        g = encoder.basis(xs_n).unsqueeze(0).double()  # (1, d, m, k)
-        d = xs.shape[0]
-        # solvers divide by d; multiply back to keep sums, so batches of any size add up exactly.
-        self._b_sum += solvers.inner_products(g, ys_n.unsqueeze(0).double(), encoder.layout)[0].cpu() * d
-        if self._g_sum is not None:
-            self._g_sum += solvers.gram(g, encoder.layout)[0].cpu() * d
-        self.count += d
+        g = encoder.basis(xs_n)  # (d, m, k)
+        # Sums, not means (so batches of any size add up exactly), as plain matrix products: a batch's
+        # sums are formed in float32 and accumulated in float64.
+        if encoder.layout == "shared":
+            flat = g.reshape(-1, g.shape[-1])  # (d·m, k)
+            b = flat.T @ ys_n.reshape(-1)
+            gram = flat.T @ flat if self._g_sum is not None else None
+        else:
+            per_output = g.permute(1, 2, 0)  # (m, k, d)
+            b = (per_output @ ys_n.T.unsqueeze(-1)).squeeze(-1)  # (m, k)
+            gram = per_output @ per_output.transpose(1, 2) if self._g_sum is not None else None
+        self._b_sum += b.cpu().numpy()
+        if gram is not None:
+            self._g_sum += gram.cpu().numpy()
+        self.count += xs.shape[0]
