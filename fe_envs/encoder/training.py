@@ -37,13 +37,15 @@ def step_loss(
     """The training loss on one batch of functions (f, d, n)/(f, d, m).
 
     A random split of the d points, shared by the f functions, gives example points (coefficients,
-    Eq. 4) and query points (loss, Eq. 6). The residual variant adds the regression loss of the average
-    network on all points; least squares adds the basis-norm penalty Σ_k (G_kk − 1)².
+    Eq. 4) and query points (loss, Eq. 6); only those points go through the networks. The residual
+    variant adds the regression loss of the average network on them; least squares adds the basis-norm
+    penalty Σ_k (G_kk − 1)².
     """
     f, d, _ = xs.shape
     n_examples, n_queries = _split(d, n_examples, n_queries)
-    order = torch.randperm(d, generator=generator).to(xs.device)
-    used = order[: n_examples + n_queries]  # examples first, then queries
+    order = torch.randperm(d, generator=generator)[: n_examples + n_queries].to(xs.device)
+    # Only the sampled points go through the networks: the first n_examples are examples, the rest queries.
+    xs, ys = xs[:, order], ys[:, order]
     xs_n, ys_n = model.normalize_x(xs), ys / model.y_scale
     parts: dict[str, torch.Tensor] = {}
     mean = model.average(xs_n)
@@ -52,11 +54,11 @@ def step_loss(
         # fixed, so the two losses do not pull the average network in different directions.
         parts["average"] = torch.mean((mean - ys_n) ** 2)
         mean = mean.detach()
-    target_ex, target_q = (ys_n - mean)[:, used].split([n_examples, n_queries], dim=1)
-    # One forward pass for examples and queries together, on the used points in split order. Indexing
+    target_ex, target_q = (ys_n - mean).split([n_examples, n_queries], dim=1)
+    # One forward pass for examples and queries together, on the sampled points in split order (indexing
     # the (f, d, m, k) basis output instead costs a copy of it forward and a zero-filled scatter of its
-    # size backward: a tenth of a step at Half-Cheetah sizes (n = 23, m = 17, k = 100, 256×4).
-    g_ex, g_q = model.basis(xs_n[:, used]).split([n_examples, n_queries], dim=1)
+    # size backward: a tenth of a step at Half-Cheetah sizes).
+    g_ex, g_q = model.basis(xs_n).split([n_examples, n_queries], dim=1)
     coefficients, gram_matrix = solvers.coefficients(
         g_ex,
         target_ex,
