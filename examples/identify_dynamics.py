@@ -1,6 +1,6 @@
 """Which dynamics is this? Encode a few fe/HalfCheetahHiP-v0 episodes and tell them apart.
 
-The pretrained encoder turns each episode's 200 example transitions into 64 coefficients. Episodes with
+The pretrained encoder turns each episode's 100 example transitions into 64 coefficients. Episodes with
 similar hidden parameters get similar coefficients; and the right episode's coefficients predict that
 episode's transitions better than any other episode's do.
 

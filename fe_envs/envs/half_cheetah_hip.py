@@ -99,7 +99,7 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     | parameter | type | default | description |
     |---|---|---|---|
     | `ranges` | `str \\| Mapping` | `"train"` | `"train"`, `"ood"`, or name → (low, high) / fixed ratio overrides (key `"base"` picks the preset they start from) |
-    | `n_example_points` | `int` | `200` | N example transitions in reset info (0 turns them off) |
+    | `n_example_points` | `int` | `100` | N example transitions in reset info (0 turns them off; see benchmarks/wrapper_overhead.py for MSE against N) |
     | `n_threads` | `int \\| None` | `None` | threads simulating examples (None: up to 2, the CPU count) |
     | `frame_skip` | `int` | `5` | physics steps per environment step |
     | `forward_reward_weight` | `float` | `1.0` | as HalfCheetah-v5 |
@@ -118,7 +118,7 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     def __init__(
         self,
         ranges: str | Mapping[str, Any] = "train",
-        n_example_points: int = 200,
+        n_example_points: int = 100,
         n_threads: int | None = None,
         frame_skip: int = 5,
         forward_reward_weight: float = 1.0,

@@ -151,7 +151,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.observation_space = spaces.Dict({"observation": base, "coefficients": c_space})
         mean = self.encoder.coefficient_mean.detach().cpu().numpy().astype(np.float32)
         self._mean, self._std = mean, self.encoder.coefficient_std.detach().cpu().numpy().astype(np.float32)
-        self._coefficients = mean.copy()
+        self._set_coefficients(mean.copy())
         self._stream = None
         if source == "online":
             from fe_envs.encoder import StreamingCoefficients
@@ -168,10 +168,10 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         if self.source == "examples":
-            self._coefficients = self._from_examples(info)
+            self._set_coefficients(self._from_examples(info))
         else:
             self._stream.reset()
-            self._coefficients = self._mean.copy()
+            self._set_coefficients(self._mean.copy())
             self._since_update = 0
         self._last_obs = obs
         info["coefficients"] = self.coefficients
@@ -190,7 +190,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._stream.update(x[None], y[None])
             self._since_update += 1
             if self._since_update >= self.update_every:
-                self._coefficients = self._stream.coefficients
+                self._set_coefficients(self._stream.coefficients)
                 self._since_update = 0
         self._last_obs = obs
         info["coefficients"] = self.coefficients
@@ -213,13 +213,16 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             )
         return self.encoder.compute_coefficients(x, y).astype(np.float32)
 
-    def _observe(self, obs: Any) -> Any:
-        c = self._coefficients
-        if self.normalize:
-            c = (c - self._mean) / self._std
-        flat = c.reshape(-1)
+    def _set_coefficients(self, coefficients: np.ndarray) -> None:
+        # The observed (normalised, flattened) vector is computed once per change, not once per step.
+        c = (coefficients - self._mean) / self._std if self.normalize else coefficients
+        flat = c.reshape(-1).astype(np.float32)
         if not np.isfinite(flat).all():
             raise FloatingPointError(f"the coefficients are not finite: {flat}")
+        self._coefficients = coefficients
+        self._observed = flat
+
+    def _observe(self, obs: Any) -> Any:
         if self.observation_mode == "dict":
-            return {"observation": obs, "coefficients": flat.astype(np.float32)}
-        return np.concatenate([obs, flat]).astype(self.observation_space.dtype, copy=False)
+            return {"observation": obs, "coefficients": self._observed.copy()}
+        return np.concatenate([obs, self._observed]).astype(self.observation_space.dtype, copy=False)
