@@ -30,18 +30,23 @@ JSON keys:
         load_average_start, load_average_end, quick, command, wall_s
     training_step: list of {name, n, m, k, hidden_size, n_layers, layout, f, d, n_examples,
         n_queries, mlp_param_matched_hidden, repeats, parameters{variant}, macs_per_point{variant},
-        seconds{variant}, ratio_to_mlp{variant}} with variants mlp, fe_inner_product,
-        fe_least_squares, fe_residual, mlp_param_matched
+        seconds{variant}, cpu_seconds{variant}, ratio_to_mlp{variant}, cpu_ratio_to_mlp{variant}}
+        with variants mlp, fe_inner_product, fe_least_squares, fe_residual, mlp_param_matched
+        (seconds are wall time, cpu_ the process's CPU time: steadier on a shared machine)
     coefficients: {n, m, k, hidden_size, n_layers, repeats, results: list of {layout, method,
-        n_points, seconds}}
-    authors_library: {skipped} or {library, config, identical_initial_weights, seeds: list of
-        {seed, ours_mse, theirs_mse, ours_relative_mse, theirs_relative_mse, ours_seconds_per_step,
-        theirs_seconds_per_step, step_time_ratio}, median{the same keys but seed}}
+        n_points, seconds, cpu_seconds}}
+    authors_library: {skipped} or {library, config, identical_initial_weights, seeds: list of {seed,
+        ours_mse, ours_balanced_mse, theirs_mse, the same as *_relative_mse (÷ the test outputs'
+        variance), ours_seconds_per_step, theirs_seconds_per_step, step_time_ratio, their cpu_*
+        counterparts, curve: list of {step, ours_mse, ours_balanced_mse, theirs_mse}}, median{every
+        number of a seed}}. "balanced" is our encoder with the penalty weight divided by σ_y², the
+        library's balance of basis-norm penalty against fit (it fits raw y, we fit y/σ_y).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import math
 import os
 import random
@@ -147,6 +152,10 @@ def _adam_step(
 def training_step(
     name: str, *, hidden_size: int, f: int, d: int, repeats: int, matched_hidden: int | None = None
 ) -> dict[str, Any]:
+    """Seconds per training step of each variant on the same f × d points, and each ÷ the MLP's.
+
+    ``matched_hidden`` is the width of the parameter-matched MLP (default: solved for the FE's count).
+    """
     n, m, k, n_layers = 23, 17, 100, 4
     n_examples = d // 2
     generator = torch.Generator().manual_seed(0)
@@ -218,6 +227,7 @@ def training_step(
 
 
 def coefficients(*, hidden_size: int, repeats: int, point_counts: tuple[int, ...]) -> dict[str, Any]:
+    """Seconds of ``compute_coefficients`` on one function's (d, n) numpy data, every layout × method × d."""
     n, m, k, n_layers = 23, 17, 100, 4
     rng = np.random.default_rng(0)
     xs = rng.normal(size=(max(point_counts), n)).astype(np.float32)
@@ -282,7 +292,20 @@ def import_authors_library(path: str) -> tuple[types.ModuleType | None, str]:
         import FunctionEncoder as authors  # noqa: N813
     except Exception as error:  # any import-time failure means: skip this comparison
         return None, f"importing the authors' library from {path} failed: {type(error).__name__}: {error}"
+    if not os.path.abspath(authors.__file__).startswith(os.path.abspath(path) + os.sep):
+        return None, f"`import FunctionEncoder` found {authors.__file__}, not the copy in {path}"
     return authors, ""
+
+
+def _installed_version(path: str) -> str:
+    return next(
+        (
+            d.version
+            for d in importlib.metadata.distributions(path=[path])
+            if d.metadata["Name"] == "FunctionEncoder"
+        ),
+        "(version unknown)",
+    )
 
 
 def _authors_dataset(authors: types.ModuleType, xs: torch.Tensor, ys: torch.Tensor, n_examples: int):
@@ -308,154 +331,207 @@ def _authors_dataset(authors: types.ModuleType, xs: torch.Tensor, ys: torch.Tens
     return FixedFunctions()
 
 
-def authors_library(
-    *, path: str, steps: int, seeds: tuple[int, ...], chunk: int, test_functions: int
-) -> dict[str, Any]:
-    authors, reason = import_authors_library(path)
-    if authors is None:
-        print(f"authors' library comparison skipped: {reason}")
-        return {"skipped": reason}
-
+AUTHORS_DEFAULTS: dict[str, Any] = {
     # The library's defaults: FunctionEncoder(n_basis=100, method="least_squares",
     # regularization_parameter=1.0, Adam lr 1e-3), MLP hidden_size=256 with n_layers=4 counting Linear
     # layers (3 hidden layers: our n_layers=3), compute_representation's lambd=1e-3, clipping at 1;
     # QuadraticDataset: a, b, c uniform in (-3, 3), x in (-10, 10), 100 examples and 1000 queries per
     # function; 10 functions per step as in its QuadraticExample.py.
-    config = {
-        "n_basis": 100,
-        "hidden_size": 256,
-        "hidden_layers": 3,
-        "method": "least_squares",
-        "regularization": 1e-3,
-        "norm_penalty": 1.0,
-        "lr": LR,
-        "clip_grad_norm": CLIP,
-        "functions_per_step": 10,
-        "n_examples": 100,
-        "n_queries": 1000,
-        "coefficient_range": [-3.0, 3.0],
-        "x_range": [-10.0, 10.0],
-        "steps": steps,
-        "test_functions": test_functions,
-        "chunk": chunk,
-    }
-    f, n_ex, n_q = config["functions_per_step"], config["n_examples"], config["n_queries"]
-    family = {"coefficient_range": (-3.0, 3.0), "x_range": (-10.0, 10.0)}
-    test_x, test_y, _ = quadratics(config["test_functions"], n_ex + n_q, seed=10_000, **family)
-    test_x_t, test_y_t = torch.from_numpy(test_x), torch.from_numpy(test_y)
-    test_variance = float(test_y[:, n_ex:].var())
-    # Held-out MSE after a doubling number of steps, the last one the result.
-    checkpoints = {steps}
-    while (point := min(checkpoints) // 2) >= chunk:
-        checkpoints.add(point - point % chunk)
-    rows, identical = [], True
-    for seed in seeds:
-        xs, ys, _ = quadratics(steps * f, n_ex + n_q, seed=seed, **family)
-        xs_t, ys_t = (
-            torch.from_numpy(xs).reshape(steps, f, -1, 1),
-            torch.from_numpy(ys).reshape(steps, f, -1, 1),
-        )
-        torch.manual_seed(seed)
-        ours = FunctionEncoder(
-            1,
-            1,
-            config["n_basis"],
-            method="least_squares",
-            layout="shared",
-            hidden_size=config["hidden_size"],
-            n_layers=config["hidden_layers"],
-            regularization=config["regularization"],
-            gram_penalty=config["norm_penalty"],
-        )
-        torch.manual_seed(seed)
-        theirs = authors.FunctionEncoder(
-            input_size=(1,),
-            output_size=(1,),
-            data_type="deterministic",
-            n_basis=config["n_basis"],
-            method="least_squares",
-            regularization_parameter=config["norm_penalty"],
-            optimizer_kwargs={"lr": LR},
-        )
-        # Both networks are 1 → 256 → 256 → 256 → 100 nn.Linear stacks built in the same order, so one
-        # seed gives both the same initial weights: training is the only difference.
-        identical &= all(
-            torch.equal(a, b)
-            for a, b in zip(ours.basis_net.parameters(), theirs.basis_functions.parameters(), strict=True)
-        )
-        ours.fit_normalization(xs, ys)
-        wall, cpu = {"ours": 0.0, "theirs": 0.0}, {"ours": 0.0, "theirs": 0.0}
-        curve: list[dict[str, float]] = []
+    "n_basis": 100,
+    "hidden_size": 256,
+    "hidden_layers": 3,
+    "method": "least_squares",
+    "regularization": 1e-3,
+    "norm_penalty": 1.0,
+    "lr": LR,
+    "clip_grad_norm": CLIP,
+    "functions_per_step": 10,
+    "n_examples": 100,
+    "n_queries": 1000,
+    "coefficient_range": (-3.0, 3.0),
+    "x_range": (-10.0, 10.0),
+}
 
-        def timed(side: str, began: tuple[float, float], wall=wall, cpu=cpu) -> None:
-            wall[side] += time.perf_counter() - began[0]
-            cpu[side] += time.process_time() - began[1]
 
-        def batches(xs_t=xs_t, ys_t=ys_t, ours=ours, theirs=theirs, curve=curve, timed=timed):
-            # Chunks of steps alternate between the libraries, so both see the same machine load.
-            # Our fit_batches pulls batches from here: the time from yielding a chunk's first batch to
-            # being asked for the one after its last is our chunk; theirs and evaluations run between.
-            for start in range(0, steps, chunk):
-                stop = min(start + chunk, steps)
-                dataset = _authors_dataset(
-                    authors, xs_t[start:stop].flatten(0, 1), ys_t[start:stop].flatten(0, 1), n_ex
-                )
-                loader = torch.utils.data.DataLoader(dataset, batch_size=f, shuffle=False)
-                began = (time.perf_counter(), time.process_time())
-                theirs.train_model(loader, grad_steps=stop - start, progress_bar=False)
-                timed("theirs", began)
-                began = (time.perf_counter(), time.process_time())
-                for step in range(start, stop):
-                    yield xs_t[step], ys_t[step]
-                timed("ours", began)
-                if stop in checkpoints:
-                    ours_mse, theirs_mse = _held_out_mse(ours, theirs, test_x_t, test_y_t, n_ex, f)
-                    curve.append({"step": stop, "ours_mse": ours_mse, "theirs_mse": theirs_mse})
+def _chunks(
+    xs: torch.Tensor,
+    ys: torch.Tensor,
+    chunk: int,
+    clock: dict[str, float],
+    after_chunk: Callable[[int, int], None],
+):
+    """Batches xs[s], ys[s] for ``fit_batches``, calling ``after_chunk(start, stop)`` after each chunk.
 
-        ours.fit_batches(
-            batches(), lr=LR, clip_grad_norm=CLIP, n_examples=n_ex, n_queries=n_q, seed=seed, progress=False
-        )
-        rows.append(
-            {
-                "seed": seed,
-                "ours_mse": curve[-1]["ours_mse"],
-                "theirs_mse": curve[-1]["theirs_mse"],
-                "ours_relative_mse": curve[-1]["ours_mse"] / test_variance,
-                "theirs_relative_mse": curve[-1]["theirs_mse"] / test_variance,
-                "ours_seconds_per_step": wall["ours"] / steps,
-                "theirs_seconds_per_step": wall["theirs"] / steps,
-                "step_time_ratio": wall["ours"] / wall["theirs"],
-                "ours_cpu_seconds_per_step": cpu["ours"] / steps,
-                "theirs_cpu_seconds_per_step": cpu["theirs"] / steps,
-                "cpu_step_time_ratio": cpu["ours"] / cpu["theirs"],
-                "curve": curve,
-            }
-        )
-    keys = [key for key in rows[0] if key not in ("seed", "curve")]
-    return {
-        "library": f"FunctionEncoder {getattr(authors, '__version__', '0.2.0')} from {path}",
-        "config": config,
-        "identical_initial_weights": bool(identical),
-        "seeds": rows,
-        "median": {key: median([row[key] for row in rows]) for key in keys},
-    }
+    ``fit_batches`` pulls the batches, so the time from yielding a chunk's first batch to being asked
+    for the one after its last is its training time; ``after_chunk`` runs outside that clock.
+    """
+    for start in range(0, xs.shape[0], chunk):
+        stop = min(start + chunk, xs.shape[0])
+        wall, cpu = time.perf_counter(), time.process_time()
+        for step in range(start, stop):
+            yield xs[step], ys[step]
+        clock["wall"] += time.perf_counter() - wall
+        clock["cpu"] += time.process_time() - cpu
+        after_chunk(start, stop)
 
 
 @torch.no_grad()
-def _held_out_mse(
-    ours, theirs, xs: torch.Tensor, ys: torch.Tensor, n_examples: int, batch: int
-) -> tuple[float, float]:
-    """MSE of both on the query points of held-out functions, coefficients from their examples.
+def _mse(model: Any, test: tuple[torch.Tensor, torch.Tensor], n_examples: int, batch: int) -> float:
+    """Held-out MSE of either library: coefficients from each function's examples, error on the rest.
 
-    In batches of functions: the library's inner product materialises (f, d, k, k) for the Gram matrix.
+    In batches of functions, since the library's inner product materialises an (f, d, k, k) tensor.
     """
-    errors: dict[str, list[torch.Tensor]] = {"ours": [], "theirs": []}
-    for start in range(0, xs.shape[0], batch):
-        ex_x, ex_y = xs[start : start + batch, :n_examples], ys[start : start + batch, :n_examples]
-        q_x, q_y = xs[start : start + batch, n_examples:], ys[start : start + batch, n_examples:]
-        errors["ours"].append((ours.predict_from_examples(ex_x, ex_y, q_x) - q_y) ** 2)
-        errors["theirs"].append((theirs.predict_from_examples(ex_x, ex_y, q_x) - q_y) ** 2)
-    return float(torch.cat(errors["ours"]).mean()), float(torch.cat(errors["theirs"]).mean())
+    errors = []
+    for i in range(0, test[0].shape[0], batch):
+        x, y = test[0][i : i + batch], test[1][i : i + batch]
+        prediction = model.predict_from_examples(x[:, :n_examples], y[:, :n_examples], x[:, n_examples:])
+        errors.append((prediction - y[:, n_examples:]) ** 2)
+    return float(torch.cat(errors).mean())
+
+
+def _one_seed(
+    authors: types.ModuleType,
+    seed: int,
+    steps: int,
+    chunk: int,
+    test: tuple[torch.Tensor, torch.Tensor],
+    checkpoints: set[int],
+) -> dict[str, Any]:
+    """Trains ours and theirs side by side on one seed's data, then ours with the library's balance."""
+    c = AUTHORS_DEFAULTS
+    f, n_ex, n_q = c["functions_per_step"], c["n_examples"], c["n_queries"]
+    xs, ys, _ = quadratics(
+        steps * f, n_ex + n_q, seed=seed, coefficient_range=c["coefficient_range"], x_range=c["x_range"]
+    )
+    xs_t = torch.from_numpy(xs).reshape(steps, f, -1, 1)
+    ys_t = torch.from_numpy(ys).reshape(steps, f, -1, 1)
+
+    def ours(gram_penalty: float) -> FunctionEncoder:
+        torch.manual_seed(seed)
+        model = FunctionEncoder(
+            1,
+            1,
+            c["n_basis"],
+            method=c["method"],
+            layout="shared",
+            hidden_size=c["hidden_size"],
+            n_layers=c["hidden_layers"],
+            regularization=c["regularization"],
+            gram_penalty=gram_penalty,
+        )
+        model.fit_normalization(xs, ys)
+        return model
+
+    nominal = ours(c["norm_penalty"])
+    # We fit in units of y/σ_y, the library in y's own units, so the same penalty weight counts σ_y²
+    # times more against the fit here. This encoder keeps the library's balance: weight / σ_y².
+    balanced = ours(c["norm_penalty"] / float(nominal.y_scale) ** 2)
+    torch.manual_seed(seed)
+    theirs = authors.FunctionEncoder(
+        input_size=(1,),
+        output_size=(1,),
+        data_type="deterministic",
+        n_basis=c["n_basis"],
+        method=c["method"],
+        regularization_parameter=c["norm_penalty"],
+        optimizer_kwargs={"lr": c["lr"]},
+    )
+    # Both networks are 1 → 256 → 256 → 256 → 100 nn.Linear stacks built in the same order, so one
+    # seed gives both the same initial weights: training is the only difference.
+    identical = all(
+        torch.equal(a, b)
+        for a, b in zip(nominal.basis_net.parameters(), theirs.basis_functions.parameters(), strict=True)
+    )
+    ours_clock, theirs_clock = {"wall": 0.0, "cpu": 0.0}, {"wall": 0.0, "cpu": 0.0}
+    curve: list[dict[str, Any]] = []
+
+    def theirs_then_evaluate(start: int, stop: int) -> None:
+        # The same chunk for the library right after ours, so both see the same machine load.
+        dataset = _authors_dataset(
+            authors, xs_t[start:stop].flatten(0, 1), ys_t[start:stop].flatten(0, 1), n_ex
+        )
+        wall, cpu = time.perf_counter(), time.process_time()
+        theirs.train_model(
+            torch.utils.data.DataLoader(dataset, batch_size=f, shuffle=False),
+            grad_steps=stop - start,
+            progress_bar=False,
+        )
+        theirs_clock["wall"] += time.perf_counter() - wall
+        theirs_clock["cpu"] += time.process_time() - cpu
+        if stop in checkpoints:
+            curve.append(
+                {
+                    "step": stop,
+                    "ours_mse": _mse(nominal, test, n_ex, f),
+                    "theirs_mse": _mse(theirs, test, n_ex, f),
+                }
+            )
+
+    def evaluate_balanced(start: int, stop: int) -> None:
+        if stop in checkpoints:
+            next(point for point in curve if point["step"] == stop)["ours_balanced_mse"] = _mse(
+                balanced, test, n_ex, f
+            )
+
+    fit = {
+        "lr": c["lr"],
+        "clip_grad_norm": c["clip_grad_norm"],
+        "n_examples": n_ex,
+        "n_queries": n_q,
+        "seed": seed,
+    }
+    nominal.fit_batches(_chunks(xs_t, ys_t, chunk, ours_clock, theirs_then_evaluate), progress=False, **fit)
+    balanced.fit_batches(
+        _chunks(xs_t, ys_t, chunk, {"wall": 0.0, "cpu": 0.0}, evaluate_balanced), progress=False, **fit
+    )
+    variance = float(test[1][:, n_ex:].var())
+    final = curve[-1]
+    return {
+        "seed": seed,
+        "identical_initial_weights": identical,
+        "ours_mse": final["ours_mse"],
+        "theirs_mse": final["theirs_mse"],
+        "ours_balanced_mse": final["ours_balanced_mse"],
+        "ours_relative_mse": final["ours_mse"] / variance,
+        "theirs_relative_mse": final["theirs_mse"] / variance,
+        "ours_balanced_relative_mse": final["ours_balanced_mse"] / variance,
+        "ours_seconds_per_step": ours_clock["wall"] / steps,
+        "theirs_seconds_per_step": theirs_clock["wall"] / steps,
+        "step_time_ratio": ours_clock["wall"] / theirs_clock["wall"],
+        "ours_cpu_seconds_per_step": ours_clock["cpu"] / steps,
+        "theirs_cpu_seconds_per_step": theirs_clock["cpu"] / steps,
+        "cpu_step_time_ratio": ours_clock["cpu"] / theirs_clock["cpu"],
+        "curve": curve,
+    }
+
+
+def authors_library(
+    *, path: str, steps: int, seeds: tuple[int, ...], chunk: int, test_functions: int
+) -> dict[str, Any]:
+    """Our encoder against the authors' library on identical quadratics; {"skipped": why} without it."""
+    authors, reason = import_authors_library(path)
+    if authors is None:
+        print(f"authors' library comparison skipped: {reason}")
+        return {"skipped": reason}
+    c = AUTHORS_DEFAULTS
+    n_points = c["n_examples"] + c["n_queries"]
+    test_x, test_y, _ = quadratics(
+        test_functions, n_points, seed=10_000, coefficient_range=c["coefficient_range"], x_range=c["x_range"]
+    )
+    test = (torch.from_numpy(test_x), torch.from_numpy(test_y))
+    # Held-out MSE after a doubling number of steps; the last is the result.
+    checkpoints = {steps}
+    while (point := min(checkpoints) // 2) >= chunk:
+        checkpoints.add(point - point % chunk)
+    rows = [_one_seed(authors, seed, steps, chunk, test, checkpoints) for seed in seeds]
+    numbers = [key for key, value in rows[0].items() if isinstance(value, float)]
+    return {
+        "library": f"FunctionEncoder {_installed_version(path)} from {path}",
+        "config": dict(c, steps=steps, chunk=chunk, test_functions=test_functions),
+        "identical_initial_weights": all(row.pop("identical_initial_weights") for row in rows),
+        "seeds": rows,
+        "median": {key: median([row[key] for row in rows]) for key in numbers},
+    }
 
 
 # -- the run -------------------------------------------------------------------------------------------
@@ -493,20 +569,25 @@ def summary(result: dict[str, Any]) -> str:
         lines.append(f"\nauthors' library: skipped ({authors['skipped']})")
         return "\n".join(lines)
     lines += [
-        f"\nquadratics, ours vs {authors['library']}, {authors['config']['steps']} steps each:",
-        "  seed      held-out MSE ours   theirs    ms/step ours theirs  ratio"
-        "   CPU ms/step ours theirs  ratio",
+        f"\nquadratics, ours vs {authors['library']}, {authors['config']['steps']} steps each "
+        "(balanced: ours with the library's penalty-to-fit balance):",
+        "  seed      held-out MSE: ours  balanced   theirs    ms/step: ours theirs ratio   CPU ms/step: ours"
+        " theirs ratio",
     ]
     for row in authors["seeds"] + [dict(authors["median"], seed="median")]:
         lines.append(
-            f"  {row['seed']!s:8s} {row['ours_mse']:16.4g} {row['theirs_mse']:8.4g} "
-            f"{row['ours_seconds_per_step'] * 1e3:12.1f} {row['theirs_seconds_per_step'] * 1e3:6.1f} "
-            f"{row['step_time_ratio']:6.2f} {row['ours_cpu_seconds_per_step'] * 1e3:16.1f} "
-            f"{row['theirs_cpu_seconds_per_step'] * 1e3:6.1f} {row['cpu_step_time_ratio']:6.2f}"
+            f"  {row['seed']!s:8s} {row['ours_mse']:17.4g} {row['ours_balanced_mse']:9.4g} "
+            f"{row['theirs_mse']:8.4g} "
+            f"{row['ours_seconds_per_step'] * 1e3:14.1f} {row['theirs_seconds_per_step'] * 1e3:6.1f} "
+            f"{row['step_time_ratio']:5.2f} {row['ours_cpu_seconds_per_step'] * 1e3:18.1f} "
+            f"{row['theirs_cpu_seconds_per_step'] * 1e3:6.1f} {row['cpu_step_time_ratio']:5.2f}"
         )
     for row in authors["seeds"]:
-        points = ", ".join(f"{p['step']}: {p['ours_mse']:.3g} vs {p['theirs_mse']:.3g}" for p in row["curve"])
-        lines.append(f"  seed {row['seed']} MSE by step (ours vs theirs): {points}")
+        points = "; ".join(
+            f"{p['step']}: {p['ours_mse']:.3g} / {p['ours_balanced_mse']:.3g} / {p['theirs_mse']:.3g}"
+            for p in row["curve"]
+        )
+        lines.append(f"  seed {row['seed']}, MSE by step (ours / balanced / theirs): {points}")
     return "\n".join(lines)
 
 
@@ -520,6 +601,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         default=os.environ.get("FE_AUTHORS_LIB", DEFAULT_AUTHORS_LIB),
         help="folder holding the authors' FunctionEncoder 0.2.0 (pip install --target)",
     )
+    parser.add_argument(
+        "--authors-steps",
+        type=int,
+        default=120,
+        help="gradient steps per encoder in the authors' library comparison (its example: 1000; --quick: 4)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     began = time.perf_counter()
@@ -532,20 +619,24 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         command=" ".join([os.path.basename(sys.executable)] + sys.argv),
     )
     if args.quick:
-        steps = [training_step("hidden_256", hidden_size=256, f=2, d=200, repeats=3)]
+        training = [training_step("hidden_256", hidden_size=256, f=2, d=200, repeats=3)]
         coeffs = coefficients(hidden_size=256, repeats=2, point_counts=(1000, 10000))
         authors = authors_library(path=args.authors_lib, steps=4, seeds=(0, 1, 2), chunk=2, test_functions=20)
     else:
-        steps = [
+        training = [
             training_step("hidden_256", hidden_size=256, f=5, d=400, repeats=15),
             training_step("paper_700", hidden_size=700, f=5, d=400, repeats=6, matched_hidden=1000),
         ]
         coeffs = coefficients(hidden_size=256, repeats=10, point_counts=(1000, 10000))
         authors = authors_library(
-            path=args.authors_lib, steps=160, seeds=(0, 1, 2), chunk=20, test_functions=100
+            path=args.authors_lib,
+            steps=args.authors_steps,
+            seeds=(0, 1, 2),
+            chunk=max(1, args.authors_steps // 8),
+            test_functions=100,
         )
     meta.update(load_average_end=list(os.getloadavg()), wall_s=time.perf_counter() - began)
-    result = {"meta": meta, "training_step": steps, "coefficients": coeffs, "authors_library": authors}
+    result = {"meta": meta, "training_step": training, "coefficients": coeffs, "authors_library": authors}
     _timing.write_json(args.out, result)
     print(summary(result))
     print(f"\nwrote {args.out} in {meta['wall_s']:.0f} s")

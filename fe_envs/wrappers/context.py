@@ -19,8 +19,10 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
     held for the episode.
 
     Args:
-        env: an environment with a 1-D Box observation space that reports ``info["task"]`` at reset and
-            declares its space as ``env.unwrapped.task_space`` (every fe_envs environment does).
+        env: an environment that reports ``info["task"]`` at reset and declares its space as
+            ``env.unwrapped.task_space`` (every fe_envs environment does).
+        observation: ``"concat"`` (a 1-D Box observation with the task appended) or ``"dict"``
+            (``{"observation": obs, "task": task}``, for image observations).
 
     Example:
         >>> import gymnasium as gym
@@ -32,24 +34,33 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         ((31,), True)
     """
 
-    def __init__(self, env: gym.Env) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self)
+    def __init__(self, env: gym.Env, *, observation: str = "concat") -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, observation=observation)
         gym.ObservationWrapper.__init__(self, env)
+        if observation not in ("concat", "dict"):
+            raise ValueError(f"observation must be 'concat' or 'dict', got {observation!r}")
+        self.observation_mode = observation
         base = env.observation_space
-        if not isinstance(base, spaces.Box) or len(base.shape) != 1:
-            raise ValueError(f"TaskContextWrapper needs a 1-D Box observation space, got {base}")
+        if observation == "concat" and (not isinstance(base, spaces.Box) or len(base.shape) != 1):
+            raise ValueError(
+                f"TaskContextWrapper(observation='concat') needs a 1-D Box observation space, got {base}; "
+                "use observation='dict'"
+            )
         task_space = getattr(env.unwrapped, "task_space", None)
         if not isinstance(task_space, spaces.Box) or len(task_space.shape) != 1:
             raise ValueError(
                 f"the oracle needs env.unwrapped.task_space, a 1-D Box describing info['task']; "
                 f"{env.unwrapped} has {task_space!r}"
             )
-        dtype = np.result_type(base.dtype, np.float32)
-        self.observation_space = spaces.Box(
-            np.concatenate([base.low, task_space.low]).astype(dtype),
-            np.concatenate([base.high, task_space.high]).astype(dtype),
-            dtype=dtype,
-        )
+        if observation == "dict":
+            self.observation_space = spaces.Dict({"observation": base, "task": task_space})
+        else:
+            dtype = np.result_type(base.dtype, np.float32)
+            self.observation_space = spaces.Box(
+                np.concatenate([base.low, task_space.low]).astype(dtype),
+                np.concatenate([base.high, task_space.high]).astype(dtype),
+                dtype=dtype,
+            )
         self._task = np.zeros(task_space.shape, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -64,7 +75,9 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         self._task = task
         return self.observation(obs), info
 
-    def observation(self, observation: np.ndarray) -> np.ndarray:
+    def observation(self, observation: Any) -> Any:
+        if self.observation_mode == "dict":
+            return {"observation": observation, "task": self._task.copy()}
         return np.concatenate([observation, self._task]).astype(self.observation_space.dtype, copy=False)
 
 

@@ -147,3 +147,14 @@ def test_oracle_and_none_wrappers():
         with_context(LinearTaskEnv(), "transformer")
     with pytest.raises(ValueError, match="needs env.unwrapped.task_space"):
         TaskContextWrapper(gym.make("CartPole-v1"))
+
+
+def test_oracle_dict_observations_for_images():
+    import fe_envs  # noqa: F401
+
+    env = TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0), observation="dict")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and obs["observation"].shape == (4, 84, 84)
+    np.testing.assert_array_equal(obs["task"], info["task"])
+    with pytest.raises(ValueError, match="use observation='dict'"):
+        TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0))

@@ -1,0 +1,456 @@
+"""DQN for Discrete actions, zero-shot across tasks with one flag (after cleanrl's dqn.py / dqn_atari.py).
+
+`--context none|fe|oracle` chooses what the agent is told about the episode's task (for
+fe/MsPacmanGoal-v0, the goal): nothing, the function-encoder coefficients of the reward function, or
+the true scaled goal. `--head psi` is the paper's value head, Q(s, a, c) = Σ_k ψ_{a,k}(s, c)·c_k,
+linear in the context as successor features are. An MLP reads the RAM (`--obs-type ram`), the Nature
+CNN the 4×84×84 frames (`--obs-type pixels`). Held-out goals are evaluated greedily, with no training
+on them, every `--eval-every` steps and at the end; a JSON summary is written beside the logs.
+
+    python agents/dqn.py --env-id fe/MsPacmanGoal-v0 --obs-type ram --context fe --head psi
+"""
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import torch.optim as optim
+import tyro
+from gymnasium.vector import AutoresetMode
+from torch.utils.tensorboard import SummaryWriter
+
+import fe_envs
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers import with_context
+from fe_envs.wrappers.pretrained import pretrained_path
+
+gym.register_envs(fe_envs)
+
+# The goals each training environment is evaluated on: split name -> env kwargs. "train" draws
+# training goals with other seeds than training; "test" holds goals never trained on.
+EVAL_SPLITS: dict[str, dict[str, dict]] = {
+    "fe/MsPacmanGoal-v0": {"train": {"goal_set": "train"}, "test": {"goal_set": "test"}},
+}
+TRAIN_KWARGS: dict[str, dict] = {"fe/MsPacmanGoal-v0": {"goal_set": "train"}}
+EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse a training seed
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment (torch, numpy, random, environments, action spaces)"""
+    torch_threads: int = 1
+    """torch CPU threads (1: the machine is shared, and small networks gain nothing from more)"""
+    cuda: bool = False
+    """use CUDA when it is available"""
+    runs_dir: str = "runs"
+    """TensorBoard logs go to `<runs-dir>/<run_name>`"""
+    summary_path: str | None = None
+    """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
+    save_model: bool = False
+    """save the Q-network's state_dict at the end"""
+
+    env_id: str = "fe/MsPacmanGoal-v0"
+    """the environment id (Discrete actions)"""
+    obs_type: Literal["ram", "pixels"] = "ram"
+    """fe/MsPacmanGoal-v0 only: the 128-byte RAM (MLP) or 4 stacked 84x84 frames (Nature CNN)"""
+    context: Literal["none", "fe", "oracle"] = "fe"
+    """task information in the observation: none, function-encoder coefficients, or the true task"""
+    context_source: Literal["examples", "online"] = "examples"
+    """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
+    encoder_path: str | None = None
+    """fe only: a saved FunctionEncoder (default: the encoder shipped for --env-id)"""
+    n_example_points: int | None = None
+    """fe with examples: example points per reset (a square for Ms. Pac-Man's grid; default: the env's)"""
+    max_episode_steps: int | None = None
+    """override the registered time limit (default: the registered one)"""
+    head: Literal["plain", "psi"] = "plain"
+    """plain: Q(s, c) from the concatenation; psi: Q(s, a, c) = sum_k psi_{a,k}(s, c) c~_k, c~ = (1, c)"""
+
+    total_timesteps: int = 250_000
+    """total timesteps of the experiment"""
+    learning_rate: float = 5e-4
+    """the learning rate of the optimizer"""
+    num_envs: int = 1
+    """the number of parallel environments (SyncVectorEnv)"""
+    buffer_size: int = 100_000
+    """the replay memory buffer size (pixels: two 28 KB frames stacks per entry, ~5.6 GB at 100k)"""
+    gamma: float = 0.9
+    """the discount factor gamma"""
+    tau: float = 0.05
+    """the target network update rate: target <- tau * online + (1 - tau) * target (Polyak 0.95)"""
+    target_network_frequency: int = 4
+    """the timesteps it takes to update the target network"""
+    batch_size: int = 128
+    """the batch size of sample from the replay memory"""
+    max_grad_norm: float = 10.0
+    """the maximum norm for the gradient clipping"""
+    exploration: Literal["epsilon", "boltzmann"] = "epsilon"
+    """epsilon-greedy with a linear schedule, or Boltzmann (softmax of Q / temperature, the paper's)"""
+    start_e: float = 1.0
+    """epsilon-greedy: the starting epsilon for exploration"""
+    end_e: float = 0.05
+    """epsilon-greedy: the ending epsilon for exploration"""
+    exploration_fraction: float = 0.2
+    """epsilon-greedy: the fraction of `total-timesteps` it takes from start-e to go end-e"""
+    temperature: float = 0.1
+    """Boltzmann: the temperature"""
+    learning_starts: int = 5_000
+    """timestep to start learning (actions are uniform until then)"""
+    train_frequency: int = 4
+    """the frequency of training (in vector steps)"""
+    hidden_size: int = 256
+    """width of the hidden layers after the features (the Nature DQN has one of 512)"""
+    n_layers: int = 2
+    """number of hidden layers after the features"""
+
+    eval_every: int = 10_000
+    """evaluate on the held-out splits every this many timesteps (0: only at the end)"""
+    eval_episodes: int = 10
+    """episodes per split and evaluation (one per evaluation environment)"""
+
+
+def make_env(env_id: str, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
+    """A thunk making one environment with the whole wrapper stack, for SyncVectorEnv."""
+
+    def thunk():
+        kwargs = dict(env_kwargs)
+        if env_id == "fe/MsPacmanGoal-v0":
+            kwargs["obs_type"] = args.obs_type
+        if env_id.startswith("fe/"):
+            # Example data is only read by the encoder at reset; skip computing it otherwise.
+            if not (args.context == "fe" and args.context_source == "examples"):
+                kwargs["n_example_points"] = 0
+            elif args.n_example_points is not None:
+                kwargs["n_example_points"] = args.n_example_points
+        if args.max_episode_steps is not None:
+            kwargs["max_episode_steps"] = args.max_episode_steps
+        env = gym.make(env_id, **kwargs)
+        # Frames cannot take a vector appended: the coefficients come beside them in a Dict.
+        pixels = len(env.observation_space.shape) > 1
+        fe_kwargs = {
+            "encoder": encoder,
+            "source": args.context_source,
+            "observation": "dict" if pixels else "concat",
+        }
+        env = with_context(env, args.context, **fe_kwargs)
+        env = gym.wrappers.RecordEpisodeStatistics(env)  # per env: robust to any vector autoreset mode
+        return env
+
+    return thunk
+
+
+def make_vec(env_id: str, n: int, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
+    # SAME_STEP: a finished episode's last observation and info come in final_obs / final_info.
+    return gym.vector.SyncVectorEnv(
+        [make_env(env_id, args, encoder, **env_kwargs) for _ in range(n)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+
+
+def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """A batch of observations as (base observation, context): a Dict, or the wrappers' concatenation."""
+    if isinstance(obs, dict):
+        return np.asarray(obs["observation"]), np.asarray(obs["coefficients"], np.float32)
+    obs = np.asarray(obs)
+    if ctx_dim == 0:
+        return obs, np.zeros((len(obs), 0), np.float32)
+    return obs[:, :base_dim], obs[:, base_dim:].astype(np.float32)
+
+
+class ReplayBuffer:
+    """Transitions in preallocated arrays; base observations keep their dtype (uint8 RAM and frames)."""
+
+    def __init__(self, size: int, base_space: gym.spaces.Box, ctx_dim: int) -> None:
+        self.size, self.pos, self.full = size, 0, False
+        self.obs = np.zeros((size, *base_space.shape), base_space.dtype)
+        self.next_obs = np.zeros_like(self.obs)
+        self.ctx = np.zeros((size, ctx_dim), np.float32)
+        self.next_ctx = np.zeros_like(self.ctx)
+        self.actions = np.zeros(size, np.int64)
+        self.rewards = np.zeros(size, np.float32)
+        self.terminated = np.zeros(size, np.float32)
+
+    def add(self, obs, ctx, next_obs, next_ctx, actions, rewards, terminated) -> None:
+        for i in range(len(actions)):
+            for array, value in (
+                (self.obs, obs), (self.ctx, ctx), (self.next_obs, next_obs), (self.next_ctx, next_ctx),
+                (self.actions, actions), (self.rewards, rewards), (self.terminated, terminated),
+            ):  # fmt: skip
+                array[self.pos] = value[i]
+            self.pos = (self.pos + 1) % self.size
+            self.full = self.full or self.pos == 0
+
+    def sample(
+        self, batch_size: int, rng: np.random.Generator, device: torch.device
+    ) -> dict[str, torch.Tensor]:
+        idx = rng.integers(0, self.size if self.full else self.pos, size=batch_size)
+        names = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated")
+        return {name: torch.as_tensor(getattr(self, name)[idx], device=device) for name in names}
+
+
+def layer_init(layer: nn.Module, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Module:
+    torch.nn.init.orthogonal_(layer.weight, std)
+    torch.nn.init.constant_(layer.bias, bias_const)
+    return layer
+
+
+class Agent(nn.Module):
+    """The Q-network: features of s (Nature CNN for frames, else none), then an MLP over (features, c).
+
+    plain: Q(s, ·, c) = W h(s, c). psi: the network outputs ψ(s, c) of shape (actions, 1 + ctx_dim) and
+    Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c~_k with c~ = (1, c): the paper's head, plus a constant feature because
+    the context is standardised (an affine image of the raw coefficients). With no context it is plain.
+    """
+
+    def __init__(self, base_space: gym.spaces.Box, ctx_dim: int, n_actions: int, args: Args) -> None:
+        super().__init__()
+        self.scale = 1.0 / 255.0 if base_space.dtype == np.uint8 else 1.0
+        if len(base_space.shape) == 3:
+            self.features = nn.Sequential(
+                layer_init(nn.Conv2d(base_space.shape[0], 32, 8, stride=4)), nn.ReLU(),
+                layer_init(nn.Conv2d(32, 64, 4, stride=2)), nn.ReLU(),
+                layer_init(nn.Conv2d(64, 64, 3, stride=1)), nn.ReLU(),
+                nn.Flatten(),
+            )  # fmt: skip
+        else:
+            self.features = nn.Flatten()
+        with torch.no_grad():
+            width = self.features(torch.zeros(1, *base_space.shape)).shape[1] + ctx_dim
+        layers = []
+        for _ in range(args.n_layers):
+            layers += [layer_init(nn.Linear(width, args.hidden_size)), nn.ReLU()]
+            width = args.hidden_size
+        self.body = nn.Sequential(*layers)
+        self.psi = args.head == "psi"
+        self.n_actions, self.n_features = n_actions, 1 + ctx_dim
+        self.head = layer_init(nn.Linear(width, n_actions * (self.n_features if self.psi else 1)), std=1.0)
+
+    def forward(self, obs: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
+        h = self.body(torch.cat([self.features(obs.float() * self.scale), ctx], -1))
+        if not self.psi:
+            return self.head(h)
+        psi = self.head(h).view(-1, self.n_actions, self.n_features)
+        c = torch.cat([torch.ones_like(ctx[:, :1]), ctx], -1)
+        return torch.einsum("bak,bk->ba", psi, c)
+
+
+def linear_schedule(start_e: float, end_e: float, duration: int, t: int) -> float:
+    slope = (end_e - start_e) / duration
+    return max(slope * t + start_e, end_e)
+
+
+def evaluate(q_network: Agent, envs: gym.vector.VectorEnv, seed: int, dims, device: torch.device) -> dict:
+    """One greedy episode in every sub-environment; the same seeds (so the same goals) every time."""
+    obs, _ = envs.reset(seed=seed)
+    n = envs.num_envs
+    returns, lengths = np.full(n, np.nan), np.zeros(n)
+    success, distance = np.full(n, np.nan), np.full(n, np.nan)
+    while np.isnan(returns).any():
+        base, ctx = split_obs(obs, *dims)
+        with torch.no_grad():
+            q = q_network(torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device))
+        obs, _, _, _, infos = envs.step(q.argmax(1).cpu().numpy())
+        final = infos.get("final_info", {})
+        for i in np.flatnonzero(final.get("_episode", [])):
+            if np.isnan(returns[i]):
+                returns[i], lengths[i] = final["episode"]["r"][i], final["episode"]["l"][i]
+                if "is_success" in final:
+                    success[i], distance[i] = final["is_success"][i], final["distance"][i]
+    result = {
+        "return": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "length": float(lengths.mean()),
+    }
+    if not np.isnan(success).any():
+        result.update(success_rate=float(success.mean()), final_distance=float(distance.mean()))
+    return result
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    run_name = (
+        f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
+    )
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in vars(args).items()),
+    )
+
+    rng = np.random.default_rng(args.seed)  # replay samples and epsilon draws
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    # One encoder instance, shared by every environment (training and evaluation).
+    encoder, encoder_record = None, None
+    if args.context == "fe":
+        encoder_file = args.encoder_path or pretrained_path(args.env_id)
+        encoder = FunctionEncoder.load(encoder_file)
+        with open(encoder_file, "rb") as f:  # which encoder a result came from, for the summary
+            encoder_record = {"path": encoder_file, "sha256": hashlib.sha256(f.read()).hexdigest()}
+    envs = make_vec(args.env_id, args.num_envs, args, encoder, **TRAIN_KWARGS.get(args.env_id, {}))
+    assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
+        "only discrete action space is supported"
+    )
+    splits = EVAL_SPLITS.get(args.env_id, {"train": {}})
+    eval_envs = {
+        name: make_vec(args.env_id, args.eval_episodes, args, encoder, **kw) for name, kw in splits.items()
+    }
+
+    base_space = envs.envs[0].unwrapped.observation_space
+    obs_space = envs.single_observation_space
+    if isinstance(obs_space, gym.spaces.Dict):
+        ctx_dim = int(obs_space["coefficients"].shape[0])
+    else:
+        ctx_dim = int(obs_space.shape[0]) - int(np.prod(base_space.shape)) if len(obs_space.shape) == 1 else 0
+    dims = (int(np.prod(base_space.shape)), ctx_dim)
+    n_actions = int(envs.single_action_space.n)
+    q_network = Agent(base_space, ctx_dim, n_actions, args).to(device)
+    optimizer = optim.Adam(q_network.parameters(), lr=args.learning_rate)
+    target_network = Agent(base_space, ctx_dim, n_actions, args).to(device)
+    target_network.load_state_dict(q_network.state_dict())
+    rb = ReplayBuffer(args.buffer_size, base_space, ctx_dim)
+
+    start_time = time.time()
+    global_step, next_eval = 0, args.eval_every
+    episodes: list[tuple[int, float, int]] = []
+    eval_history: list[dict] = []
+
+    def run_evaluation() -> dict:
+        seed = args.seed + EVAL_SEED_OFFSET
+        result = {name: evaluate(q_network, e, seed, dims, device) for name, e in eval_envs.items()}
+        for name, metrics in result.items():
+            for key, value in metrics.items():
+                writer.add_scalar(f"eval/{name}/{key}", value, global_step)
+        eval_history.append({"global_step": global_step, **result})
+        print(f"global_step={global_step}, eval={result}")
+        return result
+
+    obs, _ = envs.reset(seed=args.seed)
+    envs.action_space.seed(args.seed)
+    num_iterations = max(1, args.total_timesteps // args.num_envs)
+    for iteration in range(1, num_iterations + 1):
+        global_step += args.num_envs
+        base, ctx = split_obs(obs, *dims)
+        if global_step <= args.learning_starts:
+            actions = envs.action_space.sample()
+        else:
+            with torch.no_grad():
+                q_values = q_network(
+                    torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device)
+                )
+            if args.exploration == "boltzmann":
+                actions = (
+                    torch.distributions.Categorical(logits=q_values / args.temperature).sample().cpu().numpy()
+                )
+            else:
+                epsilon = linear_schedule(
+                    args.start_e,
+                    args.end_e,
+                    int(args.exploration_fraction * args.total_timesteps),
+                    global_step,
+                )
+                actions = q_values.argmax(1).cpu().numpy()
+                explore = rng.random(args.num_envs) < epsilon
+                actions[explore] = envs.action_space.sample()[explore]
+                if iteration % 100 == 0:
+                    writer.add_scalar("charts/epsilon", epsilon, global_step)
+
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+
+        final = infos.get("final_info", {})
+        for i in np.flatnonzero(final.get("_episode", [])):
+            r, length = float(final["episode"]["r"][i]), int(final["episode"]["l"][i])
+            episodes.append((global_step, r, length))
+            writer.add_scalar("charts/episodic_return", r, global_step)
+            writer.add_scalar("charts/episodic_length", length, global_step)
+            if "is_success" in final:
+                writer.add_scalar("charts/success", float(final["is_success"][i]), global_step)
+
+        # Under SAME_STEP autoreset `next_obs` already starts the next episode where one ended; the
+        # transition's real next observation is infos["final_obs"].
+        next_base, next_ctx = (np.array(a) for a in split_obs(next_obs, *dims))
+        for i in np.flatnonzero(infos.get("_final_obs", [])):
+            last = infos["final_obs"][i]
+            last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
+            next_base[i], next_ctx[i] = (a[0] for a in split_obs(last, *dims))
+        # Only termination is stored as the end of the return; truncations bootstrap (below).
+        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations)
+        obs = next_obs
+
+        if global_step > args.learning_starts:
+            if iteration % args.train_frequency == 0:
+                data = rb.sample(args.batch_size, rng, device)
+                with torch.no_grad():
+                    target_max, _ = target_network(data["next_obs"], data["next_ctx"]).max(dim=1)
+                    # Truncation is not termination: a time-limited step bootstraps from its final
+                    # observation's value; only a terminal step (goal reached, caught) does not.
+                    td_target = data["rewards"] + args.gamma * target_max * (1 - data["terminated"])
+                old_val = q_network(data["obs"], data["ctx"]).gather(1, data["actions"][:, None]).squeeze(1)
+                loss = F.mse_loss(td_target, old_val)
+
+                if iteration % 100 == 0:
+                    writer.add_scalar("losses/td_loss", loss.item(), global_step)
+                    writer.add_scalar("losses/q_values", old_val.mean().item(), global_step)
+                    sps = int(global_step / (time.time() - start_time))
+                    print("SPS:", sps)
+                    writer.add_scalar("charts/SPS", sps, global_step)
+
+                optimizer.zero_grad()
+                loss.backward()
+                # Clipping goes between backward and step: after step it would change nothing.
+                nn.utils.clip_grad_norm_(q_network.parameters(), args.max_grad_norm)
+                optimizer.step()
+
+            if iteration % args.target_network_frequency == 0:  # Polyak averaging
+                for target_param, q_param in zip(
+                    target_network.parameters(), q_network.parameters(), strict=True
+                ):
+                    target_param.data.copy_(args.tau * q_param.data + (1.0 - args.tau) * target_param.data)
+
+        if args.eval_every and global_step >= next_eval and iteration < num_iterations:
+            run_evaluation()
+            next_eval += args.eval_every
+    final_eval = run_evaluation()
+    wall_time = time.time() - start_time
+    writer.add_scalar("charts/SPS", int(global_step / wall_time), global_step)
+
+    if args.save_model:
+        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
+        torch.save(q_network.state_dict(), model_path)
+        print(f"model saved to {model_path}")
+    summary = {
+        "args": asdict(args),
+        "run_name": run_name,
+        "global_step": global_step,
+        "wall_time_s": wall_time,
+        "sps": global_step / wall_time,
+        "eval": final_eval,
+        "eval_history": eval_history,
+        "encoder": encoder_record,
+        "episodes": {"global_step": [e[0] for e in episodes], "return": [e[1] for e in episodes],
+                     "length": [e[2] for e in episodes]},
+    }  # fmt: skip
+    summary_path = args.summary_path or os.path.join(run_dir, "summary.json")
+    os.makedirs(os.path.dirname(os.path.abspath(summary_path)), exist_ok=True)
+    with open(summary_path, "w") as f:
+        json.dump(summary, f, indent=2)
+    print(f"summary written to {summary_path}")
+
+    envs.close()
+    for e in eval_envs.values():
+        e.close()
+    writer.close()

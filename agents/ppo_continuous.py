@@ -1,0 +1,510 @@
+"""PPO for Box actions, zero-shot across tasks with one flag (after cleanrl's ppo_continuous_action.py).
+
+`--context none|fe|oracle` chooses what the agent is told about the episode's task: nothing, the
+function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper),
+or the true task (TaskContextWrapper; for fe/TagPO-v0 the paper's one-hot "OHE" baseline). Held-out
+tasks are evaluated deterministically, with no training on them, every `--eval-every` updates and at
+the end; a JSON summary is written beside the TensorBoard logs.
+
+    python agents/ppo_continuous.py --env-id fe/TagPO-v0 --context fe
+"""
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.optim as optim
+import tyro
+from gymnasium.vector import AutoresetMode
+from torch.distributions.normal import Normal
+from torch.utils.tensorboard import SummaryWriter
+
+import fe_envs
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers import with_context
+from fe_envs.wrappers.pretrained import pretrained_path
+
+gym.register_envs(fe_envs)
+
+# The tasks each training environment is evaluated on: split name -> (env id, kwargs). "train" draws
+# fresh tasks from the training distribution (other seeds than training); the others are held out.
+EVAL_SPLITS: dict[str, dict[str, tuple[str, dict]]] = {
+    "fe/HalfCheetahHiP-v0": {
+        "train": ("fe/HalfCheetahHiP-v0", {}),
+        "ood": ("fe/HalfCheetahHiP-OOD-v0", {}),
+    },
+    "fe/TagPO-v0": {
+        "train": ("fe/TagPO-v0", {"adversary_set": "train"}),
+        "test": ("fe/TagPO-v0", {"adversary_set": "test"}),
+    },
+}
+TRAIN_KWARGS: dict[str, dict] = {"fe/TagPO-v0": {"adversary_set": "train"}}
+EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse a training seed
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment (torch, numpy, random, environments, action spaces)"""
+    torch_threads: int = 1
+    """torch CPU threads (1: the machine is shared, and small networks gain nothing from more)"""
+    cuda: bool = False
+    """use CUDA when it is available"""
+    runs_dir: str = "runs"
+    """TensorBoard logs go to `<runs-dir>/<run_name>`"""
+    summary_path: str | None = None
+    """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
+    save_model: bool = False
+    """save the agent's state_dict (observation-normalisation statistics included) at the end"""
+
+    env_id: str = "fe/HalfCheetahHiP-v0"
+    """the environment id (Box actions): fe/HalfCheetahHiP-v0 or fe/TagPO-v0"""
+    context: Literal["none", "fe", "oracle"] = "fe"
+    """task information in the observation: none, function-encoder coefficients, or the true task"""
+    context_source: Literal["examples", "online"] = "examples"
+    """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
+    encoder_path: str | None = None
+    """fe only: a saved FunctionEncoder (default: the encoder shipped for --env-id)"""
+    n_example_points: int | None = None
+    """fe with examples: example points per reset (default: the environment's default)"""
+    max_episode_steps: int | None = None
+    """override the registered time limit (default: the registered one)"""
+
+    total_timesteps: int = 1_000_000
+    """total timesteps of the experiment"""
+    learning_rate: float = 3e-4
+    """the learning rate of the optimizer"""
+    num_envs: int = 1
+    """the number of parallel environments (SyncVectorEnv)"""
+    num_steps: int = 2048
+    """the number of steps to run in each environment per policy rollout"""
+    anneal_lr: bool = True
+    """anneal the learning rate linearly to 0"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    gae_lambda: float = 0.95
+    """the lambda for the general advantage estimation"""
+    num_minibatches: int = 32
+    """the number of mini-batches"""
+    update_epochs: int = 10
+    """the K epochs to update the policy"""
+    norm_adv: bool = True
+    """advantage normalization"""
+    clip_coef: float = 0.2
+    """the surrogate clipping coefficient"""
+    clip_vloss: bool = True
+    """use a clipped loss for the value function"""
+    ent_coef: float = 0.0
+    """coefficient of the entropy"""
+    vf_coef: float = 0.5
+    """coefficient of the value function"""
+    max_grad_norm: float = 0.5
+    """the maximum norm for the gradient clipping"""
+    target_kl: float | None = None
+    """the target KL divergence threshold (early stop of the update epochs)"""
+    norm_obs: bool = True
+    """standardise observations with running statistics (saved in the model's state_dict)"""
+    norm_reward: bool = True
+    """scale rewards by the running std of the discounted return"""
+    hidden_size: int = 64
+    """width of the hidden layers of actor and critic"""
+    n_layers: int = 2
+    """number of hidden layers of actor and critic"""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """activation of the hidden layers"""
+    context_skip: bool = False
+    """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
+
+    eval_every: int = 25
+    """evaluate on the held-out splits every this many updates (0: only at the end)"""
+    eval_episodes: int = 10
+    """episodes per split and evaluation (one per evaluation environment)"""
+
+    # to be filled in runtime
+    batch_size: int = 0
+    """the batch size (computed in runtime)"""
+    minibatch_size: int = 0
+    """the mini-batch size (computed in runtime)"""
+    num_iterations: int = 0
+    """the number of iterations (computed in runtime)"""
+
+
+def make_env(env_id: str, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
+    """A thunk making one environment with the whole wrapper stack, for SyncVectorEnv."""
+
+    def thunk():
+        kwargs = dict(env_kwargs)
+        if env_id.startswith("fe/"):
+            # Example data is only read by the encoder at reset; skip simulating it otherwise.
+            examples = args.context == "fe" and args.context_source == "examples"
+            if not examples:
+                kwargs["n_example_points"] = 0
+            elif args.n_example_points is not None:
+                kwargs["n_example_points"] = args.n_example_points
+        if args.max_episode_steps is not None:
+            kwargs["max_episode_steps"] = args.max_episode_steps
+        env = gym.make(env_id, **kwargs)
+        env = with_context(env, args.context, encoder=encoder, source=args.context_source)
+        env = gym.wrappers.RecordEpisodeStatistics(env)  # per env: robust to any vector autoreset mode
+        # The policy acts in [-1, 1] whatever the box (tag's is [0, 1]); float32 bounds keep Box quiet.
+        env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+        env = gym.wrappers.ClipAction(env)
+        return env
+
+    return thunk
+
+
+def make_vec(env_id: str, n: int, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
+    # SAME_STEP: a finished episode's last observation and info come in final_obs / final_info.
+    return gym.vector.SyncVectorEnv(
+        [make_env(env_id, args, encoder, **env_kwargs) for _ in range(n)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+
+
+def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
+    torch.nn.init.orthogonal_(layer.weight, std)
+    torch.nn.init.constant_(layer.bias, bias_const)
+    return layer
+
+
+class RunningMeanStd(nn.Module):
+    """Running mean and variance (parallel algorithm), kept in buffers so they save with the model."""
+
+    def __init__(self, shape: tuple[int, ...] = ()) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+
+    def update(self, x: torch.Tensor) -> None:
+        x = x.to(torch.float64)
+        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta, total = batch_mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var.copy_((self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total)
+        self.count.copy_(total)
+
+
+class MLP(nn.Module):
+    """Hidden layers over the whole observation; with `skip`, the context joins again before the output."""
+
+    def __init__(self, obs_dim, ctx_dim, out_dim, args: Args, out_std: float) -> None:
+        super().__init__()
+        act = {"tanh": nn.Tanh, "relu": nn.ReLU}[args.activation]
+        layers, width = [], obs_dim
+        for _ in range(args.n_layers):
+            layers += [layer_init(nn.Linear(width, args.hidden_size)), act()]
+            width = args.hidden_size
+        self.body = nn.Sequential(*layers)
+        self.skip_dim = ctx_dim if args.context_skip else 0
+        self.head = layer_init(nn.Linear(width + self.skip_dim, out_dim), std=out_std)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.body(x)
+        if self.skip_dim:  # the context is the observation's tail (the wrappers concatenate it)
+            h = torch.cat([h, x[..., -self.skip_dim :]], -1)
+        return self.head(h)
+
+
+class Agent(nn.Module):
+    def __init__(self, obs_dim: int, ctx_dim: int, action_dim: int, args: Args) -> None:
+        super().__init__()
+        self.norm_obs = args.norm_obs
+        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.critic = MLP(obs_dim, ctx_dim, 1, args, out_std=1.0)
+        self.actor_mean = MLP(obs_dim, ctx_dim, action_dim, args, out_std=0.01)
+        self.actor_logstd = nn.Parameter(torch.zeros(1, action_dim))
+
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        if not self.norm_obs:
+            return obs
+        z = (obs.to(torch.float64) - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
+        return z.clamp(-10.0, 10.0).to(torch.float32)
+
+    def get_value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.critic(x)
+
+    def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
+        action_mean = self.actor_mean(x)
+        action_std = torch.exp(self.actor_logstd.expand_as(action_mean))
+        probs = Normal(action_mean, action_std)
+        if action is None:
+            action = probs.sample()
+        return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
+
+
+def evaluate(agent: Agent, envs: gym.vector.VectorEnv, seed: int, device: torch.device) -> dict:
+    """One deterministic episode (the mean action) in every sub-environment; same seeds every time."""
+    obs, _ = envs.reset(seed=seed)
+    returns, lengths = np.full(envs.num_envs, np.nan), np.zeros(envs.num_envs)
+    while np.isnan(returns).any():
+        with torch.no_grad():
+            x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
+            action = agent.actor_mean(x).cpu().numpy()
+        obs, _, _, _, infos = envs.step(action)
+        final = infos.get("final_info", {})
+        for i in np.flatnonzero(final.get("_episode", [])):
+            if np.isnan(returns[i]):
+                returns[i], lengths[i] = final["episode"]["r"][i], final["episode"]["l"][i]
+    return {
+        "return": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "length": float(lengths.mean()),
+    }
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    args.batch_size = int(args.num_envs * args.num_steps)
+    args.minibatch_size = int(args.batch_size // args.num_minibatches)
+    args.num_iterations = max(1, args.total_timesteps // args.batch_size)
+    run_name = (
+        f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
+    )
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in vars(args).items()),
+    )
+
+    rng = np.random.default_rng(args.seed)  # the minibatch order
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    # One encoder instance, shared by every environment (training and evaluation).
+    encoder, encoder_record = None, None
+    if args.context == "fe":
+        encoder_file = args.encoder_path or pretrained_path(args.env_id)
+        encoder = FunctionEncoder.load(encoder_file)
+        with open(encoder_file, "rb") as f:  # which encoder a result came from, for the summary
+            encoder_record = {"path": encoder_file, "sha256": hashlib.sha256(f.read()).hexdigest()}
+    envs = make_vec(args.env_id, args.num_envs, args, encoder, **TRAIN_KWARGS.get(args.env_id, {}))
+    assert isinstance(envs.single_action_space, gym.spaces.Box), "only continuous action space is supported"
+    splits = EVAL_SPLITS.get(args.env_id, {"train": (args.env_id, {})})
+    eval_envs = {
+        name: make_vec(i, args.eval_episodes, args, encoder, **kw) for name, (i, kw) in splits.items()
+    }
+
+    obs_dim = int(np.prod(envs.single_observation_space.shape))
+    ctx_dim = obs_dim - int(np.prod(envs.envs[0].unwrapped.observation_space.shape))
+    action_dim = int(np.prod(envs.single_action_space.shape))
+    agent = Agent(obs_dim, ctx_dim, action_dim, args).to(device)
+    optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    return_rms = RunningMeanStd()  # for --norm-reward
+    discounted_return = np.zeros(args.num_envs)
+
+    obs = torch.zeros((args.num_steps, args.num_envs, obs_dim)).to(device)
+    actions = torch.zeros((args.num_steps, args.num_envs, action_dim)).to(device)
+    logprobs = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    rewards = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    values = torch.zeros((args.num_steps, args.num_envs)).to(device)
+
+    global_step = 0
+    start_time = time.time()
+    episodes: list[tuple[int, float, int]] = []
+    eval_history: list[dict] = []
+
+    def observe(raw: np.ndarray) -> torch.Tensor:
+        """Updates the normalisation statistics with `raw`, then returns it normalised."""
+        x = torch.as_tensor(raw, dtype=torch.float32, device=device)
+        if args.norm_obs:
+            agent.obs_rms.update(x)
+        return agent.normalize(x)
+
+    def run_evaluation() -> dict:
+        result = {n: evaluate(agent, e, args.seed + EVAL_SEED_OFFSET, device) for n, e in eval_envs.items()}
+        for name, metrics in result.items():
+            for key, value in metrics.items():
+                writer.add_scalar(f"eval/{name}/{key}", value, global_step)
+        eval_history.append({"global_step": global_step, **result})
+        print(f"global_step={global_step}, eval={result}")
+        return result
+
+    next_obs_raw, _ = envs.reset(seed=args.seed)
+    envs.action_space.seed(args.seed)
+    next_obs = observe(next_obs_raw)
+    next_done = torch.zeros(args.num_envs).to(device)
+
+    final_eval = None
+    for iteration in range(1, args.num_iterations + 1):
+        if args.anneal_lr:
+            frac = 1.0 - (iteration - 1.0) / args.num_iterations
+            optimizer.param_groups[0]["lr"] = frac * args.learning_rate
+
+        for step in range(0, args.num_steps):
+            global_step += args.num_envs
+            obs[step] = next_obs
+            dones[step] = next_done
+
+            with torch.no_grad():
+                action, logprob, _, value = agent.get_action_and_value(next_obs)
+                values[step] = value.flatten()
+            actions[step] = action
+            logprobs[step] = logprob
+
+            next_obs_raw, reward, terminations, truncations, infos = envs.step(action.cpu().numpy())
+            episode_over = np.logical_or(terminations, truncations)
+            if args.norm_reward:
+                discounted_return = discounted_return * args.gamma + reward
+                return_rms.update(torch.as_tensor(discounted_return))
+                reward = np.clip(reward / np.sqrt(return_rms.var.item() + 1e-8), -10.0, 10.0)
+                discounted_return[episode_over] = 0.0
+            reward = torch.as_tensor(reward, dtype=torch.float32, device=device)
+
+            final = infos.get("final_info", {})
+            for i in np.flatnonzero(final.get("_episode", [])):
+                r, length = float(final["episode"]["r"][i]), int(final["episode"]["l"][i])
+                episodes.append((global_step, r, length))
+                writer.add_scalar("charts/episodic_return", r, global_step)
+                writer.add_scalar("charts/episodic_length", length, global_step)
+            # Truncation is not termination: a time limit cuts an episode that would have gone on, so a
+            # truncated step bootstraps with gamma * V(final observation). Under SAME_STEP autoreset
+            # `next_obs_raw` already holds the next episode's first observation; the final one is in
+            # infos["final_obs"]. Terminated steps bootstrap with nothing.
+            for i in np.flatnonzero(truncations & ~terminations):
+                final_obs = torch.as_tensor(
+                    np.asarray(infos["final_obs"][i], np.float32)[None], device=device
+                )
+                with torch.no_grad():
+                    reward[i] += args.gamma * agent.get_value(agent.normalize(final_obs)).item()
+            rewards[step] = reward
+            next_obs = observe(next_obs_raw)
+            next_done = torch.as_tensor(episode_over, dtype=torch.float32, device=device)
+
+        # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)
+        with torch.no_grad():
+            next_value = agent.get_value(next_obs).reshape(1, -1)
+            advantages = torch.zeros_like(rewards).to(device)
+            lastgaelam = 0
+            for t in reversed(range(args.num_steps)):
+                if t == args.num_steps - 1:
+                    nextnonterminal = 1.0 - next_done
+                    nextvalues = next_value
+                else:
+                    nextnonterminal = 1.0 - dones[t + 1]
+                    nextvalues = values[t + 1]
+                delta = rewards[t] + args.gamma * nextvalues * nextnonterminal - values[t]
+                advantages[t] = lastgaelam = (
+                    delta + args.gamma * args.gae_lambda * nextnonterminal * lastgaelam
+                )
+            returns = advantages + values
+
+        b_obs = obs.reshape((-1, obs_dim))
+        b_logprobs = logprobs.reshape(-1)
+        b_actions = actions.reshape((-1, action_dim))
+        b_advantages = advantages.reshape(-1)
+        b_returns = returns.reshape(-1)
+        b_values = values.reshape(-1)
+
+        b_inds = np.arange(args.batch_size)
+        clipfracs = []
+        for _epoch in range(args.update_epochs):
+            rng.shuffle(b_inds)
+            for start in range(0, args.batch_size, args.minibatch_size):
+                end = start + args.minibatch_size
+                mb_inds = b_inds[start:end]
+
+                _, newlogprob, entropy, newvalue = agent.get_action_and_value(
+                    b_obs[mb_inds], b_actions[mb_inds]
+                )
+                logratio = newlogprob - b_logprobs[mb_inds]
+                ratio = logratio.exp()
+
+                with torch.no_grad():
+                    # calculate approx_kl http://joschu.net/blog/kl-approx.html
+                    old_approx_kl = (-logratio).mean()
+                    approx_kl = ((ratio - 1) - logratio).mean()
+                    clipfracs += [((ratio - 1.0).abs() > args.clip_coef).float().mean().item()]
+
+                mb_advantages = b_advantages[mb_inds]
+                if args.norm_adv and len(mb_inds) > 1:
+                    mb_advantages = (mb_advantages - mb_advantages.mean()) / (mb_advantages.std() + 1e-8)
+
+                # Policy loss
+                pg_loss1 = -mb_advantages * ratio
+                pg_loss2 = -mb_advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)
+                pg_loss = torch.max(pg_loss1, pg_loss2).mean()
+
+                # Value loss
+                newvalue = newvalue.view(-1)
+                if args.clip_vloss:
+                    v_loss_unclipped = (newvalue - b_returns[mb_inds]) ** 2
+                    v_clipped = b_values[mb_inds] + torch.clamp(
+                        newvalue - b_values[mb_inds], -args.clip_coef, args.clip_coef
+                    )
+                    v_loss_clipped = (v_clipped - b_returns[mb_inds]) ** 2
+                    v_loss = 0.5 * torch.max(v_loss_unclipped, v_loss_clipped).mean()
+                else:
+                    v_loss = 0.5 * ((newvalue - b_returns[mb_inds]) ** 2).mean()
+
+                entropy_loss = entropy.mean()
+                loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+
+                optimizer.zero_grad()
+                loss.backward()
+                # Clipping goes between backward and step: after step it would change nothing.
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                optimizer.step()
+
+            if args.target_kl is not None and approx_kl > args.target_kl:
+                break
+
+        y_pred, y_true = b_values.cpu().numpy(), b_returns.cpu().numpy()
+        var_y = np.var(y_true)
+        explained_var = np.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
+
+        writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
+        writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
+        writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
+        writer.add_scalar("losses/entropy", entropy_loss.item(), global_step)
+        writer.add_scalar("losses/old_approx_kl", old_approx_kl.item(), global_step)
+        writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
+        writer.add_scalar("losses/clipfrac", np.mean(clipfracs), global_step)
+        writer.add_scalar("losses/explained_variance", explained_var, global_step)
+        sps = int(global_step / (time.time() - start_time))
+        print("SPS:", sps)
+        writer.add_scalar("charts/SPS", sps, global_step)
+
+        if iteration == args.num_iterations or (args.eval_every and iteration % args.eval_every == 0):
+            final_eval = run_evaluation()
+
+    wall_time = time.time() - start_time
+    if args.save_model:
+        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
+        torch.save(agent.state_dict(), model_path)
+        print(f"model saved to {model_path}")
+    summary = {
+        "args": asdict(args),
+        "run_name": run_name,
+        "global_step": global_step,
+        "wall_time_s": wall_time,
+        "sps": global_step / wall_time,
+        "eval": final_eval,
+        "eval_history": eval_history,
+        "encoder": encoder_record,
+        "episodes": {"global_step": [e[0] for e in episodes], "return": [e[1] for e in episodes],
+                     "length": [e[2] for e in episodes]},
+    }  # fmt: skip
+    summary_path = args.summary_path or os.path.join(run_dir, "summary.json")
+    os.makedirs(os.path.dirname(os.path.abspath(summary_path)), exist_ok=True)
+    with open(summary_path, "w") as f:
+        json.dump(summary, f, indent=2)
+    print(f"summary written to {summary_path}")
+
+    envs.close()
+    for e in eval_envs.values():
+        e.close()
+    writer.close()

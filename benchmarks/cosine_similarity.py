@@ -1,0 +1,260 @@
+"""Do similar hidden parameters give similar encodings? The paper's Figure 5, on fe/HalfCheetahHiP-v0.
+
+Usage:
+    python benchmarks/cosine_similarity.py [--encoder PATH] [--train] [--points 4000] [--values 11]
+                                           [--tiny] [--out-dir benchmarks/results] [--threads 1]
+
+Each of the 14 hidden parameters is swept over ``--values`` ratios spanning its training range, the
+others held at 1. A fixed set of ``--points`` (state, action) inputs is simulated one step under each
+swept dynamics, and the encoder turns each set of transitions into coefficients. Per parameter:
+
+- ``cosine``: the pairwise cosine similarity of the coefficient vectors (the paper's heatmaps), and
+  ``cosine_centred``, the same after subtracting the mean coefficients of 50 random training-range
+  dynamics (on the same inputs);
+- ``spearman``: the rank correlation, over all pairs of sweep values, between |Δratio| and the encoding
+  distance 1 − cosine (1: the encoding drifts monotonically as the parameter moves apart);
+- ``encoding_distance``: RMS distance of the standardised coefficients (c − mean)/std, with the mean
+  and std of those random dynamics' coefficients, from the default dynamics' (every ratio 1), at each
+  sweep value;
+  ``encoding_per_ratio`` its mean over the sweep of distance / |ratio − 1|; ``encoding_range`` its mean;
+- ``dynamics_distance``: the ground truth, the RMS change of Δobs itself (in the encoder's y units)
+  from the default dynamics at each sweep value; ``dynamics_per_ratio`` and ``dynamics_range`` likewise.
+
+Parameters are ranked by ``encoding_per_ratio`` (and by ``encoding_range``; the dynamics' own ranking is
+the reference). ``spearman_encoding_vs_dynamics`` pools every sweep point: does the encoding move as far
+as the dynamics do?
+
+The encoder is ``--encoder PATH``, else the shipped fe_envs/assets/encoders/half_cheetah_hip.pt, else
+(or with ``--train``) a quick one trained here with the shipped recipe's architecture.
+
+Outputs: cosine_similarity.json and cosine_similarity.png (one heatmap per parameter on a shared colour
+scale, and the per-parameter effects) in ``--out-dir``, with suffix ``_tiny`` under ``--tiny``.
+
+JSON keys:
+    meta: date, python, platform, cpu, torch, torch_threads, command, wall_s
+    encoder: {source, path, config, trained_method}
+    settings: {points, values, reference_functions, seed}
+    parameters: {name: {ratios, default_value, unit, cosine (values × values), cosine_centred, spearman,
+        encoding_distance, encoding_per_ratio, encoding_range, dynamics_distance, dynamics_per_ratio,
+        dynamics_range}}
+    ranking: {by_encoding_per_ratio, by_encoding_range, by_dynamics_per_ratio, by_dynamics_range} (names,
+        largest effect first)
+    spearman_encoding_vs_dynamics: float
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import tempfile
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _timing  # noqa: E402
+
+import fe_envs  # noqa: E402, F401
+from fe_envs.collect import collect  # noqa: E402
+from fe_envs.encoder import FunctionEncoder  # noqa: E402
+from fe_envs.envs import _cheetah_params as params  # noqa: E402
+from fe_envs.train_encoder import RECIPES  # noqa: E402
+from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED  # noqa: E402
+
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+ENV_ID = "fe/HalfCheetahHiP-v0"
+SHIPPED = os.path.normpath(os.path.join(ENCODER_DIR, f"{PRETRAINED[ENV_ID]}.pt"))
+
+
+def quick_encoder(tiny: bool, seed: int = 0) -> FunctionEncoder:
+    """An encoder of the shipped recipe's architecture, trained briefly on freshly collected functions."""
+    recipe = RECIPES[ENV_ID]
+    n_functions, n_points, n_steps = (8, 300, 5) if tiny else (60, 2000, 400)
+    config = dict(recipe.encoder)
+    if tiny:
+        config.update(n_basis=8, hidden_size=32, n_layers=2)
+    with tempfile.TemporaryDirectory() as tmp:
+        data = collect(ENV_ID, n_functions, n_points, os.path.join(tmp, "data.npz"), test_fraction=0.0,
+                       seed=seed, progress=False)
+    xs = np.broadcast_to(data["x"], (n_functions, *data["x"].shape))
+    torch.manual_seed(seed)
+    encoder = FunctionEncoder(**config)
+    n_examples = min(recipe.n_examples or n_points // 2, n_points // 2)
+    n_queries = min(recipe.n_queries or n_points // 2, n_points - n_examples)
+    encoder.fit(xs, data["y"], n_steps=n_steps, functions_per_step=min(recipe.functions_per_step, n_functions),
+                n_examples=n_examples, n_queries=n_queries, lr=recipe.lr, seed=seed, progress=False)
+    return encoder
+
+
+def ranks(values: np.ndarray) -> np.ndarray:
+    """Ranks 0..n-1 with ties given their mean rank (as Spearman's ρ needs)."""
+    order = np.argsort(values, kind="stable")
+    r = np.empty(len(values))
+    r[order] = np.arange(len(values))
+    for value in np.unique(values):
+        tied = values == value
+        r[tied] = r[tied].mean()
+    return r
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ra, rb = ranks(np.asarray(a, float)), ranks(np.asarray(b, float))
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def cosine(c: np.ndarray) -> np.ndarray:
+    """Pairwise cosine similarity of the rows of c (v, K)."""
+    unit = c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-12)
+    return np.clip(unit @ unit.T, -1.0, 1.0)
+
+
+def sweep(encoder: FunctionEncoder, n_points: int, n_values: int, n_reference: int, seed: int
+          ) -> dict[str, Any]:
+    env = gym.make(ENV_ID, n_example_points=0).unwrapped
+    env.reset(seed=seed)
+    x = env.example_transitions(n_points, np.random.default_rng(seed))["x"]
+    y_scale = encoder.y_scale.cpu().numpy()
+
+    def transitions(ratios: dict[str, float] | None) -> tuple[np.ndarray, np.ndarray]:
+        env.reset(options=None if ratios is None else {"hidden_params": ratios})  # None: random dynamics
+        y = env.simulate_transitions(x).astype(np.float32)
+        return encoder.compute_coefficients(x, y).reshape(-1), y
+
+    # The unit of encoding distance: the spread of the coefficients of random training-range dynamics on
+    # these same inputs (computed here, so that every encoder is measured alike, whether or not its
+    # file carries coefficient statistics).
+    reference = np.stack([transitions(None)[0] for _ in range(n_reference)])
+    mean, std = reference.mean(0), np.maximum(reference.std(0), 1e-8)
+    c_default, y_default = transitions({})
+    z_default = (c_default - mean) / std
+    out: dict[str, Any] = {}
+    for param in params.HIDDEN_PARAMETERS:
+        ratios = np.linspace(*param.train, n_values)
+        cs, ys = zip(*(transitions({param.name: float(r)}) for r in ratios), strict=True)
+        c = np.stack(cs)
+        cos = cosine(c)
+        i, j = np.triu_indices(n_values, k=1)
+        z = (c - mean) / std
+        encoding = np.sqrt(np.mean((z - z_default) ** 2, axis=1))
+        dynamics = np.array([np.sqrt(np.mean(((y - y_default) / y_scale) ** 2)) for y in ys])
+        moved = np.abs(ratios - 1.0) > 1e-9  # the default itself, where a sweep passes through it
+        out[param.name] = {
+            "ratios": ratios.tolist(),
+            "default_value": param.default,
+            "unit": param.unit,
+            "cosine": cos.tolist(),
+            "cosine_centred": cosine(c - mean).tolist(),
+            "spearman": spearman(np.abs(ratios[i] - ratios[j]), 1.0 - cos[i, j]),
+            "encoding_distance": encoding.tolist(),
+            "encoding_per_ratio": float(np.mean(encoding[moved] / np.abs(ratios[moved] - 1.0))),
+            "encoding_range": float(np.mean(encoding)),
+            "dynamics_distance": dynamics.tolist(),
+            "dynamics_per_ratio": float(np.mean(dynamics[moved] / np.abs(ratios[moved] - 1.0))),
+            "dynamics_range": float(np.mean(dynamics)),
+        }
+    env.close()
+    return out
+
+
+def plot(parameters: dict[str, Any], ranking: dict[str, list[str]], path: str, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(parameters)
+    low = min(float(np.min(p["cosine"])) for p in parameters.values())
+    fig, axes = plt.subplots(3, 5, figsize=(18, 10.5))
+    fig.subplots_adjust(left=0.04, right=0.9, bottom=0.06, top=0.9, wspace=0.45, hspace=0.35)
+    image = None
+    for ax, name in zip(axes.flat, names, strict=False):  # the last panel is the bar chart
+        p = parameters[name]
+        image = ax.imshow(p["cosine"], vmin=low, vmax=1.0, cmap="viridis", origin="lower")
+        ticks = np.arange(len(p["ratios"]))[:: max(1, len(p["ratios"]) // 5)]
+        ax.set_xticks(ticks, [f"{p['ratios'][t]:.3g}" for t in ticks], fontsize=7)
+        ax.set_yticks(ticks, [f"{p['ratios'][t]:.3g}" for t in ticks], fontsize=7)
+        ax.set_title(f"{name}  ρ={p['spearman']:.2f}", fontsize=9)
+    fig.colorbar(image, cax=fig.add_axes((0.925, 0.2, 0.012, 0.6)), label="cosine similarity of encodings")
+    bar = axes.flat[len(names)]
+    order = ranking["by_encoding_per_ratio"]
+    y = np.arange(len(order))
+    enc = np.array([parameters[n]["encoding_per_ratio"] for n in order])
+    dyn = np.array([parameters[n]["dynamics_per_ratio"] for n in order])
+    bar.barh(y - 0.2, enc / enc.max(), 0.4, label="encoding")
+    bar.barh(y + 0.2, dyn / dyn.max(), 0.4, label="dynamics (truth)")
+    bar.set_yticks(y, order, fontsize=7)
+    bar.invert_yaxis()
+    bar.set_xlabel("change per unit ratio (÷ largest)", fontsize=8)
+    bar.legend(fontsize=7)
+    fig.suptitle(title, fontsize=11)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--encoder", default=None, help="a saved FunctionEncoder (default: the shipped one)")
+    parser.add_argument("--train", action="store_true", help="train a quick encoder here instead")
+    parser.add_argument("--points", type=int, default=None, help="(state, action) inputs (default 4000)")
+    parser.add_argument("--values", type=int, default=None, help="ratios per parameter sweep (default 11)")
+    parser.add_argument("--tiny", action="store_true", help="seconds-long sizes, for tests")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out-dir", default=RESULTS)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    start = time.perf_counter()
+    n_points = args.points or (200 if args.tiny else 4000)
+    n_values = args.values or (3 if args.tiny else 11)
+    path = args.encoder or SHIPPED
+    if args.train or (args.encoder is None and not os.path.exists(path)):
+        encoder, source, path = quick_encoder(args.tiny, args.seed), "trained here (quick)", None
+    else:
+        encoder, source = FunctionEncoder.load(path), "file"
+    encoder.eval()
+    n_reference = 5 if args.tiny else 50
+    parameters = sweep(encoder, n_points, n_values, n_reference, args.seed)
+
+    def by(key: str) -> list[str]:
+        return sorted(parameters, key=lambda n: -parameters[n][key])
+
+    ranking = {f"by_{key}": by(key) for key in ("encoding_per_ratio", "encoding_range", "dynamics_per_ratio",
+                                                "dynamics_range")}
+    pooled_encoding = np.concatenate([p["encoding_distance"] for p in parameters.values()])
+    pooled_dynamics = np.concatenate([p["dynamics_distance"] for p in parameters.values()])
+    payload = {
+        "meta": {**_timing.machine(), "torch_threads": torch.get_num_threads(),
+                 "command": "python benchmarks/cosine_similarity.py "
+                 + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
+                 "wall_s": round(time.perf_counter() - start, 1)},
+        "encoder": {"source": source, "path": path and os.path.relpath(path), "config": encoder.config,
+                    "trained_method": encoder.trained_method},
+        "settings": {
+            "points": n_points, "values": n_values, "reference_functions": n_reference, "seed": args.seed
+        },
+        "parameters": parameters,
+        "ranking": ranking,
+        "spearman_encoding_vs_dynamics": spearman(pooled_encoding, pooled_dynamics),
+    }
+    stem = os.path.join(args.out_dir, "cosine_similarity" + ("_tiny" if args.tiny else ""))
+    _timing.write_json(stem + ".json", payload)
+    title = (f"{ENV_ID}: cosine similarity of encodings along each hidden parameter (others at 1), "
+             f"{n_points} inputs; encoder: {os.path.basename(path) if path else source}")
+    plot(parameters, ranking, stem + ".png", title)
+    print("parameters by encoding change per unit ratio: " + ", ".join(
+        f"{n} {parameters[n]['encoding_per_ratio']:.3f} (ρ {parameters[n]['spearman']:.2f})"
+        for n in ranking["by_encoding_per_ratio"]))
+    print(f"by the dynamics' own change: {', '.join(ranking['by_dynamics_per_ratio'])}")
+    print(f"wrote {stem}.json ({payload['meta']['wall_s']:.0f} s)")
+    return payload
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,137 @@
+"""Smoke tests of the agents through their real command lines: one or two updates per env and context.
+
+Every run gets a tiny random function encoder of the right dimensions (independent of the shipped
+ones), writes its logs and summary into tmp_path, and must log an episodic return to TensorBoard and
+finite zero-shot evaluation metrics for every held-out split.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from fe_envs.encoder import FunctionEncoder
+
+AGENTS = Path(__file__).resolve().parents[2] / "agents"
+ENCODER_DIMS = {"fe/HalfCheetahHiP-v0": (23, 17), "fe/TagPO-v0": (2, 5), "fe/MsPacmanGoal-v0": (2, 1)}
+SPLITS = {"fe/HalfCheetahHiP-v0": {"train", "ood"}, "fe/TagPO-v0": {"train", "test"}}
+# Two updates of 2 envs x 10 steps; 10-step episodes, so each update ends two of them.
+PPO_TINY = [
+    "--num-envs", "2", "--num-steps", "10", "--total-timesteps", "40", "--max-episode-steps", "10",
+    "--num-minibatches", "2", "--update-epochs", "1", "--hidden-size", "8", "--eval-episodes", "2",
+    "--eval-every", "1",
+]  # fmt: skip
+DQN_TINY = [
+    "--total-timesteps", "30", "--learning-starts", "10", "--train-frequency", "1", "--batch-size", "8",
+    "--buffer-size", "64", "--max-episode-steps", "10", "--hidden-size", "8", "--n-layers", "1",
+    "--eval-episodes", "1", "--eval-every", "20",
+]  # fmt: skip
+
+
+def tiny_encoder(tmp_path: Path, env_id: str) -> str:
+    torch.manual_seed(0)
+    path = tmp_path / "encoder.pt"
+    FunctionEncoder(*ENCODER_DIMS[env_id], n_basis=8, hidden_size=16, n_layers=1).save(path)
+    return str(path)
+
+
+def run_agent(script: str, tmp_path: Path, flags: list[str]) -> tuple[dict, dict[str, list[float]]]:
+    """Runs `agents/<script>` with `flags`; returns its JSON summary and its TensorBoard scalars."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    runs, summary_path = tmp_path / "runs", tmp_path / "out" / "summary.json"
+    command = [sys.executable, str(AGENTS / script), "--runs-dir", str(runs)]
+    command += ["--summary-path", str(summary_path)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(command + flags, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, f"{' '.join(command + flags)}\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
+    (run_dir,) = runs.iterdir()
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    scalars = {tag: [e.value for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+    return json.loads(summary_path.read_text()), scalars
+
+
+def check_run(summary: dict, scalars: dict, splits: set[str], steps: int) -> None:
+    assert summary["global_step"] == steps
+    assert summary["wall_time_s"] > 0
+    returns = scalars.get("charts/episodic_return", [])
+    assert returns, f"no episodic return was logged; scalars: {sorted(scalars)}"
+    assert returns == pytest.approx(summary["episodes"]["return"], rel=1e-6)
+    assert all(math.isfinite(r) for r in returns)
+    assert "charts/SPS" in scalars
+    assert set(summary["eval"]) == splits
+    for split, metrics in summary["eval"].items():
+        assert all(math.isfinite(v) for v in metrics.values()), (split, metrics)
+        assert scalars[f"eval/{split}/return"][-1] == pytest.approx(metrics["return"], rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "context", "extra"),
+    [
+        ("fe/HalfCheetahHiP-v0", "none", []),
+        ("fe/HalfCheetahHiP-v0", "oracle", []),
+        ("fe/HalfCheetahHiP-v0", "fe", ["--n-example-points", "20"]),
+        ("fe/TagPO-v0", "oracle", ["--context-skip"]),
+        ("fe/TagPO-v0", "fe", ["--n-example-points", "50", "--context-skip", "--no-norm-obs"]),
+    ],
+)
+def test_ppo_continuous(tmp_path, env_id, context, extra):
+    flags = ["--env-id", env_id, "--context", context, *PPO_TINY, *extra]
+    if context == "fe":
+        flags += ["--encoder-path", tiny_encoder(tmp_path, env_id)]
+    summary, scalars = run_agent("ppo_continuous.py", tmp_path, flags)
+    check_run(summary, scalars, SPLITS[env_id], steps=40)
+    assert summary["args"]["context"] == context
+    assert {"losses/value_loss", "losses/policy_loss", "losses/approx_kl"} <= set(scalars)
+    assert len(summary["eval_history"]) == 2  # --eval-every 1: after both updates
+
+
+def test_ppo_online_fe_saves_normalisation_with_model(tmp_path):
+    flags = ["--env-id", "fe/TagPO-v0", "--context", "fe", "--context-source", "online", "--save-model"]
+    flags += ["--encoder-path", tiny_encoder(tmp_path, "fe/TagPO-v0"), *PPO_TINY]
+    summary, scalars = run_agent("ppo_continuous.py", tmp_path, flags)
+    check_run(summary, scalars, SPLITS["fe/TagPO-v0"], steps=40)
+    (model,) = (tmp_path / "runs").glob("*/*.cleanrl_model")
+    state = torch.load(model)
+    assert state["obs_rms.mean"].shape == (2 + 8,)  # position + 8 coefficients
+    assert state["obs_rms.count"] > 40  # every observation seen went into the statistics
+
+
+def test_ppo_seeded_run_is_reproducible(tmp_path):
+    flags = ["--env-id", "fe/TagPO-v0", "--context", "none", "--seed", "3", *PPO_TINY]
+    first, scalars = run_agent("ppo_continuous.py", tmp_path / "a", flags)
+    check_run(first, scalars, SPLITS["fe/TagPO-v0"], steps=40)
+    second, _ = run_agent("ppo_continuous.py", tmp_path / "b", flags)
+    assert second["episodes"] == first["episodes"]
+    assert second["eval"] == first["eval"]
+
+
+@pytest.mark.parametrize(
+    ("obs_type", "context", "extra"),
+    [
+        ("ram", "none", []),
+        ("ram", "oracle", ["--head", "psi"]),
+        ("ram", "fe", ["--head", "psi", "--exploration", "boltzmann"]),
+        ("ram", "fe", ["--context-source", "online"]),
+        ("pixels", "none", []),
+        ("pixels", "fe", ["--head", "psi"]),
+    ],
+)
+def test_dqn(tmp_path, obs_type, context, extra):
+    flags = ["--env-id", "fe/MsPacmanGoal-v0", "--obs-type", obs_type, "--context", context]
+    flags += [*DQN_TINY, *extra]
+    if context == "fe":
+        flags += ["--encoder-path", tiny_encoder(tmp_path, "fe/MsPacmanGoal-v0"), "--n-example-points", "16"]
+    summary, scalars = run_agent("dqn.py", tmp_path, flags)
+    check_run(summary, scalars, {"train", "test"}, steps=30)
+    for metrics in summary["eval"].values():
+        assert 0.0 <= metrics["success_rate"] <= 1.0
+        assert metrics["final_distance"] >= 0.0
+    assert len(summary["eval_history"]) == 2  # at step 20 and at the end

@@ -1,0 +1,164 @@
+"""benchmarks/sysid.py and benchmarks/cosine_similarity.py run end to end and write what they document."""
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+MODELS = {"mlp", "transformer", "fe_inner_product", "fe_least_squares", "fe_mlp", "oracle"}
+N_SEEDS = 3
+
+
+def finite(value) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
+def positive(value) -> bool:
+    return finite(value) and value > 0
+
+
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the file executes
+    spec.loader.exec_module(module)
+    return module
+
+
+def run(script: str, out_dir: Path, *args: str) -> None:
+    completed = subprocess.run(
+        [sys.executable, str(BENCHMARKS / script), "--out-dir", str(out_dir), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert completed.returncode == 0, completed.stderr[-3000:]
+
+
+def check_summary(summary: dict) -> None:
+    assert set(summary) == {"median", "min", "max"}
+    assert all(positive(v) for v in summary.values()), summary
+    assert summary["min"] <= summary["median"] <= summary["max"]
+
+
+@pytest.fixture(scope="module")
+def sysid_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sysid")
+    run("sysid.py", out, "--scale", "tiny")
+    return out
+
+
+@pytest.fixture(scope="module", params=["basis", "examples"])
+def ablation(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(f"ablation_{request.param}")
+    run("sysid.py", out, "--scale", "tiny", "--ablation", request.param)
+    return request.param, out
+
+
+@pytest.fixture(scope="module")
+def cosine_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cosine")
+    run("cosine_similarity.py", out, "--tiny", "--train")
+    return out
+
+
+def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
+    result = json.loads((sysid_dir / "sysid_tiny.json").read_text())
+    assert {"meta", "scale", "data", "seeds", "models", "ratios", "paper"} <= set(result)
+    assert result["seeds"] == list(range(N_SEEDS))
+    assert set(result["models"]) == MODELS
+    for name, r in result["models"].items():
+        assert isinstance(r["parameters"], int) and r["parameters"] > 0, name
+        for split in ("test", "ood"):
+            assert len(r[f"{split}_mse"]) == N_SEEDS and all(positive(v) for v in r[f"{split}_mse"]), name
+            check_summary(r[f"{split}_mse_summary"])
+        check_summary(r["time_ratio_to_mlp"])
+        check_summary(r["cpu_time_ratio_to_mlp"])
+        assert all(positive(v) for v in r["seconds_per_step"] + r["cpu_seconds_per_step"]), name
+        curve = r["curve"]
+        assert curve["steps"][0] == 1 and curve["steps"][-1] == result["meta"]["n_steps"]
+        for split in ("test_mse", "ood_mse"):
+            values = np.asarray(curve[split])
+            assert values.shape == (N_SEEDS, len(curve["steps"])) and np.isfinite(values).all(), name
+    # Each model's ratio to the MLP is paired with the MLP's own step, so the MLP's is exactly 1.
+    assert result["models"]["mlp"]["time_ratio_to_mlp"]["median"] == 1.0
+    ratios = result["ratios"]
+    for name in ("fe_inner_product", "fe_least_squares", "fe_mlp"):
+        key = f"{name}_to_transformer"
+        assert positive(ratios[key]) and positive(ratios["ood"][key]), key
+    assert result["data"]["train_functions"] > 0 and len(result["data"]["y_std"]) == 17
+
+
+def test_sysid_writes_the_figure_and_the_table(sysid_dir):
+    assert (sysid_dir / "sysid_tiny.png").stat().st_size > 0
+    table = (sysid_dir / "sysid_tiny.md").read_text()
+    for label in ("MLP", "Transformer", "FE (inner product)", "FE (least squares)", "FE + MLP", "Oracle"):
+        assert f"| {label} |" in table, label
+
+
+def test_ablation_json_has_a_value_per_setting_and_seed(ablation):
+    axis, out = ablation
+    result = json.loads((out / f"ablation_{axis}_tiny.json").read_text())
+    assert result["axis"] == axis and positive(result["ablation_steps"])
+    values = result["values"]
+    assert len(values) >= 2 and result["models"]
+    for name, r in result["models"].items():
+        assert len(r["test_mse"]) == len(values) == len(r["summary"]), name
+        assert all(len(v) == N_SEEDS and all(positive(x) for x in v) for v in r["test_mse"]), name
+        for s in r["summary"]:
+            check_summary(s)
+    check_summary(result["transformer"]["summary"])
+    assert (out / f"ablation_{axis}_tiny.png").stat().st_size > 0
+
+
+def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
+    from fe_envs.envs._cheetah_params import NAMES
+
+    result = json.loads((cosine_dir / "cosine_similarity_tiny.json").read_text())
+    assert set(result["parameters"]) == set(NAMES)
+    n = result["settings"]["values"]
+    for name, p in result["parameters"].items():
+        for key in ("cosine", "cosine_centred"):
+            matrix = np.asarray(p[key])
+            assert matrix.shape == (n, n), (name, key)
+            assert np.allclose(matrix, matrix.T) and np.allclose(np.diag(matrix), 1.0, atol=1e-5), (name, key)
+        assert finite(p["spearman"]) and -1.0 <= p["spearman"] <= 1.0, name
+        for key in ("encoding_per_ratio", "encoding_range", "dynamics_per_ratio", "dynamics_range"):
+            assert finite(p[key]) and p[key] >= 0, (name, key)
+        assert len(p["encoding_distance"]) == len(p["dynamics_distance"]) == len(p["ratios"]) == n
+    for key, order in result["ranking"].items():
+        assert sorted(order) == sorted(NAMES), key
+    assert finite(result["spearman_encoding_vs_dynamics"])
+    assert result["encoder"]["source"].startswith("trained here")
+    assert (cosine_dir / "cosine_similarity_tiny.png").stat().st_size > 0
+
+
+def test_spearman_handles_ties_and_direction():
+    cosine = load("cosine_similarity")
+    assert cosine.spearman(np.array([1, 2, 3, 4]), np.array([1, 4, 9, 16])) == pytest.approx(1.0)
+    assert cosine.spearman(np.array([1, 2, 3, 4]), np.array([4, 3, 2, 1])) == pytest.approx(-1.0)
+    # Ties share their mean rank: ranks of [0, 1, 1, 2] are [0, 1.5, 1.5, 3].
+    assert cosine.ranks(np.array([0.0, 1.0, 1.0, 2.0])).tolist() == [0.0, 1.5, 1.5, 3.0]
+
+
+def test_transformer_predictions_ignore_example_order_and_other_queries():
+    sysid = load("sysid")
+    torch.manual_seed(0)
+    model = sysid.ExampleTransformer(d_model=16, n_heads=2, n_layers=1, dim_feedforward=32).eval()
+    ex_x, ex_y, q_x = torch.randn(2, 30, 23), torch.randn(2, 30, 17), torch.randn(2, 10, 23)
+    with torch.no_grad():
+        full = model(ex_x, ex_y, q_x)
+        shuffled = torch.randperm(30)
+        # No positional encodings: the examples are a set.
+        assert torch.allclose(model(ex_x[:, shuffled], ex_y[:, shuffled], q_x), full, atol=1e-5)
+        # A query's prediction does not depend on which other queries share its batch.
+        assert torch.allclose(model(ex_x, ex_y, q_x[:, 3:4]), full[:, 3:4], atol=1e-5)
+        model.query_chunk = 4
+        assert torch.allclose(model(ex_x, ex_y, q_x), full, atol=1e-5)
