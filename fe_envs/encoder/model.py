@@ -61,7 +61,10 @@ class FunctionEncoder(nn.Module):
         average_n_layers: hidden layers of the average network (defaults to ``n_layers``).
         regularization: λ of the least-squares solve.
         gram_penalty: weight of the penalty Σ_k (G_kk − 1)² that keeps basis norms near 1 when training
-            with least squares (a least-squares basis is otherwise free to grow or shrink).
+            with least squares (a least-squares basis is otherwise free to grow or shrink). The authors'
+            library uses 1.0 on a loss in raw output units; on our normalised loss 1.0 swamps the fit
+            (40× higher held-out MSE on quadratics, 7% on Half-Cheetah, in benchmarks/encoder_speed.py
+            and our tests), so the default is 1e-3.
 
     Example:
         >>> import numpy as np
@@ -90,7 +93,7 @@ class FunctionEncoder(nn.Module):
         average_hidden_size: int | None = None,
         average_n_layers: int | None = None,
         regularization: float = 1e-3,
-        gram_penalty: float = 1.0,
+        gram_penalty: float = 1e-3,
     ) -> None:
         super().__init__()
         for name, value in (

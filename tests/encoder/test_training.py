@@ -46,7 +46,8 @@ def test_represents_unseen_linear_combinations(quadratic_encoder):
     assert relative_error < 0.01
     c_combo = encoder.compute_coefficients(grid, combo)
     c_sum = 4 * encoder.compute_coefficients(grid, f1) - 3 * encoder.compute_coefficients(grid, f2)
-    np.testing.assert_allclose(c_combo, c_sum, rtol=1e-3, atol=1e-3)
+    # Exact up to float32 rounding, amplified by the Gram matrix's conditioning: scale the tolerance.
+    np.testing.assert_allclose(c_combo, c_sum, rtol=1e-3, atol=1e-3 * np.abs(c_sum).max())
 
 
 def test_residual_variant_beats_plain_on_a_family_with_a_mean_function():
