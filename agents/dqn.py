@@ -138,12 +138,8 @@ def make_env(env_id: str, args: Args, encoder: FunctionEncoder | None, **env_kwa
         env = gym.make(env_id, **kwargs)
         # Frames cannot take a vector appended: the coefficients come beside them in a Dict.
         pixels = len(env.observation_space.shape) > 1
-        fe_kwargs = {
-            "encoder": encoder,
-            "source": args.context_source,
-            "observation": "dict" if pixels else "concat",
-        }
-        env = with_context(env, args.context, **fe_kwargs)
+        fe_kwargs = {"encoder": encoder, "source": args.context_source} if args.context == "fe" else {}
+        env = with_context(env, args.context, observation="dict" if pixels else "concat", **fe_kwargs)
         env = gym.wrappers.RecordEpisodeStatistics(env)  # per env: robust to any vector autoreset mode
         return env
 
@@ -161,7 +157,8 @@ def make_vec(env_id: str, n: int, args: Args, encoder: FunctionEncoder | None, *
 def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
     """A batch of observations as (base observation, context): a Dict, or the wrappers' concatenation."""
     if isinstance(obs, dict):
-        return np.asarray(obs["observation"]), np.asarray(obs["coefficients"], np.float32)
+        context = obs["coefficients"] if "coefficients" in obs else obs["task"]  # fe or oracle
+        return np.asarray(obs["observation"]), np.asarray(context, np.float32)
     obs = np.asarray(obs)
     if ctx_dim == 0:
         return obs, np.zeros((len(obs), 0), np.float32)
@@ -313,7 +310,7 @@ if __name__ == "__main__":
     base_space = envs.envs[0].unwrapped.observation_space
     obs_space = envs.single_observation_space
     if isinstance(obs_space, gym.spaces.Dict):
-        ctx_dim = int(obs_space["coefficients"].shape[0])
+        ctx_dim = int(obs_space["coefficients" if "coefficients" in obs_space.spaces else "task"].shape[0])
     else:
         ctx_dim = int(obs_space.shape[0]) - int(np.prod(base_space.shape)) if len(obs_space.shape) == 1 else 0
     dims = (int(np.prod(base_space.shape)), ctx_dim)

@@ -89,8 +89,11 @@ class NoContextWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
 
 
-def with_context(env: gym.Env, context: str, **fe_kwargs: Any) -> gym.Env:
+def with_context(env: gym.Env, context: str, *, observation: str = "concat", **fe_kwargs: Any) -> gym.Env:
     """Wraps ``env`` for ``context`` in ``none | fe | oracle``; ``fe_kwargs`` go to FunctionEncodingWrapper.
+
+    ``observation`` (``"concat"`` or ``"dict"``) applies to both the encoder and the oracle wrapper; with
+    ``"dict"`` the context is under ``"coefficients"`` (fe) or ``"task"`` (oracle).
 
     Example:
         >>> import gymnasium as gym
@@ -103,9 +106,9 @@ def with_context(env: gym.Env, context: str, **fe_kwargs: Any) -> gym.Env:
     if context == "none":
         return NoContextWrapper(env)
     if context == "oracle":
-        return TaskContextWrapper(env)
+        return TaskContextWrapper(env, observation=observation)
     if context == "fe":
         from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
 
-        return FunctionEncodingWrapper(env, **fe_kwargs)
+        return FunctionEncodingWrapper(env, observation=observation, **fe_kwargs)
     raise ValueError(f"context must be one of {CONTEXTS}, got {context!r}")

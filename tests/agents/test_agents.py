@@ -122,6 +122,7 @@ def test_ppo_seeded_run_is_reproducible(tmp_path):
         ("ram", "fe", ["--context-source", "online"]),
         ("pixels", "none", []),
         ("pixels", "fe", ["--head", "psi"]),
+        ("pixels", "oracle", []),
     ],
 )
 def test_dqn(tmp_path, obs_type, context, extra):
