@@ -21,8 +21,8 @@ swept dynamics, and the encoder turns each set of transitions into coefficients.
   from the default dynamics at each sweep value; ``dynamics_per_ratio`` and ``dynamics_range`` likewise.
 
 Parameters are ranked by ``encoding_per_ratio`` (and by ``encoding_range``; the dynamics' own ranking is
-the reference). ``spearman_encoding_vs_dynamics`` pools every sweep point: does the encoding move as far
-as the dynamics do?
+the reference; ``ranking_agreement`` is the rank correlation of the two). ``spearman_encoding_vs_dynamics``
+pools every sweep point: does the encoding move as far as the dynamics do?
 
 The encoder is ``--encoder PATH``, else the shipped fe_envs/assets/encoders/half_cheetah_hip.pt, else
 (or with ``--train``) a quick one trained here with the shipped recipe's architecture.
@@ -32,7 +32,7 @@ scale, and the per-parameter effects) in ``--out-dir``, with suffix ``_tiny`` un
 
 JSON keys:
     meta: date, python, platform, cpu, torch, torch_threads, command, wall_s
-    encoder: {source, path, config, trained_method}
+    encoder: {source, path, sha256, config, trained_method}
     settings: {points, values, reference_functions, seed}
     parameters: {name: {ratios, default_value, unit, cosine (values × values), cosine_centred, spearman,
         encoding_distance, encoding_per_ratio, encoding_range, dynamics_distance, dynamics_per_ratio,
@@ -40,11 +40,14 @@ JSON keys:
     ranking: {by_encoding_per_ratio, by_encoding_range, by_dynamics_per_ratio, by_dynamics_range} (names,
         largest effect first)
     spearman_encoding_vs_dynamics: float
+    ranking_agreement: {per_ratio, range}: Spearman's ρ over the parameters between the encoding's and
+        the dynamics' effect sizes
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import shlex
 import sys
@@ -79,16 +82,38 @@ def quick_encoder(tiny: bool, seed: int = 0) -> FunctionEncoder:
     if tiny:
         config.update(n_basis=8, hidden_size=32, n_layers=2)
     with tempfile.TemporaryDirectory() as tmp:
-        data = collect(ENV_ID, n_functions, n_points, os.path.join(tmp, "data.npz"), test_fraction=0.0,
-                       seed=seed, progress=False)
+        data = collect(
+            ENV_ID,
+            n_functions,
+            n_points,
+            os.path.join(tmp, "data.npz"),
+            test_fraction=0.0,
+            seed=seed,
+            progress=False,
+        )
     xs = np.broadcast_to(data["x"], (n_functions, *data["x"].shape))
     torch.manual_seed(seed)
     encoder = FunctionEncoder(**config)
     n_examples = min(recipe.n_examples or n_points // 2, n_points // 2)
     n_queries = min(recipe.n_queries or n_points // 2, n_points - n_examples)
-    encoder.fit(xs, data["y"], n_steps=n_steps, functions_per_step=min(recipe.functions_per_step, n_functions),
-                n_examples=n_examples, n_queries=n_queries, lr=recipe.lr, seed=seed, progress=False)
+    encoder.fit(
+        xs,
+        data["y"],
+        n_steps=n_steps,
+        functions_per_step=min(recipe.functions_per_step, n_functions),
+        n_examples=n_examples,
+        n_queries=n_queries,
+        lr=recipe.lr,
+        seed=seed,
+        progress=False,
+    )
     return encoder
+
+
+def sha256(path: str) -> str:
+    """The file's digest, so a result names the exact encoder it measured."""
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
 
 
 def ranks(values: np.ndarray) -> np.ndarray:
@@ -115,8 +140,9 @@ def cosine(c: np.ndarray) -> np.ndarray:
     return np.clip(unit @ unit.T, -1.0, 1.0)
 
 
-def sweep(encoder: FunctionEncoder, n_points: int, n_values: int, n_reference: int, seed: int
-          ) -> dict[str, Any]:
+def sweep(
+    encoder: FunctionEncoder, n_points: int, n_values: int, n_reference: int, seed: int
+) -> dict[str, Any]:
     env = gym.make(ENV_ID, n_example_points=0).unwrapped
     env.reset(seed=seed)
     x = env.example_transitions(n_points, np.random.default_rng(seed))["x"]
@@ -151,7 +177,9 @@ def sweep(encoder: FunctionEncoder, n_points: int, n_values: int, n_reference: i
             "unit": param.unit,
             "cosine": cos.tolist(),
             "cosine_centred": cosine(c - mean).tolist(),
-            "spearman": spearman(np.abs(ratios[i] - ratios[j]), 1.0 - cos[i, j]),
+            # Rounded so that pairs the same number of grid steps apart tie exactly (linspace's last bits
+            # would otherwise rank them arbitrarily).
+            "spearman": spearman(np.round(np.abs(ratios[i] - ratios[j]), 9), 1.0 - cos[i, j]),
             "encoding_distance": encoding.tolist(),
             "encoding_per_ratio": float(np.mean(encoding[moved] / np.abs(ratios[moved] - 1.0))),
             "encoding_range": float(np.mean(encoding)),
@@ -225,32 +253,62 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     def by(key: str) -> list[str]:
         return sorted(parameters, key=lambda n: -parameters[n][key])
 
-    ranking = {f"by_{key}": by(key) for key in ("encoding_per_ratio", "encoding_range", "dynamics_per_ratio",
-                                                "dynamics_range")}
+    ranking = {
+        f"by_{key}": by(key)
+        for key in ("encoding_per_ratio", "encoding_range", "dynamics_per_ratio", "dynamics_range")
+    }
     pooled_encoding = np.concatenate([p["encoding_distance"] for p in parameters.values()])
     pooled_dynamics = np.concatenate([p["dynamics_distance"] for p in parameters.values()])
     payload = {
-        "meta": {**_timing.machine(), "torch_threads": torch.get_num_threads(),
-                 "command": "python benchmarks/cosine_similarity.py "
-                 + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
-                 "wall_s": round(time.perf_counter() - start, 1)},
-        "encoder": {"source": source, "path": path and os.path.relpath(path), "config": encoder.config,
-                    "trained_method": encoder.trained_method},
+        "meta": {
+            **_timing.machine(),
+            "torch_threads": torch.get_num_threads(),
+            "command": shlex.join(
+                ["python", "benchmarks/cosine_similarity.py", *(sys.argv[1:] if argv is None else argv)]
+            ),
+            "wall_s": round(time.perf_counter() - start, 1),
+        },
+        "encoder": {
+            "source": source,
+            "path": path and os.path.relpath(path),
+            "sha256": path and sha256(path),
+            "config": encoder.config,
+            "trained_method": encoder.trained_method,
+        },
         "settings": {
-            "points": n_points, "values": n_values, "reference_functions": n_reference, "seed": args.seed
+            "points": n_points,
+            "values": n_values,
+            "reference_functions": n_reference,
+            "seed": args.seed,
         },
         "parameters": parameters,
         "ranking": ranking,
         "spearman_encoding_vs_dynamics": spearman(pooled_encoding, pooled_dynamics),
+        # Does the encoder rank the parameters as the dynamics do? Spearman's ρ over the 14 parameters.
+        "ranking_agreement": {
+            key: spearman(
+                *(
+                    np.array([p[f"{side}_{key}"] for p in parameters.values()])
+                    for side in ("encoding", "dynamics")
+                )
+            )
+            for key in ("per_ratio", "range")
+        },
     }
     stem = os.path.join(args.out_dir, "cosine_similarity" + ("_tiny" if args.tiny else ""))
     _timing.write_json(stem + ".json", payload)
-    title = (f"{ENV_ID}: cosine similarity of encodings along each hidden parameter (others at 1), "
-             f"{n_points} inputs; encoder: {os.path.basename(path) if path else source}")
+    title = (
+        f"{ENV_ID}: cosine similarity of encodings along each hidden parameter (others at 1), "
+        f"{n_points} inputs; encoder: {os.path.basename(path) if path else source}"
+    )
     plot(parameters, ranking, stem + ".png", title)
-    print("parameters by encoding change per unit ratio: " + ", ".join(
-        f"{n} {parameters[n]['encoding_per_ratio']:.3f} (ρ {parameters[n]['spearman']:.2f})"
-        for n in ranking["by_encoding_per_ratio"]))
+    print(
+        "parameters by encoding change per unit ratio: "
+        + ", ".join(
+            f"{n} {parameters[n]['encoding_per_ratio']:.3f} (ρ {parameters[n]['spearman']:.2f})"
+            for n in ranking["by_encoding_per_ratio"]
+        )
+    )
     print(f"by the dynamics' own change: {', '.join(ranking['by_dynamics_per_ratio'])}")
     print(f"wrote {stem}.json ({payload['meta']['wall_s']:.0f} s)")
     return payload

@@ -42,11 +42,13 @@ the default run writes the canonical files.
 
 JSON keys (sysid.json):
     meta: date, python, platform, cpu, cpu_count, numpy, torch, torch_threads, device, scale, n_steps,
-        load_average_start, load_average_end, command, wall_s, collect_s
+        load_average_start, load_average_end, command, wall_s, collect_s,
+        git {revision, fe_envs_code_modified}
     scale: the sizes used (see ``Scale``)
     data: train_functions, test_functions, ood_functions, points_per_function, y_std
     seeds: the seeds
-    models: {name: {label, parameters, test_mse, ood_mse (lists over seeds), test_mse_summary,
+    models: {name: {label, parameters, config (the FE's constructor arguments, the baselines' sizes),
+        test_mse, ood_mse (lists over seeds), test_mse_summary,
         ood_mse_summary ({median, min, max}), seconds_per_step, cpu_seconds_per_step (median over
         steps, per seed), time_ratio_to_mlp, cpu_time_ratio_to_mlp ({median, min, max} over seeds),
         curve: {steps, test_mse, ood_mse (seeds × steps, on the curve subset)}}}
@@ -54,8 +56,8 @@ JSON keys (sysid.json):
         (median test MSE over median test MSE, and the same for OOD under ``ood``)
     paper: the paper's figures at 1000 steps, for comparison
 ablation_<axis>.json: meta, scale, data, seeds, ablation_steps, axis, values, models: {name: {label,
-    test_mse (values × seeds), summary (per value: {median, min, max})}}, transformer: {test_mse (per
-    seed), summary, examples}
+    configs (per value), test_mse (values × seeds), summary (per value: {median, min, max})}},
+    transformer: {test_mse (per seed), summary, examples, config}
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ import json
 import os
 import random
 import shlex
+import subprocess
 import sys
 import tempfile
 import time
@@ -97,7 +100,11 @@ LABELS = {
 # Read off the paper's Figure 4 (≈, 1000 steps) and its text (ratios), from upstream-facts.md.
 PAPER = {
     "test_mse": {
-        "mlp": 0.235, "transformer": 0.11, "fe_inner_product": 0.09, "oracle": 0.08, "fe_mlp": 0.068
+        "mlp": 0.235,
+        "transformer": 0.11,
+        "fe_inner_product": 0.09,
+        "oracle": 0.08,
+        "fe_mlp": 0.068,
     },
     "fe_to_transformer": 1 - 0.197,
     "fe_mlp_to_transformer": 1 - 0.375,
@@ -141,29 +148,92 @@ class Scale:
 
 SCALES = {
     "tiny": Scale(
-        n_functions=12, test_fraction=1 / 3, n_ood=4, n_points=300, n_basis=4, fe_hidden=16, n_layers=2,
-        mlp_hidden=None, tf_d_model=16, tf_heads=2, tf_layers=1, n_steps=4, functions_per_step=4,
-        n_examples=40, n_queries=40, tf_examples=20, tf_queries=20, eval_examples=100, eval_queries=100,
-        eval_every=2, curve_functions=3, curve_queries=50, eval_chunk=4, ablation_steps=3,
-        ablation_basis=(2, 4), ablation_examples=(20, 40),
+        n_functions=12,
+        test_fraction=1 / 3,
+        n_ood=4,
+        n_points=300,
+        n_basis=4,
+        fe_hidden=16,
+        n_layers=2,
+        mlp_hidden=None,
+        tf_d_model=16,
+        tf_heads=2,
+        tf_layers=1,
+        n_steps=4,
+        functions_per_step=4,
+        n_examples=40,
+        n_queries=40,
+        tf_examples=20,
+        tf_queries=20,
+        eval_examples=100,
+        eval_queries=100,
+        eval_every=2,
+        curve_functions=3,
+        curve_queries=50,
+        eval_chunk=4,
+        ablation_steps=3,
+        ablation_basis=(2, 4),
+        ablation_examples=(20, 40),
     ),
     # Sized for two shared CPU cores (about 15 minutes on an idle machine).
     "cpu": Scale(
-        n_functions=150, test_fraction=1 / 3, n_ood=50, n_points=2000, n_basis=32, fe_hidden=256, n_layers=4,
-        mlp_hidden=None, tf_d_model=96, tf_heads=4, tf_layers=2, n_steps=200, functions_per_step=10,
-        n_examples=200, n_queries=200, tf_examples=200, tf_queries=200, eval_examples=1000, eval_queries=1000,
-        eval_every=20, curve_functions=8, curve_queries=500, eval_chunk=10, ablation_steps=100,
-        ablation_basis=(5, 10, 50, 100), ablation_examples=(50, 100, 200, 500),
+        n_functions=150,
+        test_fraction=1 / 3,
+        n_ood=50,
+        n_points=2000,
+        n_basis=32,
+        fe_hidden=256,
+        n_layers=4,
+        mlp_hidden=None,
+        tf_d_model=96,
+        tf_heads=4,
+        tf_layers=2,
+        n_steps=200,
+        functions_per_step=10,
+        n_examples=200,
+        n_queries=200,
+        tf_examples=200,
+        tf_queries=200,
+        eval_examples=1000,
+        eval_queries=1000,
+        eval_every=20,
+        curve_functions=8,
+        curve_queries=500,
+        eval_chunk=10,
+        ablation_steps=100,
+        ablation_basis=(5, 10, 50, 100),
+        ablation_examples=(50, 100, 200, 500),
     ),
     # The paper's sizes (upstream-facts.md): 100 + 100 functions, 5,000 example + 45,000 query points,
     # k = 100 per output, FE 700×4, MLP 1000×4, transformer d_model 200, 4 heads, 4 + 4 layers limited to
     # 200 examples + 200 queries; 1000 steps, ablations after 500. For a GPU (--device cuda).
     "paper": Scale(
-        n_functions=200, test_fraction=0.5, n_ood=100, n_points=50_000, n_basis=100, fe_hidden=700, n_layers=4,
-        mlp_hidden=1000, tf_d_model=200, tf_heads=4, tf_layers=4, n_steps=1000, functions_per_step=10,
-        n_examples=5000, n_queries=45_000, tf_examples=200, tf_queries=200, eval_examples=5000,
-        eval_queries=45_000, eval_every=50, curve_functions=10, curve_queries=5000, eval_chunk=1,
-        ablation_steps=500, ablation_basis=(5, 10, 50, 100, 200), ablation_examples=(50, 100, 500, 1000, 5000),
+        n_functions=200,
+        test_fraction=0.5,
+        n_ood=100,
+        n_points=50_000,
+        n_basis=100,
+        fe_hidden=700,
+        n_layers=4,
+        mlp_hidden=1000,
+        tf_d_model=200,
+        tf_heads=4,
+        tf_layers=4,
+        n_steps=1000,
+        functions_per_step=10,
+        n_examples=5000,
+        n_queries=45_000,
+        tf_examples=200,
+        tf_queries=200,
+        eval_examples=5000,
+        eval_queries=45_000,
+        eval_every=50,
+        curve_functions=10,
+        curve_queries=5000,
+        eval_chunk=1,
+        ablation_steps=500,
+        ablation_basis=(5, 10, 50, 100, 200),
+        ablation_examples=(50, 100, 500, 1000, 5000),
     ),
 }
 
@@ -188,11 +258,22 @@ class Data:
 def load_data(scale: Scale, device: str) -> tuple[Data, float]:
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        raw = collect(ENV_ID, scale.n_functions, scale.n_points, os.path.join(tmp, "sysid.npz"),
-                      test_fraction=scale.test_fraction, n_ood_functions=scale.n_ood, seed=0, progress=False)
+        raw = collect(
+            ENV_ID,
+            scale.n_functions,
+            scale.n_points,
+            os.path.join(tmp, "sysid.npz"),
+            test_fraction=scale.test_fraction,
+            n_ood_functions=scale.n_ood,
+            seed=0,
+            progress=False,
+        )
     collect_s = time.perf_counter() - start
-    t = {k: torch.as_tensor(v, device=device) for k, v in raw.items() if k in ("x", "y", "task", "y_ood",
-                                                                            "task_ood", "is_test")}
+    t = {
+        k: torch.as_tensor(v, device=device)
+        for k, v in raw.items()
+        if k in ("x", "y", "task", "y_ood", "task_ood", "is_test")
+    }
     train = ~t["is_test"]
     y = {"train": t["y"][train], "test": t["y"][~train], "ood": t["y_ood"]}
     task = {"train": t["task"][train], "test": t["task"][~train], "ood": t["task_ood"]}
@@ -202,8 +283,9 @@ def load_data(scale: Scale, device: str) -> tuple[Data, float]:
         return torch.where(s > 1e-8, s, torch.ones_like(s))  # a constant dimension is left unscaled
 
     flat_y = y["train"].reshape(-1, N_OUT)
-    data = Data(t["x"], y, task, t["x"].mean(0), std(t["x"]), std(flat_y), task["train"].mean(0),
-                std(task["train"]))
+    data = Data(
+        t["x"], y, task, t["x"].mean(0), std(t["x"]), std(flat_y), task["train"].mean(0), std(task["train"])
+    )
     return data, collect_s
 
 
@@ -222,12 +304,23 @@ class ExampleTransformer(nn.Module):
         super().__init__()
         self.pair_embedding = nn.Linear(N_IN + N_OUT, d_model)
         self.query_embedding = nn.Linear(N_IN, d_model)
-        layer = {"d_model": d_model, "nhead": n_heads, "dim_feedforward": dim_feedforward, "dropout": 0.0,
-                 "batch_first": True, "norm_first": True}
-        self.encoder = nn.TransformerEncoder(nn.TransformerEncoderLayer(**layer), n_layers,
-                                             norm=nn.LayerNorm(d_model), enable_nested_tensor=False)
-        self.decoder = nn.TransformerDecoder(nn.TransformerDecoderLayer(**layer), n_layers,
-                                             norm=nn.LayerNorm(d_model))
+        layer = {
+            "d_model": d_model,
+            "nhead": n_heads,
+            "dim_feedforward": dim_feedforward,
+            "dropout": 0.0,
+            "batch_first": True,
+            "norm_first": True,
+        }
+        self.encoder = nn.TransformerEncoder(
+            nn.TransformerEncoderLayer(**layer),
+            n_layers,
+            norm=nn.LayerNorm(d_model),
+            enable_nested_tensor=False,
+        )
+        self.decoder = nn.TransformerDecoder(
+            nn.TransformerDecoderLayer(**layer), n_layers, norm=nn.LayerNorm(d_model)
+        )
         self.head = nn.Linear(d_model, N_OUT)
 
     def forward(self, ex_x: torch.Tensor, ex_y: torch.Tensor, q_x: torch.Tensor) -> torch.Tensor:
@@ -253,8 +346,10 @@ def mlp_parameters(width: int, n_in: int, n_layers: int) -> int:
 
 def transformer_matching(target: int, scale: Scale) -> int:
     """The feed-forward width that brings the transformer closest to ``target`` parameters."""
+
     def count(ff: int) -> int:
         return n_parameters(ExampleTransformer(scale.tf_d_model, scale.tf_heads, scale.tf_layers, ff))
+
     a, b = count(8), count(16)  # parameters are linear in the feed-forward width
     return max(8, round(8 + (target - a) * 8 / (b - a)))
 
@@ -262,17 +357,27 @@ def transformer_matching(target: int, scale: Scale) -> int:
 class Model:
     """One model under training: its module, optimiser, loss on a batch and predictions from examples.
 
-    A batch is x (f, p, n), y (f, p, m), task (f, t) in raw units, its first ``n_examples_max`` points
-    example slots and its last ``n_queries`` query points; each model uses the first ``n_examples``.
+    A batch is x (f, p, n), y (f, p, m), task (f, t) in raw units: its first ``n_slots`` points are
+    example slots, of which each model uses its first ``n_examples``, and the rest are query points, of
+    which it uses its first ``n_queries``.
     """
 
-    def __init__(self, name: str, kind: str, module: nn.Module, data: Data, n_examples: int,
-                 eval_examples: int, n_queries: int) -> None:
+    def __init__(
+        self,
+        name: str,
+        kind: str,
+        module: nn.Module,
+        data: Data,
+        n_examples: int,
+        eval_examples: int,
+        n_queries: int,
+    ) -> None:
         self.name, self.kind, self.module, self.data = name, kind, module, data
         self.n_examples, self.eval_examples, self.n_queries = n_examples, eval_examples, n_queries
         self.parameters = [p for p in module.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self.parameters, lr=LR)
         self.generator = torch.Generator()
+        self.config: dict[str, Any] = {}
 
     def _inputs(self, x: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
         if self.kind != "oracle":
@@ -293,8 +398,9 @@ class Model:
             return torch.mean(((pred - y[:, e:]) / self.data.y_std) ** 2)
         return torch.mean(((self.module(self._inputs(x, task)) - y) / self.data.y_std) ** 2)
 
-    def predict(self, ex_x: torch.Tensor, ex_y: torch.Tensor, q_x: torch.Tensor, task: torch.Tensor
-                ) -> torch.Tensor:
+    def predict(
+        self, ex_x: torch.Tensor, ex_y: torch.Tensor, q_x: torch.Tensor, task: torch.Tensor
+    ) -> torch.Tensor:
         """Predictions (f, q, m) in raw units at q_x (f, q, n), given example data of each function."""
         if self.kind == "fe":
             coefficients, _ = self.module.encode(ex_x, ex_y)
@@ -306,29 +412,49 @@ class Model:
         return self.module(self._inputs(q_x, task))
 
 
-def build_model(name: str, data: Data, scale: Scale, seed: int, device: str, *, n_basis: int | None = None,
-                n_examples: int | None = None) -> Model:
+def build_model(
+    name: str,
+    data: Data,
+    scale: Scale,
+    seed: int,
+    device: str,
+    *,
+    n_basis: int | None = None,
+    n_examples: int | None = None,
+) -> Model:
     """One of the ``LABELS`` models, seeded; FE variants optionally with other k or example counts.
 
     An FE trained on ``n_examples`` other than the scale's is evaluated on that many examples too (the
     example-points ablation); otherwise on ``eval_examples``. Baselines are sized to the main FE.
     """
+
     def encoder(k: int, **kwargs: Any) -> FunctionEncoder:
-        return FunctionEncoder(N_IN, N_OUT, k, layout="per_output", hidden_size=scale.fe_hidden,
-                               n_layers=scale.n_layers, **kwargs)
+        return FunctionEncoder(
+            N_IN,
+            N_OUT,
+            k,
+            layout="per_output",
+            hidden_size=scale.fe_hidden,
+            n_layers=scale.n_layers,
+            **kwargs,
+        )
 
     fe_params = n_parameters(encoder(scale.n_basis))
     torch.manual_seed(seed)
     if name.startswith("fe_"):
-        module = encoder(n_basis or scale.n_basis, residual=name == "fe_mlp",
-                         method="inner_product" if name == "fe_inner_product" else "least_squares")
+        module = encoder(
+            n_basis or scale.n_basis,
+            residual=name == "fe_mlp",
+            method="inner_product" if name == "fe_inner_product" else "least_squares",
+        )
         module.set_normalization(data.x_mean, data.x_std, data.y_std)
         kind = "fe"
         eval_examples = n_examples or scale.eval_examples
         n_examples = n_examples or scale.n_examples
     elif name == "transformer":
-        module = ExampleTransformer(scale.tf_d_model, scale.tf_heads, scale.tf_layers,
-                                    transformer_matching(fe_params, scale))
+        module = ExampleTransformer(
+            scale.tf_d_model, scale.tf_heads, scale.tf_layers, transformer_matching(fe_params, scale)
+        )
         kind, n_examples, eval_examples = "transformer", scale.tf_examples, scale.tf_examples
     else:
         oracle = name == "oracle"
@@ -341,9 +467,31 @@ def build_model(name: str, data: Data, scale: Scale, seed: int, device: str, *, 
         module.y_scale.copy_(data.y_std)
         kind, n_examples, eval_examples = name, scale.n_examples, 0
     module.to(device).train()
-    model = Model(name, kind, module, data, n_examples, eval_examples,
-                  scale.tf_queries if kind == "transformer" else scale.n_queries)
+    model = Model(
+        name,
+        kind,
+        module,
+        data,
+        n_examples,
+        eval_examples,
+        scale.tf_queries if kind == "transformer" else scale.n_queries,
+    )
     model.generator.manual_seed(seed)
+    if kind == "fe":
+        model.config = dict(module.config)
+    elif kind == "transformer":
+        model.config = {
+            "d_model": scale.tf_d_model,
+            "n_heads": scale.tf_heads,
+            "n_layers": scale.tf_layers,
+            "dim_feedforward": module.decoder.layers[0].linear1.out_features,
+        }
+    else:
+        model.config = {
+            "input_dim": module.net[0].in_features,
+            "hidden_size": module.net[0].out_features,
+            "n_layers": scale.n_layers,
+        }
     return model
 
 
@@ -351,14 +499,16 @@ def build_model(name: str, data: Data, scale: Scale, seed: int, device: str, *, 
 
 
 @torch.no_grad()
-def evaluate(model: Model, split: str, scale: Scale, n_functions: int | None = None,
-             n_queries: int | None = None) -> float:
+def evaluate(
+    model: Model, split: str, scale: Scale, n_functions: int | None = None, n_queries: int | None = None
+) -> float:
     """MSE (y / std units) on the split's functions: examples from a fixed pool, scored on fixed queries."""
     data = model.data
     y, task = data.y[split][:n_functions], data.task[split][:n_functions]
     order = torch.randperm(data.x.shape[0], generator=torch.Generator().manual_seed(12345)).to(data.x.device)
     ex = order[: model.eval_examples]
     q = order[scale.eval_examples : scale.eval_examples + (n_queries or scale.eval_queries)]
+    was_training = model.module.training
     model.module.eval()
     total, count = 0.0, 0
     for start in range(0, y.shape[0], scale.eval_chunk):
@@ -367,12 +517,13 @@ def evaluate(model: Model, split: str, scale: Scale, n_functions: int | None = N
         pred = model.predict(data.x[ex].expand(f, -1, -1), yf[:, ex], data.x[q].expand(f, -1, -1), tf)
         total += float((((pred - yf[:, q]) / data.y_std) ** 2).sum())
         count += pred.numel()
-    model.module.train()
+    model.module.train(was_training)
     return total / count
 
 
-def train_lockstep(models: list[Model], scale: Scale, n_steps: int, seed: int, curves: bool,
-                   log: str) -> dict[str, dict[str, Any]]:
+def train_lockstep(
+    models: list[Model], scale: Scale, n_steps: int, seed: int, curves: bool, log: str
+) -> dict[str, dict[str, Any]]:
     """Trains every model on the same batches, one step each in a shuffled order, timing each step."""
     data = models[0].data
     device = data.x.device
@@ -394,6 +545,8 @@ def train_lockstep(models: list[Model], scale: Scale, n_steps: int, seed: int, c
             sync()
             wall, cpu = time.perf_counter(), time.process_time()
             loss = model.loss(x, y, task, n_slots)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"{model.name}: loss {float(loss)} at step {step} (seed {seed})")
             model.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters, CLIP)
@@ -401,16 +554,17 @@ def train_lockstep(models: list[Model], scale: Scale, n_steps: int, seed: int, c
             sync()
             record[model.name]["cpu"].append(time.process_time() - cpu)
             record[model.name]["wall"].append(time.perf_counter() - wall)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f"{model.name}: loss {float(loss)} at step {step} (seed {seed})")
         if curves and (step % scale.eval_every == 0 or step == n_steps or step == 1):
             for model in models:
                 r = record[model.name]
                 r["steps"].append(step)
                 for split in ("test", "ood"):
                     r[split].append(evaluate(model, split, scale, scale.curve_functions, scale.curve_queries))
-            print(f"  {log} step {step}: " + ", ".join(f"{m.name} {record[m.name]['test'][-1]:.3f}"
-                                                       for m in models), flush=True)
+            print(
+                f"  {log} step {step}: "
+                + ", ".join(f"{m.name} {record[m.name]['test'][-1]:.3f}" for m in models),
+                flush=True,
+            )
     for model in models:
         model.module.eval()
         if model.kind == "fe":
@@ -429,14 +583,17 @@ def paired_ratio(times: list[float], reference: list[float]) -> float:
 # -- the two experiments ---------------------------------------------------------------------------------
 
 
-def run_main(data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int, names: list[str]
-             ) -> dict[str, Any]:
+def run_main(
+    data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int, names: list[str]
+) -> dict[str, Any]:
     """The comparison: every model in ``names`` (the MLP first, the reference of the time ratios)."""
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
     parameters: dict[str, int] = {}
+    configs: dict[str, dict[str, Any]] = {}
     for seed in seeds:
         models = [build_model(name, data, scale, seed, device) for name in names]
         parameters = {m.name: n_parameters(m.module) for m in models}
+        configs = {m.name: m.config for m in models}
         record = train_lockstep(models, scale, n_steps, seed, curves=True, log=f"seed {seed}")
         for model in models:
             r = record[model.name]
@@ -444,8 +601,11 @@ def run_main(data: Data, scale: Scale, seeds: list[int], device: str, n_steps: i
             r["ratio_wall"] = paired_ratio(r["wall"], record["mlp"]["wall"])
             r["ratio_cpu"] = paired_ratio(r["cpu"], record["mlp"]["cpu"])
             runs[model.name].append(r)
-        print(f"seed {seed} final test MSE: " + ", ".join(f"{n} {runs[n][-1]['final']['test']:.4f}"
-                                                          for n in names), flush=True)
+        print(
+            f"seed {seed} final test MSE: "
+            + ", ".join(f"{n} {runs[n][-1]['final']['test']:.4f}" for n in names),
+            flush=True,
+        )
     models_out: dict[str, Any] = {}
     for name, seed_runs in runs.items():
         test = [r["final"]["test"] for r in seed_runs]
@@ -453,6 +613,7 @@ def run_main(data: Data, scale: Scale, seeds: list[int], device: str, n_steps: i
         models_out[name] = {
             "label": LABELS[name],
             "parameters": parameters[name],
+            "config": configs[name],
             "test_mse": test,
             "ood_mse": ood,
             "test_mse_summary": summary(test),
@@ -461,8 +622,11 @@ def run_main(data: Data, scale: Scale, seeds: list[int], device: str, n_steps: i
             "cpu_seconds_per_step": [float(np.median(r["cpu"])) for r in seed_runs],
             "time_ratio_to_mlp": summary([r["ratio_wall"] for r in seed_runs]),
             "cpu_time_ratio_to_mlp": summary([r["ratio_cpu"] for r in seed_runs]),
-            "curve": {"steps": seed_runs[0]["steps"], "test_mse": [r["test"] for r in seed_runs],
-                      "ood_mse": [r["ood"] for r in seed_runs]},
+            "curve": {
+                "steps": seed_runs[0]["steps"],
+                "test_mse": [r["test"] for r in seed_runs],
+                "ood_mse": [r["ood"] for r in seed_runs],
+            },
         }
 
     def ratio(name: str, split: str) -> float:
@@ -483,13 +647,15 @@ def run_main(data: Data, scale: Scale, seeds: list[int], device: str, n_steps: i
 ABLATIONS = {"basis": ("fe_least_squares", "fe_mlp"), "examples": ("fe_least_squares", "fe_mlp")}
 
 
-def run_ablation(axis: str, data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int
-                 ) -> dict[str, Any]:
+def run_ablation(
+    axis: str, data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int
+) -> dict[str, Any]:
     """Held-out MSE after ``n_steps`` against k or against example points; the transformer as reference."""
     names = ABLATIONS[axis]
     values = scale.ablation_basis if axis == "basis" else scale.ablation_examples
     mse: dict[str, list[list[float]]] = {name: [[] for _ in values] for name in names}
     transformer: list[float] = []
+    configs: dict[str, list[dict[str, Any]]] = {}
     for seed in seeds:
         models, where = [], []
         for name in names:
@@ -500,30 +666,51 @@ def run_ablation(axis: str, data: Data, scale: Scale, seeds: list[int], device: 
                 models.append(model)
                 where.append((name, i))
         models.append(build_model("transformer", data, scale, seed, device))
+        configs = {
+            name: [m.config for m, (n, _) in zip(models[:-1], where, strict=True) if n == name]
+            for name in names
+        }
         train_lockstep(models, scale, n_steps, seed, curves=False, log=axis)
-        for model, (name, i) in zip(models, where, strict=False):
+        for model, (name, i) in zip(models[:-1], where, strict=True):
             mse[name][i].append(evaluate(model, "test", scale))
         transformer.append(evaluate(models[-1], "test", scale))
-        print(f"ablation {axis} seed {seed}: " + ", ".join(
-            f"{m.name} {mse[n][i][-1]:.4f}" for m, (n, i) in zip(models, where, strict=False))
-            + f", transformer {transformer[-1]:.4f}", flush=True)
+        print(
+            f"ablation {axis} seed {seed}: "
+            + ", ".join(f"{m.name} {mse[n][i][-1]:.4f}" for m, (n, i) in zip(models[:-1], where, strict=True))
+            + f", transformer {transformer[-1]:.4f}",
+            flush=True,
+        )
     return {
         "axis": axis,
         "values": list(values),
         "models": {
-            name: {"label": LABELS[name], "test_mse": mse[name], "summary": [summary(v) for v in mse[name]]}
+            name: {
+                "label": LABELS[name],
+                "configs": configs[name],
+                "test_mse": mse[name],
+                "summary": [summary(v) for v in mse[name]],
+            }
             for name in names
         },
         "transformer": {
-            "test_mse": transformer, "summary": summary(transformer), "examples": scale.tf_examples
+            "test_mse": transformer,
+            "summary": summary(transformer),
+            "examples": scale.tf_examples,
+            "config": models[-1].config,
         },
     }
 
 
 # -- figures and table ------------------------------------------------------------------------------------
 
-COLOURS = {"mlp": "tab:gray", "transformer": "tab:red", "fe_inner_product": "tab:blue",
-           "fe_least_squares": "tab:cyan", "fe_mlp": "tab:green", "oracle": "black"}
+COLOURS = {
+    "mlp": "tab:gray",
+    "transformer": "tab:red",
+    "fe_inner_product": "tab:blue",
+    "fe_least_squares": "tab:cyan",
+    "fe_mlp": "tab:green",
+    "oracle": "black",
+}
 
 
 def plot_curves(result: dict[str, Any], path: str, title: str) -> None:
@@ -563,12 +750,19 @@ def plot_ablation(result: dict[str, Any], path: str, title: str) -> None:
         med = [s["median"] for s in r["summary"]]
         low = [s["median"] - s["min"] for s in r["summary"]]
         high = [s["max"] - s["median"] for s in r["summary"]]
-        ax.errorbar(values, med, yerr=[low, high], marker="o", capsize=3, label=r["label"],
-                    color=COLOURS[name])
-    ax.axhline(reference["median"], color=COLOURS["transformer"], ls="--",
-               label=f"Transformer ({result['transformer']['examples']} examples)")
+        ax.errorbar(
+            values, med, yerr=[low, high], marker="o", capsize=3, label=r["label"], color=COLOURS[name]
+        )
+    ax.axhline(
+        reference["median"],
+        color=COLOURS["transformer"],
+        ls="--",
+        label=f"Transformer ({result['transformer']['examples']} examples)",
+    )
     ax.axhspan(reference["min"], reference["max"], color=COLOURS["transformer"], alpha=0.1, lw=0)
     ax.set_xscale("log")
+    ax.set_xticks(values, [str(v) for v in values])
+    ax.minorticks_off()
     ax.set_xlabel("basis functions k (per output)" if result["axis"] == "basis" else "example points")
     ax.set_ylabel(f"held-out MSE after {result['ablation_steps']} steps")
     ax.grid(alpha=0.3, which="both")
@@ -609,9 +803,31 @@ def markdown(payload: dict[str, Any]) -> str:
             f"{cell(r['ood_mse_summary'])} | {to_tf} | {r['time_ratio_to_mlp']['median']:.2f} | "
             f"{r['cpu_time_ratio_to_mlp']['median']:.2f} |"
         )
-    lines += ["", f"Machine: {meta.get('cpu', '?')}, {meta['torch_threads']} torch thread(s), device "
-              f"{meta['device']}; wall time {meta['wall_s']:.0f} s. Command: `{meta['command']}`.", ""]
+    lines += [
+        "",
+        f"Machine: {meta.get('cpu', '?')}, {meta['torch_threads']} torch thread(s), device "
+        f"{meta['device']}; wall time {meta['wall_s']:.0f} s. Command: `{meta['command']}`.",
+        "",
+    ]
     return "\n".join(lines)
+
+
+def git_state() -> dict[str, Any]:
+    """The revision the numbers came from, and whether fe_envs/'s code differed from it (None outside git)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def git(*args: str) -> str | None:
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, check=True).stdout
+        except (OSError, subprocess.CalledProcessError):
+            return None
+
+    revision = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--", ":(glob)fe_envs/**/*.py")
+    return {
+        "revision": None if revision is None else revision.strip(),
+        "fe_envs_code_modified": None if status is None else bool(status.strip()),
+    }
 
 
 def write_figures(payload: dict[str, Any], stem: str) -> None:
@@ -635,14 +851,25 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
     parser.add_argument("--steps", type=int, default=None, help="override the scale's number of steps")
-    parser.add_argument("--ablation", choices=sorted(ABLATIONS), default=None,
-                        help="run this ablation (over k or over example points) instead")
-    parser.add_argument("--models", default=",".join(LABELS),
-                        help="comma-separated subset of the comparison's models (mlp is always included)")
+    parser.add_argument(
+        "--ablation",
+        choices=sorted(ABLATIONS),
+        default=None,
+        help="run this ablation (over k or over example points) instead",
+    )
+    parser.add_argument(
+        "--models",
+        default=",".join(LABELS),
+        help="comma-separated subset of the comparison's models (mlp is always included)",
+    )
     parser.add_argument("--out-dir", default=RESULTS)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy CPU)")
-    parser.add_argument("--replot", metavar="JSON", default=None,
-                        help="redraw the figure (and table) of a result file, without training")
+    parser.add_argument(
+        "--replot",
+        metavar="JSON",
+        default=None,
+        help="redraw the figure (and table) of a result file, without training",
+    )
     args = parser.parse_args(argv)
     if args.replot:
         with open(args.replot) as f:
@@ -667,12 +894,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     suffix = ("" if args.scale == "cpu" else f"_{args.scale}") + (f"_{n_steps}steps" if args.steps else "")
     suffix += "" if args.ablation or names == list(LABELS) else "_" + "-".join(names)
     stem = os.path.join(args.out_dir, (f"ablation_{args.ablation}" if args.ablation else "sysid") + suffix)
-    meta = {**_timing.machine(), "torch_threads": torch.get_num_threads(), "device": args.device,
-            "scale": args.scale, "n_steps": n_steps, "load_average_start": load_start,
-            "load_average_end": os.getloadavg()[0],
-            "command": "python benchmarks/sysid.py "
-            + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
-            "wall_s": round(time.perf_counter() - start, 1), "collect_s": round(collect_s, 1)}
+    meta = {
+        **_timing.machine(),
+        "torch_threads": torch.get_num_threads(),
+        "device": args.device,
+        "scale": args.scale,
+        "n_steps": n_steps,
+        "load_average_start": load_start,
+        "load_average_end": os.getloadavg()[0],
+        "command": shlex.join(["python", "benchmarks/sysid.py", *(sys.argv[1:] if argv is None else argv)]),
+        "wall_s": round(time.perf_counter() - start, 1),
+        "collect_s": round(collect_s, 1),
+        "git": git_state(),
+    }
     payload = {
         "meta": meta,
         "scale": dataclasses.asdict(scale),

@@ -74,8 +74,13 @@ def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
     assert {"meta", "scale", "data", "seeds", "models", "ratios", "paper"} <= set(result)
     assert result["seeds"] == list(range(N_SEEDS))
     assert set(result["models"]) == MODELS
+    # The numbers say which code and which settings made them.
+    assert set(result["meta"]["git"]) == {"revision", "fe_envs_code_modified"}
     for name, r in result["models"].items():
         assert isinstance(r["parameters"], int) and r["parameters"] > 0, name
+        assert r["config"], name
+        if name.startswith("fe_"):
+            assert {"n_basis", "method", "residual", "gram_penalty"} <= set(r["config"]), name
         for split in ("test", "ood"):
             assert len(r[f"{split}_mse"]) == N_SEEDS and all(positive(v) for v in r[f"{split}_mse"]), name
             check_summary(r[f"{split}_mse_summary"])
@@ -110,7 +115,9 @@ def test_ablation_json_has_a_value_per_setting_and_seed(ablation):
     values = result["values"]
     assert len(values) >= 2 and result["models"]
     for name, r in result["models"].items():
-        assert len(r["test_mse"]) == len(values) == len(r["summary"]), name
+        assert len(r["test_mse"]) == len(values) == len(r["summary"]) == len(r["configs"]), name
+        if axis == "basis":  # each model was built with the k it is filed under
+            assert [c["n_basis"] for c in r["configs"]] == values, name
         assert all(len(v) == N_SEEDS and all(positive(x) for x in v) for v in r["test_mse"]), name
         for s in r["summary"]:
             check_summary(s)
@@ -136,6 +143,8 @@ def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
     for key, order in result["ranking"].items():
         assert sorted(order) == sorted(NAMES), key
     assert finite(result["spearman_encoding_vs_dynamics"])
+    assert set(result["ranking_agreement"]) == {"per_ratio", "range"}
+    assert all(-1.0 <= v <= 1.0 for v in result["ranking_agreement"].values())
     assert result["encoder"]["source"].startswith("trained here")
     assert (cosine_dir / "cosine_similarity_tiny.png").stat().st_size > 0
 
