@@ -256,6 +256,7 @@ class Data:
 
 
 def load_data(scale: Scale, device: str) -> tuple[Data, float]:
+    """Collects the scale's dataset (seed 0) into tensors on ``device``; returns it and the seconds taken."""
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         raw = collect(
@@ -341,6 +342,7 @@ def n_parameters(module: nn.Module) -> int:
 
 
 def mlp_parameters(width: int, n_in: int, n_layers: int) -> int:
+    """Parameters of an n_in → width×n_layers → m MLP."""
     return (n_in + 1) * width + (n_layers - 1) * (width + 1) * width + (width + 1) * N_OUT
 
 
