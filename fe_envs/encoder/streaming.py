@@ -83,6 +83,7 @@ class StreamingCoefficients:
         if xs_a.shape[0] >= self.buffer_size:
             self._flush()
             self._accumulate(xs_a, ys_a)
+            self.count += xs_a.shape[0]
             return
         if self._n_buffered + xs_a.shape[0] > self.buffer_size:
             self._flush()
@@ -113,7 +114,6 @@ class StreamingCoefficients:
         if self._n_buffered:
             n = self._n_buffered
             self._n_buffered = 0
-            self.count -= n  # _accumulate counts them again
             self._accumulate(self._buffer_x[:n], self._buffer_y[:n])
 
     @torch.no_grad()
@@ -137,4 +137,3 @@ class StreamingCoefficients:
         self._b_sum += b.cpu().numpy()
         if gram is not None:
             self._g_sum += gram.cpu().numpy()
-        self.count += xs.shape[0]

@@ -8,6 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper, concatenated_box
+
 CONTEXTS = ("none", "fe", "oracle")
 
 
@@ -55,12 +57,7 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         if observation == "dict":
             self.observation_space = spaces.Dict({"observation": base, "task": task_space})
         else:
-            dtype = np.result_type(base.dtype, np.float32)
-            self.observation_space = spaces.Box(
-                np.concatenate([base.low, task_space.low]).astype(dtype),
-                np.concatenate([base.high, task_space.high]).astype(dtype),
-                dtype=dtype,
-            )
+            self.observation_space = concatenated_box(base, task_space)
         self._task = np.zeros(task_space.shape, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -108,7 +105,5 @@ def with_context(env: gym.Env, context: str, *, observation: str = "concat", **f
     if context == "oracle":
         return TaskContextWrapper(env, observation=observation)
     if context == "fe":
-        from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
-
         return FunctionEncodingWrapper(env, observation=observation, **fe_kwargs)
     raise ValueError(f"context must be one of {CONTEXTS}, got {context!r}")

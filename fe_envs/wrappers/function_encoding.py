@@ -42,6 +42,16 @@ def coefficient_space(encoder: Any) -> spaces.Box:
     return spaces.Box(-BIG, BIG, (size,), np.float32)
 
 
+def concatenated_box(base: spaces.Box, extra: spaces.Box) -> spaces.Box:
+    """The Box of ``concatenate([obs, extra])``, in the wider of the base dtype and float32."""
+    dtype = np.result_type(base.dtype, np.float32)
+    return spaces.Box(
+        np.concatenate([base.low, extra.low]).astype(dtype),
+        np.concatenate([base.high, extra.high]).astype(dtype),
+        dtype=dtype,
+    )
+
+
 class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Appends the function-encoder coefficients of the episode's perturbing function to observations.
 
@@ -141,12 +151,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     f"observation='concat' needs a 1-D Box observation space, got {base}; "
                     "use observation='dict' (or flatten the observations first)"
                 )
-            dtype = np.result_type(base.dtype, np.float32)
-            self.observation_space = spaces.Box(
-                np.concatenate([base.low, c_space.low]).astype(dtype),
-                np.concatenate([base.high, c_space.high]).astype(dtype),
-                dtype=dtype,
-            )
+            self.observation_space = concatenated_box(base, c_space)
         else:
             self.observation_space = spaces.Dict({"observation": base, "coefficients": c_space})
         mean = self.encoder.coefficient_mean.detach().cpu().numpy().astype(np.float32)

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-from fe_envs.wrappers.function_encoding import coefficient_space, resolve_encoder
+from fe_envs.wrappers.function_encoding import coefficient_space, concatenated_box, resolve_encoder
 
 
 class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
@@ -48,12 +48,7 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
         self.encoder = resolve_encoder(encoder, env).eval()
         self.normalize = normalize
         c_space = coefficient_space(self.encoder)
-        dtype = np.result_type(base.dtype, np.float32)
-        self.single_observation_space = spaces.Box(
-            np.concatenate([base.low, c_space.low]).astype(dtype),
-            np.concatenate([base.high, c_space.high]).astype(dtype),
-            dtype=dtype,
-        )
+        self.single_observation_space = concatenated_box(base, c_space)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._mean = self.encoder.coefficient_mean.detach().cpu().numpy().astype(np.float32)
         self._std = self.encoder.coefficient_std.detach().cpu().numpy().astype(np.float32)
