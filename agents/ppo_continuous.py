@@ -9,8 +9,6 @@ the end; a JSON summary is written beside the TensorBoard logs.
     python agents/ppo_continuous.py --env-id fe/TagPO-v0 --context fe
 """
 
-import hashlib
-import json
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -24,12 +22,12 @@ import torch.optim as optim
 import tyro
 from gymnasium.vector import AutoresetMode
 from torch.distributions.normal import Normal
-from torch.utils.tensorboard import SummaryWriter
 
 import fe_envs
+from fe_envs import checkpoint as ckpt
+from fe_envs.atomic import atomic_path
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.wrappers import with_context
-from fe_envs.wrappers.pretrained import pretrained_path
 
 gym.register_envs(fe_envs)
 
@@ -64,7 +62,11 @@ class Args:
     summary_path: str | None = None
     """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
     save_model: bool = False
-    """save the agent's state_dict (observation-normalisation statistics included) at the end"""
+    """checkpoint every `--checkpoint-every` updates and at the end; save the agent's state_dict at the end"""
+    checkpoint_every: int = 25
+    """with --save-model: write `<run_dir>/checkpoint.pt` every this many updates (0: only at the end)"""
+    resume: str | None = None
+    """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run"""
 
     env_id: str = "fe/HalfCheetahHiP-v0"
     """the environment id (Box actions): fe/HalfCheetahHiP-v0 or fe/TagPO-v0"""
@@ -267,29 +269,19 @@ if __name__ == "__main__":
     args = tyro.cli(Args)
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
-    args.num_iterations = max(1, args.total_timesteps // args.batch_size)
-    run_name = (
-        f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
-    )
-    run_dir = os.path.join(args.runs_dir, run_name)
-    writer = SummaryWriter(run_dir)
-    writer.add_text(
-        "hyperparameters",
-        "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in vars(args).items()),
-    )
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device) if args.resume else None
+    start_iteration = resumed["iteration"] if resumed else 0
+    unit = f"update ({args.num_envs} envs x {args.num_steps} steps)"
+    args.num_iterations = ckpt.plan_iterations(args.total_timesteps, args.batch_size, unit, start_iteration)
+    run_dir, run_name, writer = ckpt.open_run(args, resumed)  # TensorBoard: a new run, or the resumed one
 
     rng = np.random.default_rng(args.seed)  # the minibatch order
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     # One encoder instance, shared by every environment (training and evaluation).
-    encoder, encoder_record = None, None
-    if args.context == "fe":
-        encoder_file = args.encoder_path or pretrained_path(args.env_id)
-        encoder = FunctionEncoder.load(encoder_file)
-        with open(encoder_file, "rb") as f:  # which encoder a result came from, for the summary
-            encoder_record = {"path": encoder_file, "sha256": hashlib.sha256(f.read()).hexdigest()}
+    encoder, encoder_record = ckpt.load_run_encoder(args)
     envs = make_vec(args.env_id, args.num_envs, args, encoder, **TRAIN_KWARGS.get(args.env_id, {}))
     assert isinstance(envs.single_action_space, gym.spaces.Box), "only continuous action space is supported"
     splits = EVAL_SPLITS.get(args.env_id, {"train": (args.env_id, {})})
@@ -312,10 +304,19 @@ if __name__ == "__main__":
     dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
     values = torch.zeros((args.num_steps, args.num_envs)).to(device)
 
-    global_step = 0
+    # A resumed run continues every state but the environments': they start new episodes, from a seed
+    # of their own (the interrupted episodes are lost; the discounted return restarts with them).
+    stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
+    log = ckpt.restore(resumed, stateful, rng) if resumed else ckpt.RunLog()
+    global_step = start_step = resumed["global_step"] if resumed else 0
+    env_seed = ckpt.resume_seed(args.seed, global_step) if resumed else args.seed
     start_time = time.time()
-    episodes: list[tuple[int, float, int]] = []
-    eval_history: list[dict] = []
+
+    def save() -> None:
+        ckpt.save_checkpoint(
+            os.path.join(run_dir, ckpt.CHECKPOINT_NAME), args=asdict(args), run_name=run_name,
+            global_step=global_step, iteration=iteration, objects=stateful, rng=rng, log=log,
+        )  # fmt: skip
 
     def observe(raw: np.ndarray) -> torch.Tensor:
         """Updates the normalisation statistics with `raw`, then returns it normalised."""
@@ -326,20 +327,15 @@ if __name__ == "__main__":
 
     def run_evaluation() -> dict:
         result = {n: evaluate(agent, e, args.seed + EVAL_SEED_OFFSET, device) for n, e in eval_envs.items()}
-        for name, metrics in result.items():
-            for key, value in metrics.items():
-                writer.add_scalar(f"eval/{name}/{key}", value, global_step)
-        eval_history.append({"global_step": global_step, **result})
-        print(f"global_step={global_step}, eval={result}")
-        return result
+        return log.record_eval(writer, result, global_step)
 
-    next_obs_raw, _ = envs.reset(seed=args.seed)
-    envs.action_space.seed(args.seed)
+    next_obs_raw, _ = envs.reset(seed=env_seed)
+    envs.action_space.seed(env_seed)
     next_obs = observe(next_obs_raw)
     next_done = torch.zeros(args.num_envs).to(device)
 
     final_eval = None
-    for iteration in range(1, args.num_iterations + 1):
+    for iteration in range(start_iteration + 1, args.num_iterations + 1):
         if args.anneal_lr:
             frac = 1.0 - (iteration - 1.0) / args.num_iterations
             optimizer.param_groups[0]["lr"] = frac * args.learning_rate
@@ -364,12 +360,7 @@ if __name__ == "__main__":
                 discounted_return[episode_over] = 0.0
             reward = torch.as_tensor(reward, dtype=torch.float32, device=device)
 
-            final = infos.get("final_info", {})
-            for i in np.flatnonzero(final.get("_episode", [])):
-                r, length = float(final["episode"]["r"][i]), int(final["episode"]["l"][i])
-                episodes.append((global_step, r, length))
-                writer.add_scalar("charts/episodic_return", r, global_step)
-                writer.add_scalar("charts/episodic_length", length, global_step)
+            log.record_episodes(writer, infos, global_step)
             # Truncation is not termination: a time limit cuts an episode that would have gone on, so a
             # truncated step bootstraps with gamma * V(final observation). Under SAME_STEP autoreset
             # `next_obs_raw` already holds the next episode's first observation; the final one is in
@@ -474,35 +465,27 @@ if __name__ == "__main__":
         writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
         writer.add_scalar("losses/clipfrac", np.mean(clipfracs), global_step)
         writer.add_scalar("losses/explained_variance", explained_var, global_step)
-        sps = int(global_step / (time.time() - start_time))
+        sps = int((global_step - start_step) / (time.time() - start_time))
         print("SPS:", sps)
         writer.add_scalar("charts/SPS", sps, global_step)
 
         if iteration == args.num_iterations or (args.eval_every and iteration % args.eval_every == 0):
             final_eval = run_evaluation()
+        last = iteration == args.num_iterations
+        if args.save_model and (last or (args.checkpoint_every and iteration % args.checkpoint_every == 0)):
+            save()
 
     wall_time = time.time() - start_time
     if args.save_model:
         model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        torch.save(agent.state_dict(), model_path)
-        print(f"model saved to {model_path}")
-    summary = {
-        "args": asdict(args),
-        "run_name": run_name,
-        "global_step": global_step,
-        "wall_time_s": wall_time,
-        "sps": global_step / wall_time,
-        "eval": final_eval,
-        "eval_history": eval_history,
-        "encoder": encoder_record,
-        "episodes": {"global_step": [e[0] for e in episodes], "return": [e[1] for e in episodes],
-                     "length": [e[2] for e in episodes]},
-    }  # fmt: skip
-    summary_path = args.summary_path or os.path.join(run_dir, "summary.json")
-    os.makedirs(os.path.dirname(os.path.abspath(summary_path)), exist_ok=True)
-    with open(summary_path, "w") as f:
-        json.dump(summary, f, indent=2)
-    print(f"summary written to {summary_path}")
+        with atomic_path(model_path) as tmp:
+            torch.save(agent.state_dict(), tmp)
+        print(f"model and checkpoint saved to {model_path}, {os.path.join(run_dir, ckpt.CHECKPOINT_NAME)}")
+    ckpt.write_summary(
+        args.summary_path or os.path.join(run_dir, "summary.json"), args=asdict(args), run_name=run_name,
+        global_step=global_step, start_step=start_step, wall_time=wall_time, final_eval=final_eval, log=log,
+        encoder=encoder_record, resumed_from=args.resume,
+    )  # fmt: skip
 
     envs.close()
     for e in eval_envs.values():

@@ -1,0 +1,267 @@
+"""Run plumbing the agents in ``agents/`` share: the step budget, checkpoints, the episode log, the summary.
+
+The algorithms stay in the agents (cleanrl-style single files); this module holds what both need around
+them and that is easy to get subtly wrong: a budget that silently rounds, a checkpoint half written when the
+job is killed, a resumed run that restarts its step count or its random streams, a checkpoint loaded with
+``pickle`` (which can execute code). A checkpoint is one ``torch.save`` file, written atomically and loaded
+with ``weights_only=True``: tensors, numbers, strings, lists and dicts only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from fe_envs.atomic import atomic_path
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers.pretrained import pretrained_path
+
+CHECKPOINT_FORMAT = "fe_envs.agent_checkpoint/1"
+CHECKPOINT_NAME = "checkpoint.pt"
+# Arguments a resumed run may change: the budget and what only affects logging, evaluation and saving.
+# Everything else (env, context, network, optimiser, schedules' other inputs) must match the checkpoint.
+MAY_CHANGE_ON_RESUME = frozenset(
+    {"total_timesteps", "num_iterations", "resume", "save_model", "checkpoint_every", "summary_path"}
+    | {"runs_dir", "eval_every", "eval_episodes", "torch_threads", "cuda", "exp_name"}
+)
+
+
+class Stateful(Protocol):
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state_dict: dict) -> Any: ...
+
+
+def plan_iterations(total_timesteps: int, steps_per_iteration: int, unit: str, done: int = 0) -> int:
+    """The number of iterations of ``steps_per_iteration`` env steps that fit in ``total_timesteps``.
+
+    Rounds down, and prints a notice when it does, so that the steps actually run are never a surprise.
+
+    Args:
+        total_timesteps: the budget in env steps (all environments together).
+        steps_per_iteration: env steps per iteration (PPO: one rollout, ``num_envs * num_steps``).
+        unit: what an iteration is, for the messages (``"update (2 envs x 10 steps)"``).
+        done: iterations a resumed run has already completed; at least one more must fit.
+
+    Raises:
+        ValueError: the budget holds no whole iteration, or none beyond ``done``.
+    """
+    if steps_per_iteration < 1:
+        raise ValueError(f"one {unit} must take at least 1 env step, got {steps_per_iteration}")
+    n = total_timesteps // steps_per_iteration
+    if n < 1:
+        raise ValueError(
+            f"--total-timesteps {total_timesteps} is smaller than one {unit} ="
+            f" {steps_per_iteration} env steps: give at least {steps_per_iteration}"
+        )
+    if n <= done:
+        raise ValueError(
+            f"--total-timesteps {total_timesteps} holds {n} x {unit}, and the checkpoint has done {done}"
+            f" ({done * steps_per_iteration} env steps): nothing is left to run; give at least"
+            f" {(done + 1) * steps_per_iteration}"
+        )
+    if n * steps_per_iteration != total_timesteps:
+        print(
+            f"note: --total-timesteps {total_timesteps} is not a multiple of one {unit} ="
+            f" {steps_per_iteration} env steps: running {n} x {unit} = {n * steps_per_iteration} env steps"
+        )
+    return n
+
+
+def resume_seed(seed: int, global_step: int) -> int:
+    """The seed a resumed run resets its environments with: new episodes, not a replay of the first ones."""
+    return int(np.random.SeedSequence([seed, global_step]).generate_state(1)[0])
+
+
+@dataclass
+class RunLog:
+    """What a run has logged so far, carried across resumes: every training episode and every evaluation."""
+
+    episodes: dict[str, list] = field(default_factory=lambda: {"global_step": [], "return": [], "length": []})
+    eval_history: list[dict] = field(default_factory=list)
+
+    def record_episodes(self, writer, infos: dict, global_step: int) -> np.ndarray:
+        """Logs the episodes that ended in a SAME_STEP vector step; returns their sub-env indices."""
+        final = infos.get("final_info", {})
+        ended = np.flatnonzero(final.get("_episode", []))
+        for i in ended:
+            r, length = float(final["episode"]["r"][i]), int(final["episode"]["l"][i])
+            for key, value in (("global_step", global_step), ("return", r), ("length", length)):
+                self.episodes[key].append(value)
+            writer.add_scalar("charts/episodic_return", r, global_step)
+            writer.add_scalar("charts/episodic_length", length, global_step)
+        return ended
+
+    def record_eval(self, writer, result: dict[str, dict[str, float]], global_step: int) -> dict:
+        """Logs one evaluation (split -> metric -> value) as ``eval/<split>/<metric>``; returns it."""
+        for name, metrics in result.items():
+            for key, value in metrics.items():
+                writer.add_scalar(f"eval/{name}/{key}", value, global_step)
+        self.eval_history.append({"global_step": global_step, **result})
+        print(f"global_step={global_step}, eval={result}")
+        return result
+
+
+def open_run(args, checkpoint: dict | None):
+    """``(run_dir, run_name, writer)``: a TensorBoard run in a fresh ``<runs_dir>/<run_name>``, or the
+    resumed checkpoint's own folder and run.
+
+    A resumed run goes on writing events and checkpoints where its checkpoint lies, so that one
+    TensorBoard run holds the whole curve; events the stopped run logged after its checkpoint are hidden
+    (``purge_step``), since the resumed run logs those steps again.
+    """
+    from torch.utils.tensorboard import SummaryWriter  # the agents' dependency, not the library's
+
+    if checkpoint is not None:
+        run_dir = os.path.dirname(os.path.abspath(args.resume))
+        return run_dir, checkpoint["run_name"], SummaryWriter(run_dir, purge_step=checkpoint["global_step"])
+    env_name = args.env_id.replace("/", "_")
+    run_name = f"{env_name}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join(args.runs_dir, run_name)
+    writer = SummaryWriter(run_dir)
+    table = "\n".join(f"|{key}|{value}|" for key, value in vars(args).items())
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
+    return run_dir, run_name, writer
+
+
+def load_run_encoder(args) -> tuple[FunctionEncoder | None, dict | None]:
+    """With ``--context fe``, one FunctionEncoder (``--encoder-path``, or the one shipped for ``--env-id``)
+    and a record of which file it was, for the summary; otherwise ``(None, None)``."""
+    if args.context != "fe":
+        return None, None
+    path = args.encoder_path or pretrained_path(args.env_id)
+    with open(path, "rb") as f:
+        record = {"path": path, "sha256": hashlib.sha256(f.read()).hexdigest()}
+    return FunctionEncoder.load(path), record
+
+
+def save_checkpoint(
+    path: str | os.PathLike,
+    *,
+    args: dict,
+    run_name: str,
+    global_step: int,
+    iteration: int,
+    objects: dict[str, Stateful],
+    rng: np.random.Generator,
+    log: RunLog,
+) -> None:
+    """Writes everything a run needs to continue to ``path``, atomically (a kill never leaves half a file).
+
+    Args:
+        path: the checkpoint file.
+        args: the run's arguments (``dataclasses.asdict``), checked against the resuming command.
+        run_name: the TensorBoard run, continued on resume.
+        global_step: env steps taken so far (all environments).
+        iteration: loop iterations completed (PPO updates, DQN vector steps).
+        objects: name -> anything with ``state_dict`` (networks, optimisers, running statistics).
+        rng: the run's numpy generator; torch's CPU (and CUDA) generator states are saved too.
+        log: the episodes and evaluations so far, so that the final summary covers the whole run.
+    """
+    rng_state = {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        rng_state["cuda"] = torch.cuda.get_rng_state_all()
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "args": args,
+        "run_name": run_name,
+        "global_step": global_step,
+        "iteration": iteration,
+        "state_dicts": {name: obj.state_dict() for name, obj in objects.items()},
+        "rng": rng_state,
+        "episodes": log.episodes,
+        "eval_history": log.eval_history,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def load_checkpoint(path: str | os.PathLike, args: dict, device: torch.device | str = "cpu") -> dict:
+    """Reads a checkpoint safely (``weights_only=True``: no pickled code runs) and checks it fits ``args``.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: not an agent checkpoint, or made with arguments (other than those in
+            ``MAY_CHANGE_ON_RESUME``) that differ from ``args``.
+    """
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"--resume {path}: no such file")
+    state = torch.load(path, map_location=device, weights_only=True)
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        found = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"--resume {path}: expected a checkpoint {CHECKPOINT_FORMAT!r}, got {found!r}")
+    differ = [
+        f"{_flag(key)} {state['args'].get(key)!r} (checkpoint) vs {value!r} (now)"
+        for key, value in args.items()
+        if key not in MAY_CHANGE_ON_RESUME and state["args"].get(key) != value
+    ]
+    if differ:
+        raise ValueError(
+            f"--resume {path}: the run was made with other arguments: {'; '.join(differ)}. Only"
+            f" {', '.join(_flag(k) for k in sorted(MAY_CHANGE_ON_RESUME - {'num_iterations'}))} may change"
+            " when resuming"
+        )
+    return state
+
+
+def restore(checkpoint: dict, objects: dict[str, Stateful], rng: np.random.Generator) -> RunLog:
+    """Loads every object's state (strictly: same keys and shapes) and the random streams; returns the log."""
+    missing = set(objects) ^ set(checkpoint["state_dicts"])
+    if missing:
+        raise ValueError(f"checkpoint holds {sorted(checkpoint['state_dicts'])}, expected {sorted(objects)}")
+    for name, obj in objects.items():
+        obj.load_state_dict(checkpoint["state_dicts"][name])
+    rng.bit_generator.state = checkpoint["rng"]["numpy"]
+    torch.set_rng_state(checkpoint["rng"]["torch"].cpu())
+    if "cuda" in checkpoint["rng"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([s.cpu() for s in checkpoint["rng"]["cuda"]])
+    return RunLog(checkpoint["episodes"], checkpoint["eval_history"])
+
+
+def write_summary(
+    path: str | os.PathLike,
+    *,
+    args: dict,
+    run_name: str,
+    global_step: int,
+    start_step: int,
+    wall_time: float,
+    final_eval: dict | None,
+    log: RunLog,
+    encoder: dict | None,
+    resumed_from: str | None,
+) -> None:
+    """Writes the run's JSON summary atomically.
+
+    ``global_step`` is the env steps the run actually took, resumed parts included (the budget may have
+    been rounded down to whole iterations); ``wall_time_s`` and ``sps`` are this process's, over the
+    ``global_step - start_step`` steps it took.
+    """
+    summary = {
+        "args": args,
+        "run_name": run_name,
+        "global_step": global_step,
+        "resumed_from": None
+        if resumed_from is None
+        else {"path": os.path.abspath(resumed_from), "global_step": start_step},
+        "wall_time_s": wall_time,
+        "sps": (global_step - start_step) / wall_time,
+        "eval": final_eval,
+        "eval_history": log.eval_history,
+        "encoder": encoder,
+        "episodes": log.episodes,
+    }
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
+        json.dump(summary, f, indent=2)
+    print(f"summary written to {path}")
