@@ -10,8 +10,6 @@ on them, every `--eval-every` steps and at the end; a JSON summary is written be
     python agents/dqn.py --env-id fe/MsPacmanGoal-v0 --obs-type ram --context fe --head psi
 """
 
-import hashlib
-import json
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -25,12 +23,12 @@ import torch.nn.functional as F
 import torch.optim as optim
 import tyro
 from gymnasium.vector import AutoresetMode
-from torch.utils.tensorboard import SummaryWriter
 
 import fe_envs
+from fe_envs import checkpoint as ckpt
+from fe_envs.atomic import atomic_path
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.wrappers import with_context
-from fe_envs.wrappers.pretrained import pretrained_path
 
 gym.register_envs(fe_envs)
 
@@ -58,7 +56,12 @@ class Args:
     summary_path: str | None = None
     """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
     save_model: bool = False
-    """save the Q-network's state_dict at the end"""
+    """checkpoint every `--checkpoint-every` steps and at the end; save the Q-network's state_dict too"""
+    checkpoint_every: int = 10_000
+    """with --save-model: write `<run_dir>/checkpoint.pt` every this many timesteps (0: only at the end)"""
+    resume: str | None = None
+    """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run;
+    the replay buffer is not saved: it refills for `learning-starts` steps before learning goes on"""
 
     env_id: str = "fe/MsPacmanGoal-v0"
     """the environment id (Discrete actions)"""
@@ -157,8 +160,7 @@ def make_vec(env_id: str, n: int, args: Args, encoder: FunctionEncoder | None, *
 def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
     """A batch of observations as (base observation, context): a Dict, or the wrappers' concatenation."""
     if isinstance(obs, dict):
-        context = obs["coefficients"] if "coefficients" in obs else obs["task"]  # fe or oracle
-        return np.asarray(obs["observation"]), np.asarray(context, np.float32)
+        return np.asarray(obs["observation"]), np.asarray(obs["context"], np.float32)
     obs = np.asarray(obs)
     if ctx_dim == 0:
         return obs, np.zeros((len(obs), 0), np.float32)
@@ -276,28 +278,29 @@ def evaluate(q_network: Agent, envs: gym.vector.VectorEnv, seed: int, dims, devi
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    run_name = (
-        f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
-    )
-    run_dir = os.path.join(args.runs_dir, run_name)
-    writer = SummaryWriter(run_dir)
-    writer.add_text(
-        "hyperparameters",
-        "|param|value|\n|-|-|\n" + "\n".join(f"|{key}|{value}|" for key, value in vars(args).items()),
-    )
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device) if args.resume else None
+    start_iteration = resumed["iteration"] if resumed else 0
+    unit = f"vector step ({args.num_envs} envs)"
+    num_iterations = ckpt.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
+    # The replay buffer is not checkpointed (frames: 5.6 GB at 100k): a resumed run refills it with
+    # learning-starts transitions from its own policy before the next gradient step.
+    start_step = start_iteration * args.num_envs
+    learning_starts = start_step + args.learning_starts
+    if num_iterations * args.num_envs <= learning_starts:
+        refill = f" (resumed at step {start_step} + {args.learning_starts})" if resumed else ""
+        raise ValueError(
+            f"--total-timesteps {args.total_timesteps} ({num_iterations * args.num_envs} env steps) is not"
+            f" larger than --learning-starts {learning_starts}{refill}: the Q-network would never be trained"
+        )
+    run_dir, run_name, writer = ckpt.open_run(args, resumed)  # TensorBoard: a new run, or the resumed one
 
     rng = np.random.default_rng(args.seed)  # replay samples and epsilon draws
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     # One encoder instance, shared by every environment (training and evaluation).
-    encoder, encoder_record = None, None
-    if args.context == "fe":
-        encoder_file = args.encoder_path or pretrained_path(args.env_id)
-        encoder = FunctionEncoder.load(encoder_file)
-        with open(encoder_file, "rb") as f:  # which encoder a result came from, for the summary
-            encoder_record = {"path": encoder_file, "sha256": hashlib.sha256(f.read()).hexdigest()}
+    encoder, encoder_record = ckpt.load_run_encoder(args)
     envs = make_vec(args.env_id, args.num_envs, args, encoder, **TRAIN_KWARGS.get(args.env_id, {}))
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
         "only discrete action space is supported"
@@ -310,7 +313,7 @@ if __name__ == "__main__":
     base_space = envs.envs[0].unwrapped.observation_space
     obs_space = envs.single_observation_space
     if isinstance(obs_space, gym.spaces.Dict):
-        ctx_dim = int(obs_space["coefficients" if "coefficients" in obs_space.spaces else "task"].shape[0])
+        ctx_dim = int(obs_space["context"].shape[0])
     else:
         ctx_dim = int(obs_space.shape[0]) - int(np.prod(base_space.shape)) if len(obs_space.shape) == 1 else 0
     dims = (int(np.prod(base_space.shape)), ctx_dim)
@@ -321,25 +324,23 @@ if __name__ == "__main__":
     target_network.load_state_dict(q_network.state_dict())
     rb = ReplayBuffer(args.buffer_size, base_space, ctx_dim)
 
+    # A resumed run continues every state but the environments' (new episodes, from a seed of their own)
+    # and the replay buffer's (refilled, above).
+    stateful = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}
+    log = ckpt.restore(resumed, stateful, rng) if resumed else ckpt.RunLog()
+    global_step = start_step
+    next_eval = (global_step // args.eval_every + 1) * args.eval_every if args.eval_every else 0
+    env_seed = ckpt.resume_seed(args.seed, global_step) if resumed else args.seed
     start_time = time.time()
-    global_step, next_eval = 0, args.eval_every
-    episodes: list[tuple[int, float, int]] = []
-    eval_history: list[dict] = []
 
     def run_evaluation() -> dict:
         seed = args.seed + EVAL_SEED_OFFSET
         result = {name: evaluate(q_network, e, seed, dims, device) for name, e in eval_envs.items()}
-        for name, metrics in result.items():
-            for key, value in metrics.items():
-                writer.add_scalar(f"eval/{name}/{key}", value, global_step)
-        eval_history.append({"global_step": global_step, **result})
-        print(f"global_step={global_step}, eval={result}")
-        return result
+        return log.record_eval(writer, result, global_step)
 
-    obs, _ = envs.reset(seed=args.seed)
-    envs.action_space.seed(args.seed)
-    num_iterations = max(1, args.total_timesteps // args.num_envs)
-    for iteration in range(1, num_iterations + 1):
+    obs, _ = envs.reset(seed=env_seed)
+    envs.action_space.seed(env_seed)
+    for iteration in range(start_iteration + 1, num_iterations + 1):
         global_step += args.num_envs
         base, ctx = split_obs(obs, *dims)
         if global_step <= args.learning_starts:
@@ -369,11 +370,7 @@ if __name__ == "__main__":
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
 
         final = infos.get("final_info", {})
-        for i in np.flatnonzero(final.get("_episode", [])):
-            r, length = float(final["episode"]["r"][i]), int(final["episode"]["l"][i])
-            episodes.append((global_step, r, length))
-            writer.add_scalar("charts/episodic_return", r, global_step)
-            writer.add_scalar("charts/episodic_length", length, global_step)
+        for i in log.record_episodes(writer, infos, global_step):
             if "is_success" in final:
                 writer.add_scalar("charts/success", float(final["is_success"][i]), global_step)
 
@@ -388,7 +385,7 @@ if __name__ == "__main__":
         rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations)
         obs = next_obs
 
-        if global_step > args.learning_starts:
+        if global_step > learning_starts:
             if iteration % args.train_frequency == 0:
                 data = rb.sample(args.batch_size, rng, device)
                 with torch.no_grad():
@@ -402,7 +399,7 @@ if __name__ == "__main__":
                 if iteration % 100 == 0:
                     writer.add_scalar("losses/td_loss", loss.item(), global_step)
                     writer.add_scalar("losses/q_values", old_val.mean().item(), global_step)
-                    sps = int(global_step / (time.time() - start_time))
+                    sps = int((global_step - start_step) / (time.time() - start_time))
                     print("SPS:", sps)
                     writer.add_scalar("charts/SPS", sps, global_step)
 
@@ -421,31 +418,28 @@ if __name__ == "__main__":
         if args.eval_every and global_step >= next_eval and iteration < num_iterations:
             run_evaluation()
             next_eval += args.eval_every
-    final_eval = run_evaluation()
+        if iteration == num_iterations:
+            final_eval = run_evaluation()
+        # Periodically (a step count crossed a multiple of --checkpoint-every) and at the end.
+        crossed = args.checkpoint_every and global_step % args.checkpoint_every < args.num_envs
+        if args.save_model and (crossed or iteration == num_iterations):
+            ckpt.save_checkpoint(
+                os.path.join(run_dir, ckpt.CHECKPOINT_NAME), args=asdict(args), run_name=run_name,
+                global_step=global_step, iteration=iteration, objects=stateful, rng=rng, log=log,
+            )  # fmt: skip
     wall_time = time.time() - start_time
-    writer.add_scalar("charts/SPS", int(global_step / wall_time), global_step)
+    writer.add_scalar("charts/SPS", int((global_step - start_step) / wall_time), global_step)
 
     if args.save_model:
         model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        torch.save(q_network.state_dict(), model_path)
-        print(f"model saved to {model_path}")
-    summary = {
-        "args": asdict(args),
-        "run_name": run_name,
-        "global_step": global_step,
-        "wall_time_s": wall_time,
-        "sps": global_step / wall_time,
-        "eval": final_eval,
-        "eval_history": eval_history,
-        "encoder": encoder_record,
-        "episodes": {"global_step": [e[0] for e in episodes], "return": [e[1] for e in episodes],
-                     "length": [e[2] for e in episodes]},
-    }  # fmt: skip
-    summary_path = args.summary_path or os.path.join(run_dir, "summary.json")
-    os.makedirs(os.path.dirname(os.path.abspath(summary_path)), exist_ok=True)
-    with open(summary_path, "w") as f:
-        json.dump(summary, f, indent=2)
-    print(f"summary written to {summary_path}")
+        with atomic_path(model_path) as tmp:
+            torch.save(q_network.state_dict(), tmp)
+        print(f"model and checkpoint saved to {model_path}, {os.path.join(run_dir, ckpt.CHECKPOINT_NAME)}")
+    ckpt.write_summary(
+        args.summary_path or os.path.join(run_dir, "summary.json"), args=asdict(args), run_name=run_name,
+        global_step=global_step, start_step=start_step, wall_time=wall_time, final_eval=final_eval, log=log,
+        encoder=encoder_record, resumed_from=args.resume,
+    )  # fmt: skip
 
     envs.close()
     for e in eval_envs.values():
