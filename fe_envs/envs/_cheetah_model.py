@@ -28,13 +28,32 @@ def mujoco_warnings_to_python() -> Iterator[None]:
     Without a handler MuJoCo appends warnings to MUJOCO_LOG.TXT in the current directory, which a
     library must not do to its users. A handler the user installed is left in charge.
     """
-    previous = mujoco.get_mju_user_warning()
-    if previous is not None:
+    if mujoco.get_mju_user_warning() is not None:
         yield
         return
-    mujoco.set_mju_user_warning(lambda message: warnings.warn(f"MuJoCo: {message}", RuntimeWarning, 2))
+    mujoco.set_mju_user_warning(_warn)
     try:
         yield
+    finally:
+        mujoco.set_mju_user_warning(None)
+
+
+def _warn(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message}", RuntimeWarning, 2)
+
+
+def step_routing_warnings(model: mujoco.MjModel, data: mujoco.MjData, nstep: int) -> None:
+    """``mujoco.mj_step(model, data, nstep=nstep)`` with MuJoCo's warnings routed to Python.
+
+    The same as :func:`mujoco_warnings_to_python` around the call, written out because it runs on every
+    environment step and the context manager costs about 1 µs.
+    """
+    if mujoco.get_mju_user_warning() is not None:
+        mujoco.mj_step(model, data, nstep=nstep)
+        return
+    mujoco.set_mju_user_warning(_warn)
+    try:
+        mujoco.mj_step(model, data, nstep=nstep)
     finally:
         mujoco.set_mju_user_warning(None)
 

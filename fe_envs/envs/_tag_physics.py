@@ -49,27 +49,31 @@ RUNNER = Body(accel=3.5, max_speed=1.1, size=0.05)
 
 
 def validate_action(action: Any, who: str = "action") -> np.ndarray:
-    """Returns ``action`` as a float64 array of shape ``(5,)``, or raises if it is invalid.
+    """Returns ``action`` as a float64 array of shape ``(5,)`` clipped to ``[0, 1]``, or raises.
 
-    The raw mpe2 environments clip or silently accept anything; here a wrong action is reported.
+    As Gymnasium's Box-action environments do, values outside the space are clipped (an action of
+    ``1.5`` acts as ``1``); the raw mpe2 environments accept anything, so a wrong shape or a NaN or
+    infinite value is reported here.
 
     Args:
-        action: Anything ``np.asarray`` turns into 5 finite numbers in ``[0, 1]``.
+        action: Anything ``np.asarray`` turns into 5 finite numbers.
         who: Name used in the error message (e.g. ``"action for 'runner'"``).
 
     Raises:
-        ValueError: If the shape is not ``(5,)`` or a value is not finite or outside ``[0, 1]``.
+        ValueError: If the shape is not ``(5,)`` or a value is NaN or infinite.
     """
     try:
         array = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as error:
-        raise ValueError(f"expected {who} to be 5 numbers in [0, 1], received {action!r}") from error
+        raise ValueError(f"expected {who} to be 5 numbers, received {action!r}") from error
     if array.shape != (ACTION_DIM,):
-        raise ValueError(f"expected {who} of shape ({ACTION_DIM},), received shape {array.shape}")
-    if not ((array >= 0.0) & (array <= 1.0)).all():  # also catches NaN
+        raise ValueError(
+            f"Action dimension mismatch: expected {who} of shape ({ACTION_DIM},), received shape {array.shape}"
+        )
+    if not ((array >= 0.0) & (array <= 1.0)).all():  # also true for NaN: the in-range case stays cheap
         if not np.isfinite(array).all():
             raise ValueError(f"expected {who} with finite values, received {array.tolist()}")
-        raise ValueError(f"expected {who} with values in [0, 1], received {array.tolist()}")
+        array = np.clip(array, 0.0, 1.0)
     return array
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Mapping
 from functools import lru_cache
 from typing import Any
@@ -15,10 +16,38 @@ from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
 from gymnasium.utils import EzPickle
 
 from fe_envs.envs import _cheetah_params as params
-from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator
+from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator, step_routing_warnings
+from fe_envs.envs._contract import (
+    STEP_BEFORE_RESET,
+    check_keywords,
+    check_n_example_points,
+    check_reset_options,
+    spawn_generators,
+)
 
 STATE_POOL = os.path.join(os.path.dirname(__file__), "..", "assets", "half_cheetah", "state_pool.npz")
 RESET_OPTIONS = ("hidden_params",)
+ARGUMENTS = (
+    "ranges",
+    "n_example_points",
+    "n_threads",
+    "frame_skip",
+    "forward_reward_weight",
+    "ctrl_cost_weight",
+    "reset_noise_scale",
+)
+# MujocoEnv's rendering arguments, passed through as HalfCheetah-v5 passes them.
+RENDER_ARGUMENTS = (
+    "render_mode",
+    "width",
+    "height",
+    "camera_id",
+    "camera_name",
+    "default_camera_config",
+    "max_geom",
+    "visual_options",
+)
+BAD_QACC = mujoco.mjtWarning.mjWARN_BADQACC
 
 
 @lru_cache(maxsize=1)
@@ -53,7 +82,12 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
 
     ## Action Space
     ``Box(-1, 1, (6,), float32)``: torques of the back thigh, shin, foot and front thigh, shin, foot,
-    each multiplied by its (perturbed) gear.
+    each multiplied by its (perturbed) gear. As in Gymnasium's MuJoCo environments, values outside
+    [-1, 1] are clipped by MuJoCo's control range (the control cost, as v5's, is of the action as
+    given), an action not of shape (6,) raises ``ValueError("Action dimension mismatch ...")``, and so
+    does one holding NaN or infinity. ``step`` before ``reset`` raises ``RuntimeError``; so does
+    ``step`` on a copy made with ``pickle`` or ``copy.deepcopy`` (only the constructor arguments are
+    copied, so a copy starts without an episode).
 
     ## Observation Space
     ``Box(-max, max, (17,), float64)`` (max the largest float64): as HalfCheetah-v5, qpos without the x position (8) and qvel (9).
@@ -69,7 +103,13 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     exactly for the same seed and actions.
 
     ## Episode End
-    Never terminates; truncated after 1000 steps by the registered time limit.
+    Never terminates; truncated after 1000 steps by the registered time limit. Extreme ratios (gears
+    10x their default, say) can make the simulation diverge: MuJoCo then warns about a non-finite or
+    huge acceleration (QACC) and resets the state to qpos0. The environment routes that warning to
+    Python's ``warnings`` (never to MUJOCO_LOG.TXT in the working directory), warns itself with the
+    hidden parameters, and ends the episode: that step returns ``truncated=True``, reward 0,
+    ``info["unstable"] = True`` (the key is absent on every other step) and the reset state as
+    observation; its ``function_sample`` is not a transition of the dynamics.
 
     ## Perturbing Function
     The transition function. Each parameter is a ratio of its default, uniform over its range (with the
@@ -105,14 +145,22 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     | `forward_reward_weight` | `float` | `1.0` | as HalfCheetah-v5 |
     | `ctrl_cost_weight` | `float` | `0.1` | as HalfCheetah-v5 |
     | `reset_noise_scale` | `float` | `0.1` | as HalfCheetah-v5 |
-    | `render_mode` | `str \\| None` | `None` | as HalfCheetah-v5 (`"rgb_array"` needs `MUJOCO_GL=egl` headless) |
+    | `render_mode` | `str \\| None` | `None` | as HalfCheetah-v5: `"human"`, `"rgb_array"`, `"depth_array"`, `"rgbd_tuple"` (headless, set `MUJOCO_GL=egl` before importing MuJoCo) |
+    | `width`, `height`, `camera_id`, `camera_name`, `default_camera_config`, `max_geom`, `visual_options` | | as MujocoEnv | rendering options, passed to MujocoEnv |
+
+    Any other keyword raises ``TypeError`` naming it and listing the accepted ones. ``render_fps`` in
+    ``metadata`` is ``1 / (0.01 frame_skip)`` (20 by default), as v5 sets it.
 
     ## Registered Configurations
     - ``fe/HalfCheetahHiP-v0``: training ranges, 1000 steps.
     - ``fe/HalfCheetahHiP-OOD-v0``: ``ranges="ood"``, every ratio outside its training range.
 
     ## Version History
-    - v0: initial release.
+    - v0: initial release. Later, without changing any rollout of valid inputs: wrongly shaped
+      actions raise "Action dimension mismatch"; a diverging simulation truncates the episode with
+      ``info["unstable"]`` instead of continuing silently from qpos0; ``step`` before ``reset`` (or on
+      a pickled copy) raises; unknown keywords are refused by name; ``n_example_points`` refuses
+      ``bool``.
     """
 
     def __init__(
@@ -126,15 +174,12 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         reset_noise_scale: float = 0.1,
         **kwargs: Any,
     ) -> None:
-        if not isinstance(n_example_points, int | np.integer) or n_example_points < 0:
-            raise ValueError(f"n_example_points must be an integer >= 0, got {n_example_points!r}")
-        if "xml_file" in kwargs or "exclude_current_positions_from_observation" in kwargs:
-            raise TypeError(
-                "HalfCheetahHiPEnv builds its own model and keeps v5's 17-dim observation; "
-                "xml_file and exclude_current_positions_from_observation are not arguments"
-            )
+        # Otherwise a misspelt keyword surfaces as a MujocoEnv.__init__() error. (xml_file and
+        # exclude_current_positions_from_observation are not accepted: the model is built here and the
+        # observation is v5's 17 numbers.)
+        check_keywords("HalfCheetahHiPEnv", kwargs, ARGUMENTS + RENDER_ARGUMENTS)
         self._ranges = params.make_ranges(ranges)
-        self.n_example_points = int(n_example_points)
+        self.n_example_points = check_n_example_points(n_example_points)
         self._builder = CheetahModelBuilder(visual=kwargs.get("render_mode") is not None)
         HalfCheetahEnv.__init__(
             self,
@@ -167,6 +212,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         self._data_rng: np.random.Generator | None = None
         self._obs = np.zeros(17)
         self._dt = self.dt
+        self._has_episode = False
+        self._bad_qacc_count = 0
 
     # MujocoEnv.__init__ calls this to make the first model: the stock model, without its deprecated
     # settotalmass (compiling it warns and writes MUJOCO_LOG.TXT into the working directory).
@@ -191,24 +238,19 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         Raises:
             ValueError: on unknown options or invalid hidden parameters.
         """
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(RESET_OPTIONS)}")
+        options = check_reset_options(options, RESET_OPTIONS)
         # Parse before touching any state, so a bad option leaves the environment as it was.
         exact = params.parse_hidden_params(options["hidden_params"]) if "hidden_params" in options else None
         gym.Env.reset(self, seed=seed)  # seeds self.np_random, used only for v5's start-state noise
         if seed is not None or self._task_rng is None:
-            task_seed, data_seed = np.random.SeedSequence(seed).spawn(2)
-            self._task_rng, self._data_rng = (
-                np.random.default_rng(task_seed),
-                np.random.default_rng(data_seed),
-            )
+            self._task_rng, self._data_rng = spawn_generators(seed, 2)
         # The task stream advances on every reset, exact or not, so later tasks do not depend on it.
         sampled = self._ranges.sample(self._task_rng)
         self._set_dynamics(sampled if exact is None else exact)
-        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)  # also zeroes MuJoCo's warning counters
+        self._bad_qacc_count = 0
         self._obs = self.reset_model()
+        self._has_episode = True
         info: dict[str, Any] = {"x_position": self.data.qpos[0], "task": self.task}
         if self.n_example_points > 0:
             info["function_data"] = self.example_transitions(self.n_example_points, self._data_rng)
@@ -217,12 +259,23 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         return self._obs.copy(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """One HalfCheetah-v5 step under this episode's dynamics, with the transition in ``info``."""
+        """One HalfCheetah-v5 step under this episode's dynamics, with the transition in ``info``.
+
+        Raises:
+            ValueError: if ``action`` is not of shape (6,) ("Action dimension mismatch", Gymnasium's
+                MuJoCo wording) or holds NaN or infinity.
+            RuntimeError: if the environment has not been reset (a pickled or deep-copied
+                environment included).
+        """
+        if not self._has_episode:
+            raise RuntimeError(STEP_BEFORE_RESET)
         checked = np.asarray(action, dtype=np.float64)
+        if checked.shape != (6,):
+            raise ValueError(f"Action dimension mismatch. Expected (6,), found {checked.shape}")
         # Checked on a Python list: for 6 numbers that is several times cheaper than numpy reductions,
         # and this runs on every step. A sum is NaN or inf exactly when some entry is.
-        values = checked.tolist() if checked.shape == (6,) else None
-        if values is None or not math.isfinite(sum(values)):
+        values = checked.tolist()
+        if not math.isfinite(sum(values)):
             raise ValueError(f"action must be 6 finite numbers, got {action!r}")
         previous = self._obs
         # HalfCheetah-v5's step, written out: the same observation, reward and info, without the
@@ -231,7 +284,10 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         data = self.data
         x_before = data.qpos[0]
         data.ctrl[:] = checked
-        mujoco.mj_step(self.model, data, nstep=self.frame_skip)
+        step_routing_warnings(self.model, data, self.frame_skip)
+        # MuJoCo answers a non-finite or huge acceleration by resetting the state to qpos0 and carrying
+        # on; the counter is how that is seen (its message went to Python's warnings above).
+        unstable = data.warning[BAD_QACC].number != self._bad_qacc_count
         x_velocity = (data.qpos[0] - x_before) / self._dt
         obs = np.concatenate((data.qpos[1:], data.qvel))
         forward_reward = self._forward_reward_weight * x_velocity
@@ -253,7 +309,22 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         x[17:] = checked if -1.0 <= min(values) and max(values) <= 1.0 else np.clip(checked, -1.0, 1.0)
         info["function_sample"] = {"x": x, "y": (obs - previous).astype(np.float32)}
         info["task"] = self._task.copy()
+        if unstable:
+            return obs, self._unstable(info), False, True, info
         return obs, float(forward_reward - ctrl_cost), False, False, info
+
+    def _unstable(self, info: dict[str, Any]) -> float:
+        """Marks a diverged step (see Episode End) and returns its reward, 0."""
+        self._bad_qacc_count = self.data.warning[BAD_QACC].number
+        info["unstable"] = True
+        warnings.warn(
+            f"fe/HalfCheetahHiP: the simulation diverged (non-finite or huge acceleration) under "
+            f"hidden_params {dict(zip(self.hidden_param_names, self._task.tolist(), strict=True))}; "
+            "MuJoCo reset the state to qpos0 and the episode is truncated (info['unstable'] = True)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return 0.0
 
     def example_transitions(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """N transitions of the current dynamics: x = (obs, action) float32 (N, 23), y = Δobs (N, 17).

@@ -12,13 +12,20 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from fe_envs.envs._pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, PacmanEmulator
+from fe_envs.envs._contract import (
+    STEP_BEFORE_RESET,
+    check_n_example_points,
+    check_reset_options,
+    spawn_generators,
+)
+from fe_envs.envs._pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, SPRITE_OFFSET, PacmanEmulator
 from fe_envs.envs._pacman_goals import (
     POSITION_SCALE,
     SUCCESS_RADIUS,
     goal_reward,
     load_goal_set,
 )
+from fe_envs.envs._render import HumanWindow
 
 __all__ = ["MsPacmanGoalEnv"]
 
@@ -27,6 +34,8 @@ FRAME_STACK = 4
 CROP_ROWS = 170  # the maze; below it are the score and the lives
 DEATH_PENALTY = -1.0
 GOAL_BONUS = 1.0
+GOAL_RGB = (255, 0, 255)  # a colour the game never draws
+RESET_OPTIONS = ("goal",)
 
 
 class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
@@ -43,7 +52,9 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     ## Action Space
 
     `Discrete(5)`: 0 NOOP (keep going), 1 UP, 2 RIGHT, 3 LEFT, 4 DOWN. Each action is held for 4
-    emulator frames. Anything outside the space raises `ValueError`.
+    emulator frames. Anything outside the space raises `ValueError`. `step` before `reset` raises
+    `RuntimeError`, and so does `step` on a copy made with `pickle` or `copy.deepcopy` (only the
+    constructor arguments are copied, so a copy starts without an episode).
 
     ## Observation Space
 
@@ -116,11 +127,14 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     | `function_data` | `"grid"`, `"random"` | `"grid"` | layout of the example positions |
     | `n_example_points` | `int` | `10_000` | N (a square for `"grid"`); 0 = no data |
     | `repeat_action_probability` | `float` | `0.0` | sticky actions (ALE v5 rule), [0, 1) |
-    | `render_mode` | `"rgb_array"`, `None` | `None` | `render()` gives the RGB screen |
+    | `render_mode` | `"rgb_array"`, `"human"`, `None` | `None` | `render()` gives the RGB screen with the goal drawn; `"human"` shows it in a pygame window |
 
     Sticky actions are off by default, as in the paper's code (a no-frameskip v4 base); 0.25 gives
     v5 behaviour, with the per-frame draws from a generator spawned from the reset seed.
-    `render()` returns the (210, 160, 3) screen.
+    With `render_mode="rgb_array"`, `render()` returns the (210, 160, 3) screen with the goal drawn
+    on it in magenta: the square of sprite centres that count as success (6 px either way of the
+    goal) and a dot at the goal, in sprite coordinates (the goal plus (-8.5, 5.5), rounded).
+    `"human"` shows that picture, 3x enlarged, in a pygame window at 15 frames per second.
 
     ## Registered Configurations
 
@@ -129,10 +143,12 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. Later, without changing any rollout of valid inputs: the goal drawn on
+      the rendered screen, `render_mode="human"`, `step` before `reset` (or on a pickled copy)
+      raises, `n_example_points` accepts numpy integers.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 15}
 
     def __init__(
         self,
@@ -152,10 +168,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         _check_choice("goal_set", goal_set, ("train", "test", "all"))
         _check_choice("function_data", function_data, ("grid", "random"))
         _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
-        if isinstance(n_example_points, bool) or not isinstance(n_example_points, int):
-            raise ValueError(f"n_example_points must be an int, got {n_example_points!r}")
-        if n_example_points < 0:
-            raise ValueError(f"n_example_points must be >= 0, got {n_example_points}")
+        n_example_points = check_n_example_points(n_example_points)
         if function_data == "grid" and math.isqrt(n_example_points) ** 2 != n_example_points:
             raise ValueError(
                 f"function_data='grid' needs a square n_example_points (100 x 100 = 10000), "
@@ -204,6 +217,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         self._goal_f32 = np.zeros(2, np.float32)
         self._task = np.zeros(2, np.float32)
         self._task_xy = (0.0, 0.0)
+        self._has_episode = False
+        self._window: HumanWindow | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -221,17 +236,12 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         Raises:
             ValueError: on an unknown option or an invalid goal.
         """
-        options = options or {}
-        unknown = set(options) - {"goal"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the only one is 'goal'")
+        options = check_reset_options(options, RESET_OPTIONS)
         goal = self._check_goal(options["goal"]) if "goal" in options else None
         super().reset(seed=seed)
         if seed is not None or self._data_rng is None:
             # Spawned from the seed: they neither shift the goal draws nor depend on them.
-            self._data_rng, self._sticky_rng = (
-                np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)
-            )
+            self._data_rng, self._sticky_rng = spawn_generators(seed, 2)
         if goal is None:
             goal = self._goals[self.np_random.integers(len(self._goals))]
         self._goal_xy = (float(goal[0]), float(goal[1]))
@@ -243,9 +253,12 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         if self.obs_type == "pixels":
             self._emulator.grayscale(self._screens[0])
             self._stack[:] = self._preprocess(self._screens[0])
+        self._has_episode = True
         info = self._info(caught=False)
         if self.n_example_points:
             info["function_data"] = self._example_data()
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -260,7 +273,11 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
         Raises:
             ValueError: if ``action`` is not in the action space.
+            RuntimeError: if the environment has not been reset (a pickled or deep-copied
+                environment included).
         """
+        if not self._has_episode:
+            raise RuntimeError(STEP_BEFORE_RESET)
         # The common case (a plain int) skips the slower general check.
         if not (type(action) is int and 0 <= action < len(ACTION_NAMES)) and (
             isinstance(action, bool) or not self.action_space.contains(action)
@@ -281,13 +298,42 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             reward += GOAL_BONUS
         if caught:
             reward += DEATH_PENALTY
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), reward, bool(success or caught), False, info
 
     def render(self) -> np.ndarray | None:
-        """Returns the (210, 160, 3) RGB screen when ``render_mode="rgb_array"``, else None."""
+        """The (210, 160, 3) RGB screen with the goal drawn, for ``render_mode="rgb_array"``.
+
+        Shows it in a window for ``"human"``; returns None then and when no render mode was given.
+        """
+        if self.render_mode is None:
+            gym.logger.warn(
+                'render() needs a render_mode, e.g. gym.make("fe/MsPacmanGoal-v0", render_mode="rgb_array")'
+            )
+            return None
+        frame = self._emulator.rgb()
+        if self._has_episode:
+            self._draw_goal(frame)
         if self.render_mode == "rgb_array":
-            return self._emulator.rgb()
+            return frame
+        if self._window is None:
+            self._window = HumanWindow("fe/MsPacmanGoal-v0", self.metadata["render_fps"], scale=3)
+        self._window.show(frame)
         return None
+
+    def close(self) -> None:
+        """Closes the ``"human"`` window, if one is open."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+    def _draw_goal(self, frame: np.ndarray) -> None:
+        column = round(self._goal_xy[0] + SPRITE_OFFSET[0])
+        row = round(self._goal_xy[1] + SPRITE_OFFSET[1])
+        r = int(SUCCESS_RADIUS)
+        cv2.rectangle(frame, (column - r, row - r), (column + r, row + r), GOAL_RGB, thickness=1)
+        cv2.circle(frame, (column, row), 1, GOAL_RGB, thickness=-1)
 
     def _observation(self) -> np.ndarray:
         if self.obs_type == "pixels":

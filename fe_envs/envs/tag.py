@@ -20,6 +20,7 @@ Example:
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 from numbers import Integral
 from typing import Any
@@ -29,11 +30,19 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
+from fe_envs.envs._contract import (
+    STEP_BEFORE_RESET,
+    check_n_example_points,
+    check_reset_options,
+    spawn_generators,
+)
+from fe_envs.envs._render import HumanWindow
 from fe_envs.envs._tag_league import default_league
-from fe_envs.envs._tag_parallel import TagParallelEnv, parallel_env
+from fe_envs.envs._tag_parallel import RENDER_MODES, TagParallelEnv, env, parallel_env
 from fe_envs.envs._tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, validate_action
+from fe_envs.envs._tag_render import PATH_LENGTH, RENDER_FPS, draw_frame
 
-__all__ = ["ADVERSARY_SETS", "TagParallelEnv", "TagPOEnv", "parallel_env"]
+__all__ = ["ADVERSARY_SETS", "TagParallelEnv", "TagPOEnv", "env", "parallel_env"]
 
 ADVERSARY_SETS = ("train", "test", "all")
 """Values of `adversary_set`: the league's training runners, its held-out runners, or both."""
@@ -63,8 +72,11 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     ## Action Space
     `Box(0, 1, (5,), float32)`: intensities `(no-op, +x, -x, +y, -y)`. The force is
     `3.0 * (a[1] - a[2], a[3] - a[4])`, the paper's sign convention (mpe2 1.1 uses
-    `a[2] - a[1]`, so its agents move the mirrored way). Actions of the wrong shape, with
-    non-finite values or values outside `[0, 1]` raise `ValueError` (mpe2 accepts anything).
+    `a[2] - a[1]`, so its agents move the mirrored way). As in Gymnasium's Box-action
+    environments, values outside `[0, 1]` are clipped; actions of the wrong shape ("Action
+    dimension mismatch") or with NaN or infinite values raise `ValueError` (mpe2 accepts
+    anything). `step` before `reset` raises `RuntimeError`, and so does `step` on a copy made with
+    `pickle` or `copy.deepcopy` (only the constructor arguments are copied).
 
     ## Observation Space
     `Box(-0.9, 0.9, (2,), float32)`: the tagger's own position `(x, y)`.
@@ -104,6 +116,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     |---|---|---|---|
     | `adversary_set` | `str` | `"train"` | Runners to draw from: `"train"`, `"test"` or `"all"`. |
     | `n_example_points` | `int` | `10_000` | `N` of `info["function_data"]`; `0` turns it off. |
+    | `render_mode` | `str` or `None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture of the arena (walls grey, tagger red, runner blue with its last 20 positions as a line); `"human"`: the same picture in a pygame window, at 10 frames per second. |
 
     ## Registered Configurations
     - `fe/TagPO-v0`: `TagPOEnv()` with `max_episode_steps=50`. Other sets through keyword
@@ -111,31 +124,34 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     ## Version History
     - v0: Initial version: 16-runner league (11 train, 5 test) evolved by
-      `scripts/train_league.py`.
+      `scripts/train_league.py`. Later, without changing any rollout of valid inputs: actions
+      outside `[0, 1]` are clipped instead of rejected; `render_mode` `"rgb_array"` and `"human"`.
 
     Args:
         adversary_set: Which runners `reset` draws from.
         n_example_points: Number of (position, action) examples in `info["function_data"]`.
+        render_mode: `None`, `"rgb_array"` or `"human"`.
 
     Raises:
-        ValueError: If `adversary_set` is not one of `ADVERSARY_SETS` or `n_example_points` is
-            not a non-negative integer.
+        ValueError: If `adversary_set` is not one of `ADVERSARY_SETS`, `n_example_points` is
+            not a non-negative integer or `render_mode` is not in `metadata["render_modes"]`.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
-    def __init__(self, adversary_set: str = "train", n_example_points: int = 10_000) -> None:
+    def __init__(
+        self, adversary_set: str = "train", n_example_points: int = 10_000, render_mode: str | None = None
+    ) -> None:
         if adversary_set not in ADVERSARY_SETS:
             raise ValueError(f"expected adversary_set in {ADVERSARY_SETS}, received {adversary_set!r}")
-        if (
-            isinstance(n_example_points, bool)
-            or not isinstance(n_example_points, Integral)
-            or n_example_points < 0
-        ):
-            raise ValueError(f"expected n_example_points to be an int >= 0, received {n_example_points!r}")
-        EzPickle.__init__(self, adversary_set=adversary_set, n_example_points=n_example_points)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"expected render_mode in {(None, *RENDER_MODES)}, received {render_mode!r}")
+        EzPickle.__init__(
+            self, adversary_set=adversary_set, n_example_points=n_example_points, render_mode=render_mode
+        )
         self.adversary_set = adversary_set
-        self.n_example_points = int(n_example_points)
+        self.n_example_points = check_n_example_points(n_example_points)
+        self.render_mode = render_mode
         self.league = default_league()
         self.adversary_ids: tuple[int, ...] = {
             "train": self.league.train_ids,
@@ -149,6 +165,9 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._game = TagGame()
         self._adversary: int | None = None
         self._example_rng: np.random.Generator | None = None
+        # The runner's latest positions, kept only when rendering.
+        self._runner_path: deque[np.ndarray] = deque(maxlen=PATH_LENGTH)
+        self._window: HumanWindow | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -165,53 +184,76 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         Raises:
             ValueError: If `options` has unknown keys or names a runner outside `adversary_set`.
         """
-        super().reset(seed=seed)
-        if seed is not None:
-            child = np.random.SeedSequence(seed).spawn(1)[0]
-            self._example_rng = np.random.default_rng(child)
-        elif self._example_rng is None:
-            self._example_rng = np.random.default_rng()
         requested = self._requested_adversary(options)
+        super().reset(seed=seed)
+        if seed is not None or self._example_rng is None:
+            (self._example_rng,) = spawn_generators(seed, 1)
         if requested is None:
             requested = self.adversary_ids[int(self.np_random.integers(len(self.adversary_ids)))]
         self._adversary = requested
         self._game.reset()
+        self._runner_path.clear()
         info = self._task_info()
         if self.n_example_points:
             x = self._example_rng.uniform(-1.0, 1.0, (self.n_example_points, 2)).astype(np.float32)
             info["function_data"] = {"x": x, "y": self.league.actions(requested, x)}
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Moves the tagger by `action` and the runner by its policy.
 
         Args:
-            action: 5 numbers in `[0, 1]`.
+            action: 5 numbers, clipped to `[0, 1]`.
 
         Returns:
             `(observation, reward, terminated, truncated, info)`; see the class docstring.
 
         Raises:
-            ValueError: If `action` is not 5 finite numbers in `[0, 1]`.
-            RuntimeError: If called before `reset`.
+            ValueError: If `action` is not 5 finite numbers.
+            RuntimeError: If called before `reset` (a pickled or deep-copied environment included).
         """
         if self._adversary is None:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError(STEP_BEFORE_RESET)
         tagger_action = validate_action(action)
         runner_pos = self._game.pos[1].astype(np.float32)
         runner_action = self.league.actions(self._adversary, runner_pos[None])[0]
+        if self.render_mode is not None:
+            self._runner_path.append(self._game.pos[1].copy())
         gap = self._game.step(tagger_action, runner_action.astype(np.float64))
         info = self._task_info()
         info["function_sample"] = {"x": runner_pos, "y": runner_action}
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), -REWARD_SCALE * gap, False, False, info
 
-    def _requested_adversary(self, options: Mapping[str, Any] | None) -> int | None:
-        if not options:
+    def render(self) -> np.ndarray | None:
+        """The picture of the game for `"rgb_array"` (uint8 `(256, 256, 3)`); shows it for `"human"`.
+
+        Returns `None` for `"human"` and when no `render_mode` was given.
+        """
+        if self.render_mode is None:
+            gym.logger.warn(
+                'render() needs a render_mode, e.g. gym.make("fe/TagPO-v0", render_mode="rgb_array")'
+            )
             return None
-        unknown = sorted(set(options) - set(_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"expected reset options among {_RESET_OPTIONS}, received {unknown}")
-        index = options.get("adversary")
+        frame = draw_frame(self._game.pos[0], self._game.pos[1], self._runner_path)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = HumanWindow("fe/TagPO-v0", RENDER_FPS, scale=2)
+        self._window.show(frame)
+        return None
+
+    def close(self) -> None:
+        """Closes the `"human"` window, if one is open."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+    def _requested_adversary(self, options: Mapping[str, Any] | None) -> int | None:
+        index = check_reset_options(options, _RESET_OPTIONS).get("adversary")
         if index is None:
             return None
         if isinstance(index, bool) or not isinstance(index, Integral):

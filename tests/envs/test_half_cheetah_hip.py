@@ -231,8 +231,8 @@ def test_bad_reset_options_raise_and_leave_the_env_untouched(options, message):
         ({"ranges": {"friction": (2.0, 1.0)}}, ValueError, "low 2.0 > high 1.0"),
         ({"ranges": {"fshin_length": (0.0, 1.0)}}, ValueError, "must be finite and > 0"),
         ({"ranges": "test"}, ValueError, "base must be 'train' or 'ood'"),
-        ({"n_example_points": -1}, ValueError, "n_example_points must be an integer >= 0"),
-        ({"xml_file": "x.xml"}, TypeError, "builds its own model"),
+        ({"n_example_points": -1}, ValueError, "n_example_points to be an int >= 0"),
+        ({"xml_file": "x.xml"}, TypeError, r"unknown keyword argument\(s\) \['xml_file'\]"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, error, message):
@@ -240,11 +240,19 @@ def test_bad_constructor_arguments(kwargs, error, message):
         HalfCheetahHiPEnv(**kwargs)
 
 
-@pytest.mark.parametrize("action", [np.zeros(5), np.full(6, np.nan), np.zeros((2, 6))])
-def test_bad_actions_raise(action):
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [
+        (np.zeros(5), r"Action dimension mismatch. Expected \(6,\), found \(5,\)"),
+        (np.zeros((2, 6)), r"Action dimension mismatch. Expected \(6,\), found \(2, 6\)"),
+        (np.full(6, np.nan), "action must be 6 finite numbers"),
+        (np.array([0, 0, np.inf, 0, 0, 0]), "action must be 6 finite numbers"),
+    ],
+)
+def test_bad_actions_raise(action, message):
     env = HalfCheetahHiPEnv(n_example_points=0)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="action must be 6 finite numbers"):
+    with pytest.raises(ValueError, match=message):
         env.step(action)
 
 

@@ -384,11 +384,11 @@ def test_bad_actions_raise(action: object) -> None:
         ({"goal_set": "val"}, "goal_set must be one of"),
         ({"function_data": "sobol"}, "function_data must be one of"),
         ({"n_example_points": 99}, "square"),
-        ({"n_example_points": -1}, ">= 0"),
-        ({"n_example_points": 2.0}, "must be an int"),
+        ({"n_example_points": -1}, "n_example_points to be an int >= 0"),
+        ({"n_example_points": 2.0}, "n_example_points to be an int >= 0"),
         ({"repeat_action_probability": 1.0}, r"in \[0, 1\)"),
         ({"repeat_action_probability": "0.25"}, r"in \[0, 1\)"),
-        ({"render_mode": "human"}, "render_mode must be one of"),
+        ({"render_mode": "ansi"}, "render_mode must be one of"),
     ],
 )
 def test_bad_constructor_arguments_raise(kwargs: dict, match: str) -> None:

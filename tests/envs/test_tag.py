@@ -227,7 +227,7 @@ def test_adversary_option_selects_the_runner() -> None:
         ("test", {"adversary": LEAGUE.train_ids[0]}, "adversary_set='test'"),
         ("all", {"adversary": True}, "to be an int"),
         ("all", {"adversary": 1.0}, "to be an int"),
-        ("all", {"opponent": 1}, "reset options among"),
+        ("all", {"opponent": 1}, r"unknown reset option\(s\) \['opponent'\]; accepted: \['adversary'\]"),
     ],
 )
 def test_bad_reset_options_raise(adversary_set: str, options: dict, match: str) -> None:
@@ -258,12 +258,11 @@ def test_zero_example_points_turns_function_data_off() -> None:
 @pytest.mark.parametrize(
     ("action", "match"),
     [
-        (np.full(4, 0.5), r"shape \(5,\), received shape \(4,\)"),
+        (np.full(4, 0.5), r"Action dimension mismatch: .* shape \(5,\), received shape \(4,\)"),
         (np.full((1, 5), 0.5), r"shape \(5,\), received shape \(1, 5\)"),
         (np.array([0.5, 0.5, np.nan, 0.5, 0.5]), "finite"),
-        (np.array([0.5, 0.5, 1.5, 0.5, 0.5]), r"in \[0, 1\]"),
-        (np.array([0.5, -0.1, 0.5, 0.5, 0.5]), r"in \[0, 1\]"),
-        ("left", "5 numbers in"),
+        (np.array([0.5, 0.5, np.inf, 0.5, 0.5]), "finite"),
+        ("left", "to be 5 numbers"),
     ],
 )
 def test_invalid_actions_raise(action: object, match: str) -> None:
@@ -271,6 +270,16 @@ def test_invalid_actions_raise(action: object, match: str) -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match=match):
         env.step(action)
+
+
+def test_out_of_range_actions_are_clipped() -> None:
+    clipped, raw = TagPOEnv(n_example_points=0), TagPOEnv(n_example_points=0)
+    clipped.reset(seed=0)
+    raw.reset(seed=0)
+    for _ in range(5):
+        expected = clipped.step(np.array([0.0, 1.0, 0.0, 0.3, 0.0]))
+        got = raw.step(np.array([-5.0, 7.0, -0.5, 0.3, -1e9]))
+        assert_same(list(expected[:2]), list(got[:2]))
 
 
 def test_step_before_reset_raises() -> None:
@@ -366,8 +375,8 @@ def test_parallel_env_truncates_and_validates() -> None:
     good = np.full(5, 0.5, dtype=np.float32)
     with pytest.raises(ValueError, match="expected actions for exactly"):
         env.step({"tagger": good})
-    with pytest.raises(ValueError, match="action for 'runner' with values in"):
-        env.step({"tagger": good, "runner": np.full(5, 2.0)})
+    with pytest.raises(ValueError, match="action for 'runner' with finite values"):
+        env.step({"tagger": good, "runner": np.full(5, np.nan)})
     for _ in range(3):
         _, rewards, terminations, truncations, _ = env.step({"tagger": good, "runner": good})
     assert all(truncations.values()) and not any(terminations.values()) and env.agents == []
