@@ -1,8 +1,7 @@
-"""Shared test configuration: keep torch to one thread so two pytest workers do not fight for cores."""
+"""Shared test helpers.
 
-import torch
-
-torch.set_num_threads(1)
+No suite-wide settings here (no torch thread count, no start method): the suite runs what users run.
+"""
 
 
 def make_stock_half_cheetah(**kwargs):

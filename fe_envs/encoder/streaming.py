@@ -54,6 +54,9 @@ class StreamingCoefficients:
 
     def reset(self) -> None:
         """Forgets every point (a new function, e.g. a new episode)."""
+        # Views of the weights, taken anew per function so that training or moving the encoder in
+        # between is seen.
+        self._numpy_nets = _numpy_networks(self.encoder)
         k = self.encoder.n_basis
         lead = () if self.encoder.layout == "shared" else (self.encoder.output_dim,)
         # The sums live in numpy float64: a k × k solve there costs a fraction of torch's dispatch.
@@ -116,24 +119,95 @@ class StreamingCoefficients:
             self._n_buffered = 0
             self._accumulate(self._buffer_x[:n], self._buffer_y[:n])
 
-    @torch.no_grad()
     def _accumulate(self, xs: np.ndarray, ys: np.ndarray) -> None:
+        if self._numpy_nets is None:
+            b, gram = self._sums_torch(xs, ys)
+        else:
+            b, gram = self._sums_numpy(xs, ys)
+        self._b_sum += b
+        if gram is not None:
+            self._g_sum += gram
+
+    def _sums_numpy(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        # The torch path's maths in numpy: for the tens of points an online wrapper pushes at a time,
+        # torch's per-operation dispatch costs more than the arithmetic. It also keeps a forked worker
+        # (an async vector env) out of torch's thread pool.
+        encoder, (basis_net, average_net, x_mean, x_std, y_scale) = self.encoder, self._numpy_nets
+        xs_n = (xs - x_mean) / x_std
+        ys_n = ys / y_scale
+        if average_net is not None:
+            ys_n = ys_n - _run_numpy(average_net, xs_n, encoder.config["activation"])
+        g = _run_numpy(basis_net, xs_n, encoder.config["activation"]).reshape(
+            len(xs), encoder.output_dim, encoder.n_basis
+        )
+        return self._sums(g, ys_n, np)
+
+    @torch.no_grad()
+    def _sums_torch(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         encoder = self.encoder
         xs_t = torch.from_numpy(np.ascontiguousarray(xs, dtype=np.float32)).to(encoder.device)
         ys_t = torch.from_numpy(np.ascontiguousarray(ys, dtype=np.float32)).to(encoder.device)
         xs_n = encoder.normalize_x(xs_t)
         ys_n = ys_t / encoder.y_scale - encoder.average(xs_n)
-        g = encoder.basis(xs_n)  # (d, m, k)
-        # Sums, not means (so batches of any size add up exactly), as plain matrix products: a batch's
-        # sums are formed in float32 and accumulated in float64.
-        if encoder.layout == "shared":
+        b, gram = self._sums(encoder.basis(xs_n), ys_n, torch)
+        return b.cpu().numpy(), None if gram is None else gram.cpu().numpy()
+
+    def _sums(self, g: Any, ys_n: Any, xp: Any) -> tuple[Any, Any]:
+        """Σ gᵀy and Σ gᵀg of g (d, m, k) and ys_n (d, m), in numpy or torch (``xp``).
+
+        Sums, not means (so batches of any size add up exactly), as plain matrix products: a batch's
+        sums are formed in float32 and accumulated in float64.
+        """
+        if self.encoder.layout == "shared":
             flat = g.reshape(-1, g.shape[-1])  # (d·m, k)
             b = flat.T @ ys_n.reshape(-1)
             gram = flat.T @ flat if self._g_sum is not None else None
         else:
-            per_output = g.permute(1, 2, 0)  # (m, k, d)
-            b = (per_output @ ys_n.T.unsqueeze(-1)).squeeze(-1)  # (m, k)
-            gram = per_output @ per_output.transpose(1, 2) if self._g_sum is not None else None
-        self._b_sum += b.cpu().numpy()
-        if gram is not None:
-            self._g_sum += gram.cpu().numpy()
+            per_output = g.transpose(1, 2, 0) if xp is np else g.permute(1, 2, 0)  # (m, k, d)
+            b = (per_output @ ys_n.T[..., None])[..., 0]  # (m, k)
+            gram = per_output @ per_output.swapaxes(1, 2) if self._g_sum is not None else None
+        return b, gram
+
+
+def _numpy_networks(encoder: FunctionEncoder) -> tuple | None:
+    """Numpy views of the encoder's weights and statistics, or None where the numpy path cannot run."""
+    if encoder.device.type != "cpu" or encoder.config["activation"] not in _NUMPY_ACTIVATIONS:
+        return None
+
+    def view(tensor: torch.Tensor) -> np.ndarray:
+        return tensor.detach().numpy()
+
+    def layers(net: torch.nn.Sequential | None) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        if net is None:
+            return None
+        return [(view(m.weight).T, view(m.bias)) for m in net if isinstance(m, torch.nn.Linear)]
+
+    return (
+        layers(encoder.basis_net),
+        layers(encoder.average_net),
+        view(encoder.x_mean),
+        view(encoder.x_std),
+        view(encoder.y_scale),
+    )
+
+
+def _elu(h: np.ndarray) -> np.ndarray:
+    return np.where(h > 0, h, np.expm1(np.minimum(h, 0)))
+
+
+def _silu(h: np.ndarray) -> np.ndarray:
+    return h / (1 + np.exp(-h))
+
+
+_NUMPY_ACTIVATIONS = {"relu": lambda h: np.maximum(h, 0, out=h), "tanh": np.tanh, "elu": _elu, "silu": _silu}
+
+
+def _run_numpy(layers: list[tuple[np.ndarray, np.ndarray]], h: np.ndarray, activation: str) -> np.ndarray:
+    """The MLP ``mlp`` builds (Linear, activation, ..., Linear), evaluated in numpy float32."""
+    act = _NUMPY_ACTIVATIONS[activation]
+    for i, (weight_t, bias) in enumerate(layers):
+        h = h @ weight_t
+        h += bias
+        if i < len(layers) - 1:
+            h = act(h)
+    return h

@@ -8,7 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper, concatenated_box
+from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
+from fe_envs.wrappers.layout import ContextLayout
 
 CONTEXTS = ("none", "fe", "oracle")
 
@@ -23,8 +24,9 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
     Args:
         env: an environment that reports ``info["task"]`` at reset and declares its space as
             ``env.unwrapped.task_space`` (every fe_envs environment does).
-        observation: ``"concat"`` (a 1-D Box observation with the task appended) or ``"dict"``
-            (``{"observation": obs, "task": task}``, for image observations).
+        observation: ``"auto"`` (the default: ``"concat"`` for a 1-D Box, ``"dict"`` otherwise),
+            ``"concat"`` (the task appended) or ``"dict"`` (``{"observation": obs, "context": task}``,
+            the key FunctionEncodingWrapper uses too).
 
     Example:
         >>> import gymnasium as gym
@@ -36,28 +38,18 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         ((31,), True)
     """
 
-    def __init__(self, env: gym.Env, *, observation: str = "concat") -> None:
+    def __init__(self, env: gym.Env, *, observation: str = "auto") -> None:
         gym.utils.RecordConstructorArgs.__init__(self, observation=observation)
         gym.ObservationWrapper.__init__(self, env)
-        if observation not in ("concat", "dict"):
-            raise ValueError(f"observation must be 'concat' or 'dict', got {observation!r}")
-        self.observation_mode = observation
-        base = env.observation_space
-        if observation == "concat" and (not isinstance(base, spaces.Box) or len(base.shape) != 1):
-            raise ValueError(
-                f"TaskContextWrapper(observation='concat') needs a 1-D Box observation space, got {base}; "
-                "use observation='dict'"
-            )
         task_space = getattr(env.unwrapped, "task_space", None)
         if not isinstance(task_space, spaces.Box) or len(task_space.shape) != 1:
             raise ValueError(
                 f"the oracle needs env.unwrapped.task_space, a 1-D Box describing info['task']; "
                 f"{env.unwrapped} has {task_space!r}"
             )
-        if observation == "dict":
-            self.observation_space = spaces.Dict({"observation": base, "task": task_space})
-        else:
-            self.observation_space = concatenated_box(base, task_space)
+        self._layout = ContextLayout(env.observation_space, task_space, observation, "TaskContextWrapper")
+        self.observation_mode = self._layout.mode
+        self.observation_space = self._layout.space
         self._task = np.zeros(task_space.shape, np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -73,9 +65,7 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         return self.observation(obs), info
 
     def observation(self, observation: Any) -> Any:
-        if self.observation_mode == "dict":
-            return {"observation": observation, "task": self._task.copy()}
-        return np.concatenate([observation, self._task]).astype(self.observation_space.dtype, copy=False)
+        return self._layout.combine(observation, self._task)
 
 
 class NoContextWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -86,11 +76,11 @@ class NoContextWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
 
 
-def with_context(env: gym.Env, context: str, *, observation: str = "concat", **fe_kwargs: Any) -> gym.Env:
+def with_context(env: gym.Env, context: str, *, observation: str = "auto", **fe_kwargs: Any) -> gym.Env:
     """Wraps ``env`` for ``context`` in ``none | fe | oracle``; ``fe_kwargs`` go to FunctionEncodingWrapper.
 
-    ``observation`` (``"concat"`` or ``"dict"``) applies to both the encoder and the oracle wrapper; with
-    ``"dict"`` the context is under ``"coefficients"`` (fe) or ``"task"`` (oracle).
+    ``observation`` (``"auto"``, ``"concat"`` or ``"dict"``) applies to both the encoder and the oracle
+    wrapper; as a Dict, either puts its context under ``"context"``.
 
     Example:
         >>> import gymnasium as gym

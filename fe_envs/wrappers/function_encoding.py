@@ -9,11 +9,25 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from fe_envs.wrappers.layout import ContextLayout
 from fe_envs.wrappers.spec import FunctionSpec
 
 SOURCES = ("examples", "online")
-OBSERVATIONS = ("concat", "dict")
 BIG = float(np.finfo(np.float32).max)
+
+
+def _one_torch_thread_after_fork() -> None:
+    # A process forked after torch used its OpenMP thread pool deadlocks in its first parallel torch
+    # operation (GNU OpenMP is not fork-safe); an async vector env of wrapped envs forks exactly so. One
+    # thread per forked worker avoids the pool, as torch's own DataLoader workers do.
+    import sys
+
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+os.register_at_fork(after_in_child=_one_torch_thread_after_fork)
 
 
 def resolve_encoder(encoder: Any, env: gym.Env) -> Any:
@@ -42,16 +56,6 @@ def coefficient_space(encoder: Any) -> spaces.Box:
     return spaces.Box(-BIG, BIG, (size,), np.float32)
 
 
-def concatenated_box(base: spaces.Box, extra: spaces.Box) -> spaces.Box:
-    """The Box of ``concatenate([obs, extra])``, in the wider of the base dtype and float32."""
-    dtype = np.result_type(base.dtype, np.float32)
-    return spaces.Box(
-        np.concatenate([base.low, extra.low]).astype(dtype),
-        np.concatenate([base.high, extra.high]).astype(dtype),
-        dtype=dtype,
-    )
-
-
 class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Appends the function-encoder coefficients of the episode's perturbing function to observations.
 
@@ -68,9 +72,14 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     The coefficients (flattened, and normalised by the training coefficients' mean and std when
     ``normalize``) are concatenated to the observation (``observation="concat"``; the observation
-    space's dtype is the wider of the base dtype and float32) or given as
-    ``{"observation": obs, "coefficients": c}`` (``observation="dict"``). ``info["coefficients"]`` holds the
-    unnormalised coefficients, shape ``encoder.coefficient_shape``.
+    space's dtype is the wider of the base dtype and float32) or given under the key ``"context"``
+    (``observation="dict"``: ``{"observation": obs, "context": c}``, or a Dict observation's own keys plus
+    ``"context"``). The default, ``"auto"``, concatenates to a 1-D Box and uses a Dict for anything else
+    (e.g. Ms. Pac-Man's frames). ``info["coefficients"]`` holds the unnormalised coefficients, shape
+    ``encoder.coefficient_shape``.
+
+    Wrapped environments work in async vector envs with the default (fork) start method: a forked
+    worker runs torch on one thread, because torch's thread pool does not survive a fork.
 
     Args:
         env: the environment; for ``source="examples"`` it must provide ``info["function_data"]``.
@@ -82,12 +91,12 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             stock environments.
         update_every: steps between re-solving the online coefficients (1 = every step).
         normalize: standardise the coefficients with the encoder's training statistics.
-        observation: ``"concat"`` or ``"dict"``.
+        observation: ``"auto"``, ``"concat"`` or ``"dict"``.
 
     Raises:
-        ValueError: on an unknown source or observation mode, a non-Box observation space for
-            ``"concat"``, a function spec whose dimensions do not match the encoder, or (at reset) missing
-            or malformed ``function_data``.
+        ValueError: on an unknown source or observation mode, an observation space that is not a 1-D
+            Box for ``"concat"``, a function spec whose dimensions do not match the encoder, or (at
+            reset) missing or malformed ``function_data``.
 
     Example:
         >>> import gymnasium as gym, numpy as np, torch
@@ -113,7 +122,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         function_spec: FunctionSpec | None = None,
         update_every: int = 25,
         normalize: bool = True,
-        observation: str = "concat",
+        observation: str = "auto",
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self,
@@ -127,15 +136,14 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
-        if not isinstance(update_every, int | np.integer) or update_every < 1:
+        if isinstance(update_every, bool) or not isinstance(update_every, int | np.integer):
+            raise ValueError(f"update_every must be a positive integer, got {update_every!r}")
+        if update_every < 1:
             raise ValueError(f"update_every must be a positive integer, got {update_every!r}")
         self.encoder = resolve_encoder(encoder, env).eval()
         self.source = source
         self.update_every = int(update_every)
         self.normalize = normalize
-        self.observation_mode = observation
         n, m = self.encoder.input_dim, self.encoder.output_dim
         if function_spec is not None and (function_spec.input_dim, function_spec.output_dim) != (n, m):
             raise ValueError(
@@ -143,17 +151,11 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"{function_spec.output_dim}, but the encoder maps {n} -> {m}"
             )
         self.function_spec = function_spec or FunctionSpec.from_info(n, m)
-        base = env.observation_space
-        c_space = coefficient_space(self.encoder)
-        if observation == "concat":
-            if not isinstance(base, spaces.Box) or len(base.shape) != 1:
-                raise ValueError(
-                    f"observation='concat' needs a 1-D Box observation space, got {base}; "
-                    "use observation='dict' (or flatten the observations first)"
-                )
-            self.observation_space = concatenated_box(base, c_space)
-        else:
-            self.observation_space = spaces.Dict({"observation": base, "coefficients": c_space})
+        self._layout = ContextLayout(
+            env.observation_space, coefficient_space(self.encoder), observation, "FunctionEncodingWrapper"
+        )
+        self.observation_mode = self._layout.mode
+        self.observation_space = self._layout.space
         mean = self.encoder.coefficient_mean.detach().cpu().numpy().astype(np.float32)
         self._mean, self._std = mean, self.encoder.coefficient_std.detach().cpu().numpy().astype(np.float32)
         self._set_coefficients(mean.copy())
@@ -228,6 +230,4 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._observed = flat
 
     def _observe(self, obs: Any) -> Any:
-        if self.observation_mode == "dict":
-            return {"observation": obs, "coefficients": self._observed.copy()}
-        return np.concatenate([obs, self._observed]).astype(self.observation_space.dtype, copy=False)
+        return self._layout.combine(obs, self._observed)

@@ -6,10 +6,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-from fe_envs.wrappers.function_encoding import coefficient_space, concatenated_box, resolve_encoder
+from fe_envs.wrappers.function_encoding import coefficient_space, resolve_encoder
+from fe_envs.wrappers.layout import concatenated_box, is_flat_box
 
 
 class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
@@ -18,8 +18,12 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
     Where the per-environment ``FunctionEncodingWrapper`` runs one encoder forward pass per reset, this
     wrapper encodes every sub-environment that reset in a step (all of them at ``reset``) in one batched
     call. It works with either autoreset mode: a sub-environment's new coefficients are taken from the
-    step whose info carries its ``function_data`` (masked by ``info["_function_data"]``). For online
-    (within-episode) coefficients use the per-environment wrapper inside the vector env.
+    step whose info carries its ``function_data`` (masked by ``info["_function_data"]``); with
+    ``AutoresetMode.SAME_STEP`` the ended episode's ``info["final_obs"]`` is encoded with that episode's
+    coefficients, and ``info["final_info"]["coefficients"]`` holds them. ``info["coefficients"]`` holds
+    every sub-environment's current (unnormalised) coefficients, as the per-environment wrapper's would
+    in a vector env. For online (within-episode) coefficients use the per-environment wrapper inside the
+    vector env.
 
     Args:
         env: a vector env of fe_envs environments with 1-D Box observations.
@@ -43,7 +47,7 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
     def __init__(self, env: gym.vector.VectorEnv, encoder: Any = None, *, normalize: bool = True) -> None:
         super().__init__(env)
         base = env.single_observation_space
-        if not isinstance(base, spaces.Box) or len(base.shape) != 1:
+        if not is_flat_box(base):
             raise ValueError(f"FunctionEncodingVectorWrapper needs 1-D Box observations, got {base}")
         self.encoder = resolve_encoder(encoder, env).eval()
         self.normalize = normalize
@@ -62,12 +66,34 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
     def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._update(info, required=True)
-        return self._observe(obs), info
+        return self._observe(obs), self._with_coefficients(info)
 
     def step(self, actions: Any):
         obs, rewards, terminations, truncations, info = self.env.step(actions)
+        if "final_obs" in info:  # SAME_STEP: the ended episodes, before their successors' coefficients
+            self._encode_final(info)
         self._update(info, required=False)
-        return self._observe(obs), rewards, terminations, truncations, info
+        return self._observe(obs), rewards, terminations, truncations, self._with_coefficients(info)
+
+    def _encode_final(self, info: dict[str, Any]) -> None:
+        ended = np.flatnonzero(info["_final_obs"])
+        final_obs = info["final_obs"].copy()
+        observed = self._observed()
+        dtype = self.single_observation_space.dtype
+        for i in ended:
+            final_obs[i] = np.concatenate([final_obs[i], observed[i]]).astype(dtype, copy=False)
+        info["final_obs"] = final_obs
+        final_info = dict(info.get("final_info", {}))
+        coefficients = np.zeros_like(self._coefficients)
+        coefficients[ended] = self._coefficients[ended]
+        final_info["coefficients"] = coefficients
+        final_info["_coefficients"] = np.asarray(info["_final_obs"], bool).copy()
+        info["final_info"] = final_info
+
+    def _with_coefficients(self, info: dict[str, Any]) -> dict[str, Any]:
+        info["coefficients"] = self.coefficients
+        info["_coefficients"] = np.ones(self.num_envs, bool)
+        return info
 
     def _update(self, info: dict[str, Any], required: bool) -> None:
         data = info.get("function_data")
@@ -85,9 +111,14 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
             x, y = np.asarray(data["x"])[rows], np.asarray(data["y"])[rows]
             self._coefficients[rows] = self.encoder.compute_coefficients(x, y)
 
-    def _observe(self, obs: np.ndarray) -> np.ndarray:
+    def _observed(self) -> np.ndarray:
+        """The coefficients as observed: normalised if asked, flattened, (num_envs, size)."""
         c = self._coefficients
         if self.normalize:
             c = (c - self._mean) / self._std
-        flat = c.reshape(self.num_envs, -1)
-        return np.concatenate([obs, flat], axis=1).astype(self.single_observation_space.dtype, copy=False)
+        return c.reshape(self.num_envs, -1).astype(np.float32)
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs, self._observed()], axis=1).astype(
+            self.single_observation_space.dtype, copy=False
+        )

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode
 
 import fe_envs  # noqa: F401
 from fe_envs.encoder import FunctionEncoder
@@ -73,9 +74,10 @@ def test_wrapped_envs_in_make_vec(mode):
         envs.close()
 
 
-def test_vector_wrapper_matches_the_per_env_wrapper_across_autoresets():
+@pytest.mark.parametrize("autoreset", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=str)
+def test_vector_wrapper_matches_the_per_env_wrapper_across_autoresets(autoreset):
     encoder = small_encoder(23, 17)
-    kwargs = {"n_example_points": 16, "max_episode_steps": 3}
+    kwargs = {"n_example_points": 16, "max_episode_steps": 3, "vector_kwargs": {"autoreset_mode": autoreset}}
     batched = FunctionEncodingVectorWrapper(
         gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=3, **kwargs), encoder
     )
@@ -85,17 +87,35 @@ def test_vector_wrapper_matches_the_per_env_wrapper_across_autoresets():
         wrappers=[lambda env: FunctionEncodingWrapper(env, encoder)],
         **kwargs,
     )
-    obs_a, _ = batched.reset(seed=7)
-    obs_b, _ = per_env.reset(seed=7)
+    assert batched.single_observation_space == per_env.single_observation_space
+    obs_a, info_a = batched.reset(seed=7)
+    obs_b, info_b = per_env.reset(seed=7)
     np.testing.assert_allclose(obs_a, obs_b, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(info_a["coefficients"], info_b["coefficients"], rtol=1e-5, atol=1e-5)
     actions = np.random.default_rng(0).uniform(-1, 1, (8, 3, 6)).astype(np.float32)
-    seen_reset = False
-    for action in actions:  # crosses two autoresets (NEXT_STEP mode)
-        obs_a, *_, info = batched.step(action)
-        obs_b, *_ = per_env.step(action)
-        seen_reset |= "function_data" in info
+    resets = 0
+    for action in actions:  # crosses two autoresets
+        obs_a, *_, info_a = batched.step(action)
+        obs_b, *_, info_b = per_env.step(action)
+        resets += "function_data" in info_a
         np.testing.assert_allclose(obs_a, obs_b, rtol=1e-5, atol=1e-5)
-    assert seen_reset
+        np.testing.assert_allclose(info_a["coefficients"], info_b["coefficients"], rtol=1e-5, atol=1e-5)
+        assert ("final_obs" in info_a) == ("final_obs" in info_b)
+        if "final_obs" in info_a:
+            ended = np.flatnonzero(info_b["_final_obs"])
+            np.testing.assert_array_equal(info_a["_final_obs"], info_b["_final_obs"])
+            for i in ended:
+                assert batched.single_observation_space.contains(info_a["final_obs"][i])
+                np.testing.assert_allclose(
+                    info_a["final_obs"][i], info_b["final_obs"][i], rtol=1e-5, atol=1e-5
+                )
+            np.testing.assert_allclose(
+                info_a["final_info"]["coefficients"][ended],
+                info_b["final_info"]["coefficients"][ended],
+                rtol=1e-5,
+                atol=1e-5,
+            )
+    assert resets == 2
     with pytest.raises(ValueError, match="needs info\\['function_data'\\] at reset"):
         FunctionEncodingVectorWrapper(
             gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=1, n_example_points=0), encoder

@@ -54,7 +54,36 @@ def test_unnormalised_and_dict_observations(linear_encoder):
     env = FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, normalize=False, observation="dict")
     obs, info = env.reset(seed=0)
     assert isinstance(env.observation_space, spaces.Dict) and env.observation_space.contains(obs)
-    np.testing.assert_allclose(obs["coefficients"], info["coefficients"])
+    np.testing.assert_allclose(obs["context"], info["coefficients"])
+
+
+def test_auto_observation_concatenates_flat_boxes_and_keys_everything_else(linear_encoder):
+    assert FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder).observation_mode == "concat"
+    pixels = gym.wrappers.TransformObservation(
+        LinearTaskEnv(),
+        lambda obs: np.broadcast_to(obs, (2, 3)).copy(),
+        spaces.Box(-np.inf, np.inf, (2, 3), np.float32),
+    )
+    env = FunctionEncodingWrapper(pixels, linear_encoder)
+    obs, info = env.reset(seed=0)
+    assert env.observation_mode == "dict" and set(obs) == {"observation", "context"}
+    assert obs["observation"].shape == (2, 3) and env.observation_space.contains(obs)
+
+
+def test_a_dict_observation_gets_a_context_key_beside_its_own(linear_encoder):
+    keyed = gym.wrappers.TransformObservation(
+        LinearTaskEnv(), lambda obs: {"state": obs}, spaces.Dict({"state": LinearTaskEnv().observation_space})
+    )
+    for wrapper in (FunctionEncodingWrapper(keyed, linear_encoder), TaskContextWrapper(keyed)):
+        obs, info = wrapper.reset(seed=0)
+        assert set(obs) == {"state", "context"} and wrapper.observation_space.contains(obs)
+    taken = gym.wrappers.TransformObservation(
+        LinearTaskEnv(),
+        lambda obs: {"context": obs},
+        spaces.Dict({"context": LinearTaskEnv().observation_space}),
+    )
+    with pytest.raises(ValueError, match="already has a 'context' key"):
+        FunctionEncodingWrapper(taken, linear_encoder)
 
 
 def test_online_coefficients_converge_to_the_example_coefficients(linear_encoder):
@@ -149,12 +178,16 @@ def test_oracle_and_none_wrappers():
         TaskContextWrapper(gym.make("CartPole-v1"))
 
 
-def test_oracle_dict_observations_for_images():
+def test_both_context_wrappers_wrap_pixels_with_defaults_under_one_key():
     import fe_envs  # noqa: F401
 
-    env = TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0), observation="dict")
-    obs, info = env.reset(seed=0)
-    assert env.observation_space.contains(obs) and obs["observation"].shape == (4, 84, 84)
-    np.testing.assert_array_equal(obs["task"], info["task"])
+    oracle = TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0))
+    obs, info = oracle.reset(seed=0)
+    assert oracle.observation_space.contains(obs) and obs["observation"].shape == (4, 84, 84)
+    np.testing.assert_array_equal(obs["context"], info["task"])
+    encoded = FunctionEncodingWrapper(gym.make("fe/MsPacmanGoal-v0"))
+    obs, info = encoded.reset(seed=0)
+    assert encoded.observation_space.contains(obs) and set(obs) == {"observation", "context"}
+    assert obs["context"].shape == (int(np.prod(info["coefficients"].shape)),)
     with pytest.raises(ValueError, match="use observation='dict'"):
-        TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0))
+        TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0), observation="concat")
