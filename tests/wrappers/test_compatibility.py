@@ -156,3 +156,27 @@ def test_encodes_a_stock_half_cheetah_with_a_user_xml_online(tmp_path):
     for _ in range(20):
         obs, *_, info = wrapped.step(wrapped.action_space.sample())
     assert obs.shape == (25,) and not np.allclose(info["coefficients"], first)
+
+
+def test_sb3_multi_input_dqn_trains_on_the_wrapped_pixel_env_with_defaults():
+    from stable_baselines3 import DQN
+
+    env = FunctionEncodingWrapper(gym.make("fe/MsPacmanGoal-v0"))  # the shipped encoder, frames
+    model = DQN(
+        "MultiInputPolicy",
+        env,
+        learning_starts=100,
+        buffer_size=500,
+        batch_size=16,
+        train_freq=4,
+        seed=0,
+        device="cpu",
+    )
+    before = [p.detach().clone() for p in model.q_net.parameters()]
+    model.learn(300)
+    assert model.num_timesteps == 300 and model._n_updates > 0
+    changed = [not torch.equal(a, b) for a, b in zip(before, model.q_net.parameters(), strict=True)]
+    assert all(changed), "every layer, the CNN's and the context's, should have been updated"
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(int(action))
