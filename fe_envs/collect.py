@@ -16,18 +16,23 @@ For fe/HalfCheetahHiP every function shares the same D (state, action) inputs: s
 pool, actions uniform in [-1, 1], x = (obs, action), y = next obs − obs. For other environments each
 function's reset ``info["function_data"]`` is stored as it comes (inputs per function).
 
-The archive is written to a temporary file beside the target and renamed at the end, so an interrupted
-run never leaves a file that looks complete.
+The target is locked and its folder checked before collection starts, so a read-only folder or a second
+run aimed at the same file fails at once; the archive is written to a unique temporary file beside the
+target and renamed at the end (``fe_envs.atomic``), so an interrupted run never leaves a file that looks
+complete.
 """
 
 from __future__ import annotations
 
+import numbers
 import os
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
+
+from fe_envs.atomic import atomic_path, output_lock
 
 FORMAT_VERSION = 1
 
@@ -36,7 +41,7 @@ def collect(
     env_id: str,
     n_functions: int,
     n_points: int,
-    path: str | os.PathLike[str],
+    path: str | os.PathLike[str] | None,
     *,
     test_fraction: float = 0.5,
     n_ood_functions: int = 0,
@@ -50,7 +55,7 @@ def collect(
         env_id: a registered fe/ environment id.
         n_functions: F, functions (episodes with new tasks).
         n_points: D, inputs per function.
-        path: the ``.npz`` file to write.
+        path: the ``.npz`` file to write (None: only return the arrays).
         test_fraction: share of the functions marked ``is_test``.
         n_ood_functions: functions from the env's ``-OOD`` variant (cheetah only), on the same inputs.
         seed: seeds the task stream and the inputs.
@@ -59,14 +64,52 @@ def collect(
 
     Returns:
         The arrays written.
+
+    Raises (all three before any work starts):
+        ValueError: a bad argument.
+        PermissionError: the folder of ``path`` cannot be written.
+        fe_envs.atomic.OutputLockedError: another process is writing ``path``.
     """
+    for name, value in (
+        ("n_functions", n_functions),
+        ("n_points", n_points),
+        ("n_ood_functions", n_ood_functions),
+        ("seed", seed),
+    ):
+        if not isinstance(value, numbers.Integral) or isinstance(value, bool):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
     if n_functions < 1 or n_points < 1:
         raise ValueError(f"n_functions and n_points must be >= 1, got {n_functions} and {n_points}")
-    if not 0.0 <= test_fraction <= 1.0:
+    if n_ood_functions < 0 or seed < 0:
+        raise ValueError(f"n_ood_functions and seed must be >= 0, got {n_ood_functions} and {seed}")
+    if not 0.0 <= test_fraction <= 1.0:  # also False for NaN
         raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    if path is None:
+        return _collect(
+            env_id, n_functions, n_points, test_fraction, n_ood_functions, seed, progress, env_kwargs
+        )
     path = os.fspath(path)
     if not path.endswith(".npz"):
         raise ValueError(f"path must end in .npz, got {path!r}")
+    with output_lock(path):
+        arrays = _collect(
+            env_id, n_functions, n_points, test_fraction, n_ood_functions, seed, progress, env_kwargs
+        )
+        with atomic_path(path) as tmp, open(tmp, "wb") as out:
+            np.savez(out, **arrays)
+    return arrays
+
+
+def _collect(
+    env_id: str,
+    n_functions: int,
+    n_points: int,
+    test_fraction: float,
+    n_ood_functions: int,
+    seed: int,
+    progress: bool,
+    env_kwargs: dict[str, Any] | None,
+) -> dict[str, np.ndarray]:
     import fe_envs  # noqa: F401  (registers the ids)
 
     kwargs = dict(env_kwargs or {})
@@ -102,9 +145,6 @@ def collect(
     is_test[rng.permutation(n_functions)[:n_test]] = True
     arrays["is_test"] = is_test
     arrays["format_version"] = np.array(FORMAT_VERSION)
-    tmp = path[: -len(".npz")] + ".partial.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
     return arrays
 
 

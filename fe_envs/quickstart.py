@@ -40,6 +40,11 @@ def run(
         seed: seeds data and initialisation.
         progress: show progress bars.
     """
+    from fe_envs.encoder.training import check_steps
+
+    check_steps(n_steps)
+    if n_examples < 1 or n_examples >= 100:
+        raise ValueError(f"n_examples must be in [1, 99] (each function has 100 points), got {n_examples!r}")
     # These networks are small: one thread is faster than two fighting over a busy machine.
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -115,7 +120,10 @@ def main(n_steps: int = 1000, seed: int = 0) -> QuickstartResult:
     )
     errors = cheetah_identification()
     if errors is None:
-        print("\n(no pretrained fe/HalfCheetahHiP-v0 encoder shipped: run `fe-envs train-encoder`)")
+        print(
+            "\n(no pretrained fe/HalfCheetahHiP-v0 encoder shipped: run "
+            "`fe-envs train-encoder fe/HalfCheetahHiP-v0 --replace-shipped`)"
+        )
         return result
     print(
         "\nThe pretrained fe/HalfCheetahHiP-v0 encoder on 4 unseen dynamics: coefficients from 200 example "

@@ -2,16 +2,24 @@
 
 Each recipe collects a multi-function dataset from the environment (``fe_envs.collect``), trains an encoder
 on its training functions, measures held-out MSE (normalised units) on functions it never saw and the
-basis's orthonormality gap, and writes ``<name>.pt`` with a ``<name>.json`` card beside it.
+basis's orthonormality gap, and writes ``<name>.pt`` with a ``<name>.json`` card beside it into the folder
+it is given (``./encoders`` from the command line). The shipped encoders in ``fe_envs/assets/encoders`` are
+replaced only when asked (``--replace-shipped``).
+
+Both files are locked and their folder checked before the work starts (a read-only folder, or another run
+writing the same encoder, fails in the first second); they are written to temporary files, the encoder is
+loaded back to validate it, and both are renamed into place together. The card records the SHA-256 of the
+``.pt`` it describes.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
 import os
 import shlex
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -19,8 +27,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from fe_envs.atomic import atomic_paths, output_lock
 from fe_envs.collect import collect
-from fe_envs.encoder import FunctionEncoder
+from fe_envs.encoder import FunctionEncoder, persistence
 from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
 
 
@@ -92,14 +101,15 @@ RECIPES: dict[str, Recipe] = {
 
 def train(
     env_id: str,
-    out_dir: str = ENCODER_DIR,
+    out_dir: str | os.PathLike[str],
     *,
     seed: int = 0,
     scale: float = 1.0,
     progress: bool = True,
     command: str | None = None,
+    replace_shipped: bool = False,
 ) -> dict[str, Any]:
-    """Trains the shipped encoder for ``env_id`` and writes it, returning the card.
+    """Trains the shipped encoder's recipe for ``env_id`` and writes it, returning the card.
 
     Args:
         env_id: an id with a recipe (see ``RECIPES``).
@@ -108,39 +118,74 @@ def train(
         scale: multiplies steps and functions (0.01 makes a smoke test).
         progress: show progress bars.
         command: the command line to record on the card.
+        replace_shipped: allow ``out_dir`` to be the package's ``assets/encoders`` (``ENCODER_DIR``).
+
+    Raises (all before any work starts):
+        ValueError: an unknown ``env_id``, a bad ``seed`` or ``scale``, or ``out_dir`` is the shipped
+            encoders' folder without ``replace_shipped``.
+        PermissionError: ``out_dir`` cannot be written.
+        fe_envs.atomic.OutputLockedError: another process is writing the same encoder.
     """
     if env_id not in RECIPES:
         raise ValueError(f"no encoder recipe for {env_id!r}; recipes exist for {sorted(RECIPES)}")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
+    out_dir = os.fspath(out_dir)
+    shipped = os.path.realpath(ENCODER_DIR)
+    if os.path.realpath(out_dir) == shipped and not replace_shipped:
+        raise ValueError(
+            f"{out_dir!r} holds the encoders shipped with fe_envs; pass replace_shipped=True "
+            "(--replace-shipped) to overwrite them, or write elsewhere"
+        )
+    name = PRETRAINED[env_id]
+    paths = (os.path.join(out_dir, f"{name}.pt"), os.path.join(out_dir, f"{name}.json"))
+    with output_lock(*paths):
+        encoder, card = _train(env_id, seed, scale, progress, command)
+        with atomic_paths(*paths) as (tmp_encoder, tmp_card):
+            persistence.serialize(encoder, tmp_encoder)
+            FunctionEncoder.load(tmp_encoder)  # the file we are about to install must load
+            with open(tmp_encoder, "rb") as written:
+                card["encoder_sha256"] = hashlib.sha256(written.read()).hexdigest()
+            with open(tmp_card, "w") as out:
+                json.dump(card, out, indent=2)
+                out.write("\n")
+    return card
+
+
+def _train(
+    env_id: str, seed: int, scale: float, progress: bool, command: str | None
+) -> tuple[FunctionEncoder, dict[str, Any]]:
     recipe = RECIPES[env_id]
     n_functions = max(4, int(recipe.n_functions * scale))
     n_steps = max(2, int(recipe.n_steps * scale))
     start = time.perf_counter()
     n_test = max(2, int(recipe.n_test_functions * scale))
-    with tempfile.TemporaryDirectory() as tmp:
-        data = collect(
-            env_id,
-            n_functions,
-            recipe.n_points,
-            os.path.join(tmp, "data.npz"),
-            test_fraction=0.0,
-            seed=seed,
-            progress=progress,
-            env_kwargs=recipe.env_kwargs,
-        )
-        # Held-out functions come from a separate collection with another seed: new tasks and, where
-        # the env draws them, new inputs, so the MSE measures generalisation in both (functions that
-        # share the training inputs would flatter a basis that memorised those inputs).
-        held_out = collect(
-            env_id,
-            n_test,
-            recipe.n_points,
-            os.path.join(tmp, "test.npz"),
-            test_fraction=1.0,
-            n_ood_functions=n_test if recipe.ood else 0,
-            seed=seed + 1,
-            progress=progress,
-            env_kwargs=recipe.test_env_kwargs or recipe.env_kwargs,
-        )
+    data = collect(
+        env_id,
+        n_functions,
+        recipe.n_points,
+        None,
+        test_fraction=0.0,
+        seed=seed,
+        progress=progress,
+        env_kwargs=recipe.env_kwargs,
+    )
+    # Held-out functions come from a separate collection with another seed: new tasks and, where
+    # the env draws them, new inputs, so the MSE measures generalisation in both (functions that
+    # share the training inputs would flatter a basis that memorised those inputs).
+    held_out = collect(
+        env_id,
+        n_test,
+        recipe.n_points,
+        None,
+        test_fraction=1.0,
+        n_ood_functions=n_test if recipe.ood else 0,
+        seed=seed + 1,
+        progress=progress,
+        env_kwargs=recipe.test_env_kwargs or recipe.env_kwargs,
+    )
     collect_s = time.perf_counter() - start
     train_x, train_y = _functions(data["x"], data["y"])
     test_x, test_y = _functions(held_out["x"], held_out["y"])
@@ -182,13 +227,7 @@ def train(
     if "y_ood" in held_out:
         ood_x, ood_y = _functions(held_out["x"], held_out["y_ood"])
         card["ood_mse"] = encoder.evaluate(ood_x, ood_y, n_examples=n_examples, seed=seed)["mse"]
-    name = PRETRAINED[env_id]
-    os.makedirs(out_dir, exist_ok=True)
-    encoder.save(os.path.join(out_dir, f"{name}.pt"))
-    with open(os.path.join(out_dir, f"{name}.json"), "w") as out:
-        json.dump(card, out, indent=2)
-        out.write("\n")
-    return card
+    return encoder, card
 
 
 def _functions(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -198,10 +237,11 @@ def _functions(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
-def main(env_id: str, out_dir: str | None, seed: int, scale: float) -> dict[str, Any]:
-    """Runs ``train`` and prints the card's summary."""
+def main(env_id: str, out_dir: str, seed: int, scale: float, replace_shipped: bool = False) -> dict[str, Any]:
+    """Runs ``train`` and prints the card's summary and where the files went."""
     command = "fe-envs " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else None
-    card = train(env_id, out_dir or ENCODER_DIR, seed=seed, scale=scale, command=command)
+    card = train(env_id, out_dir, seed=seed, scale=scale, command=command, replace_shipped=replace_shipped)
+    path = os.path.join(out_dir, f"{PRETRAINED[env_id]}.pt")
     print(
         f"{env_id}: held-out MSE {card['held_out_mse']:.4f} (normalised, "
         f"{card['held_out_examples_per_function']} examples per function)"
@@ -209,4 +249,5 @@ def main(env_id: str, out_dir: str | None, seed: int, scale: float) -> dict[str,
         + f", orthonormality gap {card['orthonormality_gap']:.4f}, "
         f"trained in {card['train_seconds']:.0f} s on {card['data']['train_functions']} functions"
     )
+    print(f"wrote {path} and its card; use it with FunctionEncodingWrapper(env, encoder={path!r})")
     return card

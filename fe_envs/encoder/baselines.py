@@ -59,6 +59,9 @@ class MLPRegressor(torch.nn.Module):
         progress: bool = True,
     ) -> list[float]:
         """Regression on xs (F, D, n) → ys (F, D, m), batches drawn like ``FunctionEncoder.fit``'s."""
+        from fe_envs.encoder.training import check_steps
+
+        check_steps(n_steps)
         xs_t = torch.as_tensor(np.asarray(xs), dtype=torch.float32)
         ys_t = torch.as_tensor(np.asarray(ys), dtype=torch.float32)
         flat_x, flat_y = xs_t.reshape(-1, xs_t.shape[-1]), ys_t.reshape(-1, ys_t.shape[-1])

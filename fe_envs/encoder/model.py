@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import numpy as np
@@ -11,6 +11,11 @@ import torch
 from torch import nn
 
 from fe_envs.encoder import _checks, solvers
+
+# The most values an intermediate tensor holds when computing without gradients (16 MiB of float32):
+# coefficients of 10⁶ Half-Cheetah transitions then peak near the data's size instead of at the full
+# (f, d, m, k) basis output (8.7 GB for the per_output encoder).
+CHUNK_ELEMENTS = 1 << 22
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "gelu": nn.GELU, "silu": nn.SiLU, "elu": nn.ELU}
 
@@ -112,8 +117,16 @@ class FunctionEncoder(nn.Module):
             raise ValueError(f"layout must be one of {solvers.LAYOUTS}, got {layout!r}")
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {tuple(ACTIVATIONS)}, got {activation!r}")
-        if not (np.isfinite(regularization) and regularization >= 0):
-            raise ValueError(f"regularization must be a finite number >= 0, got {regularization!r}")
+        for name, value in (
+            ("average_hidden_size", average_hidden_size),
+            ("average_n_layers", average_n_layers),
+        ):
+            low = 1 if name == "average_hidden_size" else 0
+            if value is not None and (not isinstance(value, int | np.integer) or value < low):
+                raise ValueError(f"{name} must be None or an integer >= {low}, got {value!r}")
+        for name, value in (("regularization", regularization), ("gram_penalty", gram_penalty)):
+            if not (isinstance(value, int | float | np.number) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         self.config: dict[str, Any] = {
             "input_dim": int(input_dim),
             "output_dim": int(output_dim),
@@ -267,24 +280,79 @@ class FunctionEncoder(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Coefficients (f, *coefficient_shape) and the Gram matrix from raw tensors (f, d, n)/(f, d, m).
 
-        The differentiable core used by training; public callers want ``compute_coefficients``.
+        The differentiable core used by training; public callers want ``compute_coefficients``. Without
+        gradients the points go through the networks in chunks of at most ``CHUNK_ELEMENTS`` values per
+        intermediate tensor (see ``_blocks``), so memory stays near the data's own size.
         """
         method = self._method(method)
-        xs_n = self.normalize_x(xs)
-        ys_n = ys / self.y_scale - self.average(xs_n)
-        return solvers.coefficients(
-            self.basis(xs_n),
-            ys_n,
-            method=method,
-            layout=self.layout,
-            regularization=self.config["regularization"],
-        )
+        if torch.is_grad_enabled():
+            return self._encode_block(xs, ys, method)
+        f, d, _ = xs.shape
+        blocks = list(self._blocks(f, d))
+        if blocks[0][1] == slice(0, d):  # whole functions per block: the one-shot maths, block by block
+            parts = [self._encode_block(xs[fs], ys[fs], method) for fs, _ in blocks]
+            gram_matrix = None if method == "inner_product" else torch.cat([p[1] for p in parts])
+            return torch.cat([p[0] for p in parts]), gram_matrix
+        # More points than a block holds: sums over blocks of points, b = Σ_i g(x_i)ᵀ y_i and
+        # G = Σ_i g(x_i)ᵀ g(x_i), accumulated in float64, then c = (G/d + λI)⁻¹ (b/d) as in one shot.
+        lead = (f, *self.coefficient_shape)
+        b_sum = torch.zeros(lead, dtype=torch.float64, device=xs.device)
+        g_sum = torch.zeros((*lead, self.n_basis), dtype=torch.float64, device=xs.device)
+        for fs, ds in blocks:
+            g, ys_n = self._normalized(xs[fs, ds], ys[fs, ds])
+            b_sum[fs] += solvers.inner_product_sums(g, ys_n, self.layout).double()
+            if method == "least_squares":
+                g_sum[fs] += solvers.gram_sums(g, self.layout).double()
+        b = (b_sum / d).to(xs.dtype)
+        if method == "inner_product":
+            return b, None
+        gram_matrix = (g_sum / d).to(xs.dtype)
+        return solvers.solve_regularised(gram_matrix, b, self.config["regularization"]), gram_matrix
 
     def decode(self, xs: torch.Tensor, coefficients: torch.Tensor) -> torch.Tensor:
-        """Predictions (f, d, m) in raw output units at raw inputs (f, d, n)."""
+        """Predictions (f, d, m) in raw output units at raw inputs (f, d, n); chunked without gradients."""
+        if torch.is_grad_enabled():
+            return self._decode_block(xs, coefficients)
+        out = torch.empty(*xs.shape[:-1], self.output_dim, dtype=xs.dtype, device=xs.device)
+        for fs, ds in self._blocks(*xs.shape[:2]):
+            out[fs, ds] = self._decode_block(xs[fs, ds], coefficients[fs])
+        return out
+
+    def _normalized(self, xs: torch.Tensor, ys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The basis g(x') (f, d, m, k) and the normalised targets y/σ_y − f̄(x') (f, d, m)."""
+        xs_n = self.normalize_x(xs)
+        return self.basis(xs_n), ys / self.y_scale - self.average(xs_n)
+
+    def _encode_block(
+        self, xs: torch.Tensor, ys: torch.Tensor, method: str
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        g, ys_n = self._normalized(xs, ys)
+        return solvers.coefficients(
+            g, ys_n, method=method, layout=self.layout, regularization=self.config["regularization"]
+        )
+
+    def _decode_block(self, xs: torch.Tensor, coefficients: torch.Tensor) -> torch.Tensor:
         xs_n = self.normalize_x(xs)
         ys_n = self.average(xs_n) + solvers.combine(self.basis(xs_n), coefficients, self.layout)
         return ys_n * self.y_scale
+
+    def _blocks(self, f: int, d: int) -> Iterator[tuple[slice, slice]]:
+        """(functions, points) slices covering f functions of d points, each block at most
+        ``CHUNK_ELEMENTS`` values in its widest intermediate (basis outputs, m·k per point, or a hidden
+        layer): whole functions per block when one fits, else one function in chunks of points."""
+        c = self.config
+        width = max(
+            c["input_dim"], c["output_dim"] * c["n_basis"], c["hidden_size"], c["average_hidden_size"]
+        )
+        rows = max(1, CHUNK_ELEMENTS // width)
+        if d <= rows:
+            group = rows // d
+            for start in range(0, f, group):
+                yield slice(start, start + group), slice(0, d)
+            return
+        for function in range(f):
+            for start in range(0, d, rows):
+                yield slice(function, function + 1), slice(start, start + rows)
 
     def forward(self, example_xs: Any, example_ys: Any, xs: Any) -> Any:
         """Same as ``predict_from_examples``."""
@@ -310,6 +378,7 @@ class FunctionEncoder(nn.Module):
         xs_t, ys_t, unbatched = self._data(xs, ys)
         with torch.set_grad_enabled(torch.is_grad_enabled() and isinstance(xs, torch.Tensor)):
             coefficients, _ = self.encode(xs_t, ys_t, method)
+        self._check_overflow(coefficients, "coefficients", xs_t, ys_t)
         return self._answer(coefficients[0] if unbatched else coefficients, like=xs)
 
     def predict(self, xs: Any, coefficients: Any) -> Any:
@@ -339,6 +408,7 @@ class FunctionEncoder(nn.Module):
                 out = self.decode(xs_t.unsqueeze(0), c.unsqueeze(0))[0]
             else:
                 out = self.decode(xs_t, c)
+        self._check_overflow(out, "predictions", xs_t)
         return self._answer(out, like=xs)
 
     def predict_from_examples(
@@ -416,6 +486,20 @@ class FunctionEncoder(nn.Module):
                 "method='least_squares', or train with method='inner_product'."
             )
         return method
+
+    def _check_overflow(
+        self, result: torch.Tensor, name: str, xs: torch.Tensor, ys: torch.Tensor | None = None
+    ) -> None:
+        # Finite inputs can still overflow float32 inside the networks (inputs near 1e38 do).
+        if bool(torch.isfinite(result).all()):
+            return
+        largest = f"largest |x'| {float(self.normalize_x(xs).abs().max()):.3g}"
+        if ys is not None:
+            largest += f", largest |y/σ_y| {float((ys / self.y_scale).abs().max()):.3g}"
+        raise ValueError(
+            f"{name} overflowed to inf or NaN: the data is too large for float32 inside the encoder "
+            f"({largest}); rescale the data, or set the normalisation from data of this size"
+        )
 
     def _tensor(self, value: Any, name: str) -> torch.Tensor:
         return _checks.as_tensor(value, name, device=self.device, dtype=self.x_mean.dtype)

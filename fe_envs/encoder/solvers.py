@@ -22,22 +22,39 @@ LAYOUTS = ("shared", "per_output")
 METHODS = ("least_squares", "inner_product")
 
 
+def inner_product_sums(g: torch.Tensor, ys: torch.Tensor, layout: str) -> torch.Tensor:
+    """Σ_i f(x_i)·g_k(x_i) over the d points: (f, k) for ``shared``, (f, m, k) for ``per_output``."""
+    if layout == "shared":
+        return torch.einsum("fdm,fdmk->fk", ys, g)
+    return torch.einsum("fdm,fdmk->fmk", ys, g)
+
+
+def gram_sums(g: torch.Tensor, layout: str) -> torch.Tensor:
+    """Σ_i g_k(x_i)·g_l(x_i) over the d points: (f, k, k) for ``shared``, (f, m, k, k) for ``per_output``."""
+    if layout == "shared":
+        return torch.einsum("fdmk,fdml->fkl", g, g)
+    return torch.einsum("fdmk,fdml->fmkl", g, g)
+
+
 def inner_products(g: torch.Tensor, ys: torch.Tensor, layout: str) -> torch.Tensor:
     """⟨f, g_k⟩ for every basis function: (f, k) for ``shared``, (f, m, k) for ``per_output``."""
-    if layout == "shared":
-        return torch.einsum("fdm,fdmk->fk", ys, g) / g.shape[1]
-    return torch.einsum("fdm,fdmk->fmk", ys, g) / g.shape[1]
+    return inner_product_sums(g, ys, layout) / g.shape[1]
 
 
 def gram(g: torch.Tensor, layout: str) -> torch.Tensor:
     """Gram matrix G_kl = ⟨g_k, g_l⟩: (f, k, k) for ``shared``, (f, m, k, k) for ``per_output``."""
-    if layout == "shared":
-        return torch.einsum("fdmk,fdml->fkl", g, g) / g.shape[1]
-    return torch.einsum("fdmk,fdml->fmkl", g, g) / g.shape[1]
+    return gram_sums(g, layout) / g.shape[1]
 
 
 def solve_regularised(gram_matrix: torch.Tensor, b: torch.Tensor, regularization: float) -> torch.Tensor:
     """c = (G + λI)⁻¹ b, batched over every leading dimension of G (…, k, k) and b (…, k)."""
+    # Values beyond about 1e19 square past float32's 3.4e38; the solvers then fail inside LAPACK.
+    if not (bool(torch.isfinite(gram_matrix).all()) and bool(torch.isfinite(b).all())):
+        raise ValueError(
+            "the Gram matrix or the inner products <f, g_k> overflowed to inf or NaN: the basis outputs "
+            "or the function values are too large for float32 (squares of values above ~1e19 overflow); "
+            "rescale the data, or set the encoder's normalisation from data of this size"
+        )
     k = gram_matrix.shape[-1]
     eye = torch.eye(k, dtype=gram_matrix.dtype, device=gram_matrix.device)
     # Cholesky is the fast path (G + λI is symmetric positive definite for λ > 0); a general solve

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -13,6 +14,12 @@ from fe_envs.encoder import solvers
 
 if TYPE_CHECKING:
     from fe_envs.encoder.model import FunctionEncoder
+
+
+def check_steps(n_steps: Any) -> None:
+    """Raises unless ``n_steps`` is an integer >= 1 (zero steps would leave a model marked as trained)."""
+    if not isinstance(n_steps, numbers.Integral) or isinstance(n_steps, bool) or n_steps < 1:
+        raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
 
 
 def _split(d: int, n_examples: int | None, n_queries: int | None) -> tuple[int, int]:
@@ -108,6 +115,12 @@ def fit_batches(
     Returns:
         The loss of every step.
     """
+    if n_steps is not None:
+        check_steps(n_steps)
+    if not (isinstance(lr, int | float) and math.isfinite(lr) and lr > 0):
+        raise ValueError(f"lr must be a finite number > 0, got {lr!r}")
+    if clip_grad_norm is not None and not (math.isfinite(clip_grad_norm) and clip_grad_norm > 0):
+        raise ValueError(f"clip_grad_norm must be None or a finite number > 0, got {clip_grad_norm!r}")
     parameters = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.Adam(parameters, lr=lr)
     generator = torch.Generator().manual_seed(seed)
@@ -146,6 +159,8 @@ def fit_batches(
         if writer is not None:
             writer.close()
         model.eval()
+    if not history:
+        raise ValueError("batches yielded no data, so no training step ran; the model is untrained")
     model.trained_method = model.method
     return history
 
@@ -189,6 +204,8 @@ def fit(
     Returns:
         The loss of every step.
     """
+    # Checked before the data, so that a bad step count fails before normalisation changes the model.
+    check_steps(n_steps)
     xs_t, ys_t, unbatched = model._data(xs, ys)
     if unbatched:
         raise ValueError(
