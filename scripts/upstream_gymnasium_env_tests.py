@@ -109,6 +109,7 @@ def obtain_tests_envs(source: str | None, scratch: Path) -> tuple[Path, str]:
     requirement = f"gymnasium=={gymnasium.__version__}"
     download = scratch / "sdist"
     command = [sys.executable, "-m", "pip", "download", requirement, "--no-binary", ":all:", "--no-deps"]
+    command += ["--timeout", "15", "--retries", "1"]  # offline, fail within a minute, not after several
     done = subprocess.run([*command, "-d", str(download), "-q"], capture_output=True, text=True)
     archives = sorted(download.glob("gymnasium-*.tar.gz"))
     if done.returncode != 0 or not archives:

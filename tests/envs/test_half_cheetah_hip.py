@@ -263,3 +263,47 @@ def test_nothing_is_written_into_the_working_directory(tmp_path, monkeypatch):
         rollout(env, seed, n_steps=20)
     gym.make("fe/HalfCheetahHiP-v0").reset(seed=0)
     assert os.listdir(tmp_path) == []
+
+
+def diverging_episode(env, gear_ratio, seed=0):
+    """Steps with random actions under gears ``gear_ratio`` x their defaults until the episode ends."""
+    gears = {name: gear_ratio for name in params.NAMES if name.endswith("_gear")}
+    env.reset(seed=seed, options={"hidden_params": gears})
+    rng = np.random.default_rng(seed)
+    for t in range(1000):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+        if terminated or truncated:
+            return t, obs, reward, terminated, truncated, info
+        assert "unstable" not in info
+    raise AssertionError(f"no divergence in 1000 steps at gears x{gear_ratio}")
+
+
+@pytest.mark.parametrize("gear_ratio", [10, 100])
+def test_divergence_truncates_with_a_flag_warns_and_writes_no_file(gear_ratio, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    env = gym.make("fe/HalfCheetahHiP-v0", n_example_points=16)
+    with pytest.warns(RuntimeWarning) as caught:
+        t, obs, reward, terminated, truncated, info = diverging_episode(env, gear_ratio)
+    assert t < 999  # the divergence, not the time limit, ended it
+    assert truncated is True and terminated is False and info["unstable"] is True and reward == 0.0
+    assert np.isfinite(obs).all() and env.observation_space.contains(obs)
+    messages = [str(w.message) for w in caught]
+    assert any(m.startswith("MuJoCo: Nan, Inf or huge value in QACC") for m in messages), messages
+    assert any("the simulation diverged" in m and "bthigh_gear" in m for m in messages), messages
+    assert os.listdir(tmp_path) == []
+    # The next episode, with ordinary dynamics, carries no flag.
+    env.reset(seed=1)
+    assert "unstable" not in env.step(np.zeros(6, np.float32))[-1]
+
+
+def test_divergence_is_detected_under_a_user_warning_handler(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    received = []
+    mujoco.set_mju_user_warning(received.append)
+    try:
+        with pytest.warns(RuntimeWarning, match="the simulation diverged"):
+            *_, truncated, info = diverging_episode(HalfCheetahHiPEnv(n_example_points=0), 100)
+    finally:
+        mujoco.set_mju_user_warning(None)
+    assert truncated and info["unstable"] and any("QACC" in m for m in received)
+    assert os.listdir(tmp_path) == []

@@ -12,9 +12,17 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from mpe2._mpe_utils.core import Agent, World
-from pettingzoo.test import parallel_api_test, parallel_seed_test
+from pettingzoo.test import (
+    api_test,
+    max_cycles_test,
+    parallel_api_test,
+    parallel_seed_test,
+    performance_benchmark,
+    render_test,
+)
 
 import fe_envs  # noqa: F401  (registers fe/TagPO-v0)
+from fe_envs.envs import tag
 from fe_envs.envs._tag_league import default_league, default_league_path
 from fe_envs.envs._tag_physics import RUNNER, TAGGER, WALL, action_force, integrate
 from fe_envs.envs.tag import TagParallelEnv, TagPOEnv
@@ -366,6 +374,24 @@ def test_physics_matches_mpe2_world_step() -> None:
 def test_parallel_env_passes_the_pettingzoo_api_tests() -> None:
     parallel_api_test(TagParallelEnv(), num_cycles=60)
     parallel_seed_test(lambda: TagParallelEnv())
+
+
+def test_aec_env_passes_the_pettingzoo_api_test() -> None:
+    env = tag.env()
+    api_test(env, num_cycles=60)
+    assert env.metadata["render_modes"] == ["human", "rgb_array"] and env.metadata["render_fps"] == 10
+
+
+def test_render_and_max_cycles_pass_the_pettingzoo_tests(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # render_test also opens the "human" window
+    render_test(tag.env)
+    max_cycles_test(tag)
+
+
+def test_pettingzoo_performance_benchmark_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    performance_benchmark(tag.env())  # 5 s: PettingZoo's fixed duration
+    assert "cycles per second" in capsys.readouterr().out
 
 
 def test_parallel_env_truncates_and_validates() -> None:
