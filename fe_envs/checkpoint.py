@@ -115,13 +115,15 @@ def open_run(args, checkpoint: dict | None):
 
     A resumed run goes on writing events and checkpoints where its checkpoint lies, so that one
     TensorBoard run holds the whole curve; events the stopped run logged after its checkpoint are hidden
-    (``purge_step``), since the resumed run logs those steps again.
+    (``purge_step``), since the resumed run logs those steps again. Those of the checkpoint's own step
+    stay: it is saved after everything of that step was logged.
     """
     from torch.utils.tensorboard import SummaryWriter  # the agents' dependency, not the library's
 
     if checkpoint is not None:
         run_dir = os.path.dirname(os.path.abspath(args.resume))
-        return run_dir, checkpoint["run_name"], SummaryWriter(run_dir, purge_step=checkpoint["global_step"])
+        writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1)
+        return run_dir, checkpoint["run_name"], writer
     env_name = args.env_id.replace("/", "_")
     run_name = f"{env_name}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)

@@ -40,22 +40,33 @@ def tiny_encoder(tmp_path: Path, env_id: str) -> str:
     return str(path)
 
 
-def run_agent(script: str, tmp_path: Path, flags: list[str]) -> tuple[dict, dict[str, list[float]]]:
-    """Runs `agents/<script>` with `flags`; returns its JSON summary and its TensorBoard scalars."""
+def run_cli(script: str, tmp_path: Path, flags: list[str], summary: str = "summary.json"):
+    """Runs `agents/<script>` with `flags`, logs under `tmp_path/runs`; returns the finished process."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, str(AGENTS / script), "--runs-dir", str(tmp_path / "runs")]
+    command += ["--summary-path", str(tmp_path / "out" / summary), *flags]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+
+
+def tensorboard_scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar in a TensorBoard run folder (all its event files), as (step, value) pairs per tag."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    runs, summary_path = tmp_path / "runs", tmp_path / "out" / "summary.json"
-    command = [sys.executable, str(AGENTS / script), "--runs-dir", str(runs)]
-    command += ["--summary-path", str(summary_path)]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(command + flags, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, f"{' '.join(command + flags)}\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
-    (run_dir,) = runs.iterdir()
     events = EventAccumulator(str(run_dir))
     events.Reload()
-    scalars = {tag: [e.value for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
-    return json.loads(summary_path.read_text()), scalars
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+
+
+def run_agent(
+    script: str, tmp_path: Path, flags: list[str], summary: str = "summary.json"
+) -> tuple[dict, dict[str, list[float]]]:
+    """Runs `agents/<script>` with `flags`; returns its JSON summary and its TensorBoard scalars."""
+    done = run_cli(script, tmp_path, flags, summary)
+    assert done.returncode == 0, f"{done.args}\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    scalars = {tag: [v for _, v in pairs] for tag, pairs in tensorboard_scalars(run_dir).items()}
+    return json.loads((tmp_path / "out" / summary).read_text()), scalars
 
 
 def check_run(summary: dict, scalars: dict, splits: set[str], steps: int) -> None:

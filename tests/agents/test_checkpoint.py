@@ -1,0 +1,129 @@
+"""fe_envs.checkpoint: the budget arithmetic, and checkpoints that restore exactly, atomically and safely."""
+
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from fe_envs import checkpoint as ckpt
+
+ARGS = {"seed": 1, "learning_rate": 3e-4, "total_timesteps": 40, "eval_every": 1, "resume": None}
+
+
+def test_plan_iterations_exact_budget_runs_silently(capsys):
+    assert ckpt.plan_iterations(40, 20, "update") == 2
+    assert capsys.readouterr().out == ""
+
+
+def test_plan_iterations_rounds_down_with_a_notice(capsys):
+    assert ckpt.plan_iterations(20_000, 2048, "update (1 envs x 2048 steps)") == 9
+    out = capsys.readouterr().out
+    assert "--total-timesteps 20000 is not a multiple" in out
+    assert "18432 env steps" in out
+
+
+def test_plan_iterations_rejects_a_budget_below_one_iteration():
+    with pytest.raises(ValueError, match="--total-timesteps 10 is smaller than one update = 2048 env steps"):
+        ckpt.plan_iterations(10, 2048, "update")
+
+
+def test_plan_iterations_rejects_a_resume_with_nothing_left():
+    assert ckpt.plan_iterations(60, 20, "update", done=2) == 3
+    with pytest.raises(ValueError, match="checkpoint has done 2 .*give at least 60"):
+        ckpt.plan_iterations(40, 20, "update", done=2)
+
+
+def trained(seed: int) -> tuple[torch.nn.Module, torch.optim.Optimizer]:
+    """A small network and an Adam optimiser with one step taken, so that its moments are non-zero."""
+    torch.manual_seed(seed)
+    model = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh(), torch.nn.Linear(4, 1))
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
+    model(torch.randn(5, 3)).pow(2).mean().backward()
+    optimizer.step()
+    return model, optimizer
+
+
+def save(path, model, optimizer, rng, log=None) -> None:
+    ckpt.save_checkpoint(
+        path, args=ARGS, run_name="run", global_step=40, iteration=2,
+        objects={"model": model, "optimizer": optimizer}, rng=rng, log=log or ckpt.RunLog(),
+    )  # fmt: skip
+
+
+def test_restore_gives_the_saved_weights_optimiser_and_random_streams(tmp_path):
+    model, optimizer = trained(seed=0)
+    rng = np.random.default_rng(7)
+    rng.random(3)
+    log = ckpt.RunLog({"global_step": [20], "return": [-1.5], "length": [10]}, [{"global_step": 20}])
+    path = tmp_path / "checkpoint.pt"
+    save(path, model, optimizer, rng, log)
+    expected_numpy, expected_torch = rng.random(4), torch.rand(4)  # what the saved run would draw next
+
+    other_model, other_optimizer = trained(seed=1)  # different weights and moments
+    other_rng = np.random.default_rng(99)
+    state = ckpt.load_checkpoint(path, ARGS)
+    restored_log = ckpt.restore(state, {"model": other_model, "optimizer": other_optimizer}, other_rng)
+
+    assert (state["global_step"], state["iteration"], state["run_name"]) == (40, 2, "run")
+    for name, tensor in model.state_dict().items():
+        assert torch.equal(other_model.state_dict()[name], tensor), name
+    saved_moments, restored_moments = optimizer.state_dict()["state"], other_optimizer.state_dict()["state"]
+    for i, moments in saved_moments.items():
+        for key, value in moments.items():
+            assert torch.equal(restored_moments[i][key], value), (i, key)
+    np.testing.assert_array_equal(other_rng.random(4), expected_numpy)
+    assert torch.equal(torch.rand(4), expected_torch)
+    assert restored_log == log
+
+
+def test_resume_accepts_a_new_budget_but_not_new_hyperparameters(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    save(path, *trained(seed=0), np.random.default_rng(0))
+    ckpt.load_checkpoint(path, {**ARGS, "total_timesteps": 80, "eval_every": 5, "resume": str(path)})
+    with pytest.raises(ValueError, match=r"--learning-rate 0.0003 \(checkpoint\) vs 0.1 \(now\)"):
+        ckpt.load_checkpoint(path, {**ARGS, "learning_rate": 0.1})
+
+
+def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        ckpt.load_checkpoint(tmp_path / "missing.pt", ARGS)
+    plain = tmp_path / "model.cleanrl_model"
+    torch.save(trained(seed=0)[0].state_dict(), plain)
+    with pytest.raises(ValueError, match="expected a checkpoint"):
+        ckpt.load_checkpoint(plain, ARGS)
+
+
+class Payload:
+    """An arbitrary class: unpickling it would run code of the file's choosing."""
+
+
+def test_load_executes_no_pickled_code(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    torch.save({"format": ckpt.CHECKPOINT_FORMAT, "args": ARGS, "payload": Payload()}, path)
+    with pytest.raises(Exception, match="Weights only load failed"):
+        ckpt.load_checkpoint(path, ARGS)
+
+
+def test_a_failed_save_leaves_the_previous_checkpoint_whole(tmp_path, monkeypatch):
+    path = tmp_path / "checkpoint.pt"
+    model, optimizer = trained(seed=0)
+    save(path, model, optimizer, np.random.default_rng(0))
+    before = path.read_bytes()
+
+    def killed_midway(obj, f):
+        with open(f, "wb") as out:
+            out.write(b"half a checkpoint")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(torch, "save", killed_midway)
+    with pytest.raises(KeyboardInterrupt):
+        save(path, model, optimizer, np.random.default_rng(0))
+    assert path.read_bytes() == before
+    assert os.listdir(tmp_path) == ["checkpoint.pt"]  # no temporary file left behind
+
+
+def test_resume_seed_differs_from_the_run_seed_and_between_checkpoints():
+    seeds = {ckpt.resume_seed(1, step) for step in (20, 40, 60)}
+    assert len(seeds) == 3 and 1 not in seeds
+    assert ckpt.resume_seed(1, 20) == ckpt.resume_seed(1, 20)

@@ -1,0 +1,117 @@
+"""Checkpoints, --resume and the step budget, through the agents' real command lines (one or two updates)."""
+
+import json
+
+import pytest
+import torch
+
+from tests.agents.test_agents import SPLITS, check_run, run_agent, run_cli, tensorboard_scalars
+
+PPO = [
+    "--env-id", "fe/TagPO-v0", "--context", "none", "--num-envs", "2", "--num-steps", "10",
+    "--max-episode-steps", "10", "--num-minibatches", "2", "--update-epochs", "1", "--hidden-size", "8",
+    "--eval-episodes", "2", "--eval-every", "1",
+]  # fmt: skip
+DQN = [
+    "--env-id", "fe/MsPacmanGoal-v0", "--obs-type", "ram", "--context", "none", "--learning-starts", "10",
+    "--train-frequency", "1", "--batch-size", "8", "--buffer-size", "64", "--max-episode-steps", "10",
+    "--hidden-size", "8", "--n-layers", "1", "--eval-episodes", "1",
+]  # fmt: skip
+
+
+def load(path):
+    return torch.load(path, weights_only=True)
+
+
+def assert_same_tensors(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+
+
+def test_ppo_checkpoints_and_resumes_where_it_stopped(tmp_path):
+    first, _ = run_agent(
+        "ppo_continuous.py", tmp_path, [*PPO, "--total-timesteps", "20", "--save-model"], "first.json"
+    )
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    saved = load(run_dir / "checkpoint.pt")
+    assert (saved["global_step"], saved["iteration"]) == (20, 1)
+    assert_same_tensors(saved["state_dicts"]["agent"], load(run_dir / "ppo_continuous.cleanrl_model"))
+    assert saved["state_dicts"]["agent"]["obs_rms.count"] > 20  # normalisation statistics travel along
+
+    flags = [*PPO, "--total-timesteps", "40", "--save-model", "--resume", str(run_dir / "checkpoint.pt")]
+    second, _ = run_agent("ppo_continuous.py", tmp_path, flags, "second.json")
+    assert second["global_step"] == 40
+    assert second["resumed_from"]["global_step"] == 20
+    n = len(first["episodes"]["global_step"])
+    assert {k: v[:n] for k, v in second["episodes"].items()} == first["episodes"]  # the whole run's log
+    assert second["episodes"]["global_step"][n:] and min(second["episodes"]["global_step"][n:]) > 20
+    assert [h["global_step"] for h in second["eval_history"]] == [20, 40]
+    assert second["eval_history"][0] == first["eval_history"][0]
+    # One TensorBoard run (the same folder) holds both parts, each update logged once.
+    (same_dir,) = (tmp_path / "runs").iterdir()
+    assert same_dir == run_dir
+    scalars = tensorboard_scalars(run_dir)
+    assert [step for step, _ in scalars["losses/value_loss"]] == [20, 40]
+    assert {step for step, _ in scalars["charts/episodic_return"]} == {20, 40}
+    resumed = load(run_dir / "checkpoint.pt")
+    assert resumed["global_step"] == 40
+    # Normalisation statistics go on from the saved ones: 2 reset observations and 2 x 10 steps more.
+    agent_20, agent_40 = saved["state_dicts"]["agent"], resumed["state_dicts"]["agent"]
+    assert agent_40["obs_rms.count"] - agent_20["obs_rms.count"] == pytest.approx(22)
+    # One update of two minibatches (lr at most 3e-4) from the saved weights, not from a fresh network.
+    for name in ("actor_mean.head.weight", "critic.body.0.weight"):
+        assert 0 < (agent_40[name] - agent_20[name]).abs().max().item() < 3e-3, name
+
+
+def test_dqn_resumes_with_the_saved_networks_and_optimiser(tmp_path):
+    flags = [*DQN, "--total-timesteps", "30", "--eval-every", "20", "--checkpoint-every", "20"]
+    first, _ = run_agent("dqn.py", tmp_path, [*flags, "--save-model"], "first.json")
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    saved = load(run_dir / "checkpoint.pt")
+    assert (saved["global_step"], saved["iteration"]) == (30, 30)  # the end overwrote step 20's
+    assert_same_tensors(saved["state_dicts"]["q_network"], load(run_dir / "dqn.cleanrl_model"))
+
+    # Resumed at 30, the buffer refills until 40 (learning-starts 10); steps 41 and 42 are gradient steps
+    # and, with the target updated every 4th step, none updates the target network.
+    flags = [*DQN, "--total-timesteps", "42", "--eval-every", "0", "--save-model"]
+    second, _ = run_agent("dqn.py", tmp_path, [*flags, "--resume", str(run_dir / "checkpoint.pt")], "2.json")
+    assert second["global_step"] == 42 and second["resumed_from"]["global_step"] == 30
+    assert [h["global_step"] for h in second["eval_history"]] == [20, 30, 42]
+    resumed = load(run_dir / "checkpoint.pt")
+    assert resumed["global_step"] == 42
+    assert_same_tensors(resumed["state_dicts"]["target_network"], saved["state_dicts"]["target_network"])
+    adam = [s["step"].item() for s in saved["state_dicts"]["optimizer"]["state"].values()]
+    assert [s["step"].item() for s in resumed["state_dicts"]["optimizer"]["state"].values()] == [
+        n + 2 for n in adam
+    ]
+    # Two Adam steps (lr 5e-4) from the saved weights: moved, but by far less than a fresh network differs.
+    for name, before in saved["state_dicts"]["q_network"].items():
+        change = (resumed["state_dicts"]["q_network"][name] - before).abs().max().item()
+        assert 0 < change < 5e-3, (name, change)
+
+
+@pytest.mark.parametrize(
+    ("script", "flags", "message"),
+    [
+        ("ppo_continuous.py", [*PPO, "--total-timesteps", "10"],
+         "--total-timesteps 10 is smaller than one update (2 envs x 10 steps) = 20 env steps"),
+        ("dqn.py", [*DQN, "--total-timesteps", "10"],
+         "--total-timesteps 10 (10 env steps) is not larger than --learning-starts 10"),
+    ],
+)  # fmt: skip
+def test_a_budget_that_cannot_train_is_an_error(tmp_path, script, flags, message):
+    done = run_cli(script, tmp_path, flags)
+    assert done.returncode != 0
+    assert message in done.stderr
+    assert not (tmp_path / "runs").exists()  # rejected before any run folder is started
+
+
+def test_ppo_budget_off_the_batch_rounds_down_and_says_so(tmp_path):
+    done = run_cli("ppo_continuous.py", tmp_path, [*PPO, "--total-timesteps", "25"])
+    assert done.returncode == 0, done.stderr[-4000:]
+    assert "running 1 x update (2 envs x 10 steps) = 20 env steps" in done.stdout
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    scalars = {tag: [v for _, v in pairs] for tag, pairs in tensorboard_scalars(run_dir).items()}
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    check_run(summary, scalars, SPLITS["fe/TagPO-v0"], steps=20)  # the summary has the steps really run
