@@ -288,10 +288,12 @@ if __name__ == "__main__":
     start_step = start_iteration * args.num_envs
     learning_starts = start_step + args.learning_starts
     if num_iterations * args.num_envs <= learning_starts:
-        refill = f" (resumed at step {start_step} + {args.learning_starts})" if resumed else ""
+        where = f"--learning-starts {args.learning_starts}"
+        if resumed:  # the replay buffer refills first
+            where = f"step {learning_starts}, where learning resumes (step {start_step} + {where})"
         raise ValueError(
             f"--total-timesteps {args.total_timesteps} ({num_iterations * args.num_envs} env steps) is not"
-            f" larger than --learning-starts {learning_starts}{refill}: the Q-network would never be trained"
+            f" larger than {where}: the Q-network would never be trained"
         )
     run_dir, run_name, writer = ckpt.open_run(args, resumed)  # TensorBoard: a new run, or the resumed one
 
