@@ -11,6 +11,8 @@ from collections.abc import Callable
 from datetime import datetime, timezone
 from typing import Any
 
+from fe_envs.atomic import atomic_path
+
 
 def interleaved(candidates: dict[str, Callable[[], float]], repeats: int) -> dict[str, list[float]]:
     """Runs each candidate once per round, ``repeats`` rounds, so drift hits all of them alike.
@@ -61,7 +63,13 @@ def machine() -> dict[str, Any]:
 
 
 def write_json(path: str, payload: dict[str, Any]) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w") as out:
+    """Writes ``payload`` to ``path`` atomically (``fe_envs.atomic``): never half a result file."""
+    with atomic_path(path) as tmp, open(tmp, "w") as out:
         json.dump(payload, out, indent=2)
         out.write("\n")
+
+
+def save_figure(fig: Any, path: str | os.PathLike, **kwargs: Any) -> None:
+    """``fig.savefig(path, **kwargs)``, atomically; the format comes from ``path``'s extension."""
+    with atomic_path(path, suffix=os.path.splitext(path)[1]) as tmp:
+        fig.savefig(tmp, **kwargs)

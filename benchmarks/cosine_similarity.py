@@ -222,7 +222,7 @@ def plot(parameters: dict[str, Any], ranking: dict[str, list[str]], path: str, t
     bar.set_xlabel("change per unit ratio (÷ largest)", fontsize=8)
     bar.legend(fontsize=7)
     fig.suptitle(title, fontsize=11)
-    fig.savefig(path, dpi=100)
+    _timing.save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation
 
 import fe_envs
+from fe_envs.atomic import atomic_path
 from fe_envs.envs._pacman_emulator import FRAME_SKIP, INTRO_FRAMES
 
 gym.register_envs(ale_py)
@@ -158,8 +159,8 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=2.0, help="seconds per observation type")
     args = parser.parse_args()
     result = run(args.duration)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    with atomic_path(args.out) as tmp:
+        Path(tmp).write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))
 
 

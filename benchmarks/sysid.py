@@ -736,7 +736,7 @@ def plot_curves(result: dict[str, Any], path: str, title: str) -> None:
     axes[1].legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _timing.save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -771,7 +771,7 @@ def plot_ablation(result: dict[str, Any], path: str, title: str) -> None:
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _timing.save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
