@@ -337,9 +337,12 @@ class FunctionEncoder(nn.Module):
         return ys_n * self.y_scale
 
     def _blocks(self, f: int, d: int) -> Iterator[tuple[slice, slice]]:
-        """(functions, points) slices covering f functions of d points, each block at most
-        ``CHUNK_ELEMENTS`` values in its widest intermediate (basis outputs, m·k per point, or a hidden
-        layer): whole functions per block when one fits, else one function in chunks of points."""
+        """(functions, points) slices covering f functions of d points, in blocks of bounded size.
+
+        Each block's widest intermediate (the basis output, m·k values per point, or a hidden layer) holds
+        at most ``CHUNK_ELEMENTS`` values: whole functions per block when one fits, else one function in
+        chunks of points.
+        """
         c = self.config
         width = max(
             c["input_dim"], c["output_dim"] * c["n_basis"], c["hidden_size"], c["average_hidden_size"]
@@ -372,8 +375,12 @@ class FunctionEncoder(nn.Module):
             Coefficients of shape ``coefficient_shape``, with a leading f if the data was batched.
 
         Raises:
-            ValueError: on wrong shapes, mismatched point counts, zero points or non-finite values, or
-                ``inner_product`` asked of a basis trained with least squares.
+            ValueError: on wrong shapes, mismatched point counts, zero points or non-finite values, data
+                so large that it overflows float32 inside the encoder, or ``inner_product`` asked of a
+                basis trained with least squares.
+
+        Without gradients (numpy input, or under ``torch.no_grad``) the points are processed in chunks
+        (see ``encode``): a million points take memory near their own size, not the full basis output.
         """
         xs_t, ys_t, unbatched = self._data(xs, ys)
         with torch.set_grad_enabled(torch.is_grad_enabled() and isinstance(xs, torch.Tensor)):
