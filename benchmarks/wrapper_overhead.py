@@ -6,15 +6,18 @@ Usage:
 Measures full 1000-step episodes (reset included) per second:
 - bare: fe/HalfCheetahHiP-v0 with ``n_example_points=0``, no wrapper (the reference);
 - examples: the wrapper with ``source="examples"`` at the env's default N (goal ≥ 0.8×), and for other N;
-- online: ``source="online"``, ``n_example_points=0``, for several ``update_every`` (goal ≥ 0.7×
-  at the default);
+- online: ``source="online"``, ``n_example_points=0``, for several ``update_every`` and
+  ``sample_every`` (goal ≥ 0.7× at the defaults);
 and what a reset costs, split into simulating the example transitions and encoding them. Also the held-out
-MSE of the coefficients against N (how many examples the default needs).
+MSE of the coefficients against N (how many examples the default needs), and of the online coefficients
+after 100/500/1000 steps of an episode next to the example coefficients of the same tasks, evaluated on the
+same held-out transitions.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import time
@@ -33,7 +36,11 @@ from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv  # noqa: E402
 from fe_envs.wrappers import FunctionEncodingWrapper  # noqa: E402
 from fe_envs.wrappers.pretrained import pretrained_path  # noqa: E402
 
-DEFAULT_N = HalfCheetahHiPEnv.__init__.__defaults__[1]
+DEFAULT_N = inspect.signature(HalfCheetahHiPEnv).parameters["n_example_points"].default
+_WRAPPER = inspect.signature(FunctionEncodingWrapper).parameters
+DEFAULT_ONLINE = {name: _WRAPPER[name].default for name in ("update_every", "sample_every", "dense_steps")}
+# Before the stride: every transition used (the previous release's default).
+EVERY_STEP = {"update_every": 25, "sample_every": 1, "dense_steps": 0}
 
 
 def episodes_per_second(env: gym.Env, n_episodes: int, episode_steps: int) -> float:
@@ -44,6 +51,68 @@ def episodes_per_second(env: gym.Env, n_episodes: int, episode_steps: int) -> fl
         for action in actions:
             env.step(action)
     return n_episodes / (time.perf_counter() - start)
+
+
+def online_name(update_every: int, sample_every: int, dense_steps: int) -> str:
+    return f"online update_every={update_every} sample_every={sample_every} dense_steps={dense_steps}"
+
+
+def online_accuracy(
+    encoder: FunctionEncoder, n_tasks: int, steps: int, variants: dict[str, dict] | None = None
+) -> dict:
+    """Held-out MSE of online coefficients after t steps, beside the example coefficients of each task.
+
+    Every variant sees the same tasks, the same actions and the same held-out transitions (2,000 new
+    points of the task's dynamics from the state pool); the mean coefficients (the online prior) are
+    the reference for "no information".
+    """
+    checkpoints = [t for t in (25, 100, 500, 1000) if t <= steps]
+    variants = variants or {
+        online_name(**kwargs): kwargs
+        for kwargs in (
+            DEFAULT_ONLINE,
+            EVERY_STEP,
+            {"update_every": 25, "sample_every": 5, "dense_steps": 0},
+        )
+    }
+    per_task: dict[str, dict[str, list[float]]] = {
+        name: {str(t): [] for t in checkpoints} for name in variants
+    }
+    reference: dict[str, list[float]] = {"prior (mean coefficients)": [], f"examples N={DEFAULT_N}": []}
+    actions = np.random.default_rng(1).uniform(-1, 1, (steps, 6)).astype(np.float32)
+
+    def mse(coefficients: np.ndarray, held_out: dict) -> float:
+        prediction = encoder.predict(held_out["x"], coefficients)
+        return float(np.mean((prediction - held_out["y"]) ** 2))
+
+    for task in range(n_tasks):
+        for i, (name, kwargs) in enumerate(variants.items()):
+            env = FunctionEncodingWrapper(
+                gym.make("fe/HalfCheetahHiP-v0", n_example_points=DEFAULT_N),
+                encoder,
+                source="online",
+                **kwargs,
+            )
+            _, info = env.reset(seed=1000 + task)
+            held_out = env.unwrapped.example_transitions(2000, np.random.default_rng(task))
+            if i == 0:
+                data = info["function_data"]
+                reference[f"examples N={DEFAULT_N}"].append(
+                    mse(encoder.compute_coefficients(data["x"], data["y"]), held_out)
+                )
+                reference["prior (mean coefficients)"].append(mse(info["coefficients"], held_out))
+            for t, action in enumerate(actions, start=1):
+                *_, info = env.step(action)
+                if str(t) in per_task[name]:
+                    per_task[name][str(t)].append(mse(info["coefficients"], held_out))
+    rows = dict(per_task)
+    rows.update({name: {"any": values} for name, values in reference.items()})
+    return {
+        "n_tasks": n_tasks,
+        "median": {name: {t: _timing.median(v) for t, v in cols.items()} for name, cols in rows.items()},
+        "min": {name: {t: float(min(v)) for t, v in cols.items()} for name, cols in rows.items()},
+        "max": {name: {t: float(max(v)) for t, v in cols.items()} for name, cols in rows.items()},
+    }
 
 
 def main() -> None:
@@ -60,20 +129,25 @@ def main() -> None:
     encoder = FunctionEncoder.load(args.encoder or pretrained_path("fe/HalfCheetahHiP-v0"))
     repeats, n_episodes, steps = (2, 1, 100) if args.quick else (5, 2, 1000)
 
-    def make(
-        source: str = "examples", n: int = DEFAULT_N, update_every: int = 25, wrap: bool = True
-    ) -> gym.Env:
+    def make(source: str = "examples", n: int = DEFAULT_N, wrap: bool = True, **online: int) -> gym.Env:
         env = gym.make("fe/HalfCheetahHiP-v0", n_example_points=0 if source == "online" else n)
         if wrap:
-            env = FunctionEncodingWrapper(env, encoder, source=source, update_every=update_every)
+            env = FunctionEncodingWrapper(env, encoder, source=source, **online)
         env.reset(seed=0)
         return env
 
     candidates = {"bare": make(wrap=False, n=0), f"examples N={DEFAULT_N}": make()}
     for n in (50, 1000) if not args.quick else ():
         candidates[f"examples N={n}"] = make(n=n)
-    for every in (1, 5, 25, 100) if not args.quick else (25,):
-        candidates[f"online update_every={every}"] = make("online", update_every=every)
+    settings = [DEFAULT_ONLINE, EVERY_STEP]
+    if not args.quick:
+        settings += [
+            {"update_every": 1, "sample_every": 1, "dense_steps": 0},
+            {"update_every": 25, "sample_every": 5, "dense_steps": 0},
+            {"update_every": 100, "sample_every": 5, "dense_steps": 100},
+        ]
+    for online in settings:
+        candidates[online_name(**online)] = make("online", **online)
     rates = _timing.interleaved(
         {
             name: lambda env=env: episodes_per_second(env, n_episodes, steps)
@@ -114,20 +188,24 @@ def main() -> None:
         str(n): encoder.evaluate(xs, data["y"], n_examples=n, seed=0)["mse"]
         for n in (10, 25, 50, 100, 200, 500, 1000, 2000)
     }
+    online_mse = online_accuracy(encoder, n_tasks=2 if args.quick else 20, steps=steps)
+    default_online = online_name(**DEFAULT_ONLINE)
     result = {
         "machine": _timing.machine(),
         "quick": args.quick,
         "episode_steps": steps,
         "default_n_example_points": DEFAULT_N,
+        "default_online": DEFAULT_ONLINE,
         "episodes_per_second": {name: _timing.median(v) for name, v in rates.items()},
         "throughput_ratio_to_bare": ratios,
-        "goals": {f"examples N={DEFAULT_N}": 0.8, "online update_every=25": 0.7},
+        "goals": {f"examples N={DEFAULT_N}": 0.8, default_online: 0.7},
         "reset_cost_ms": {
             "new_dynamics": 1e3 * _timing.median(bare_reset),
             "simulate_examples": 1e3 * _timing.median(simulate),
             "encode_examples": 1e3 * _timing.median(encode),
         },
         "held_out_mse_vs_n_examples": accuracy,
+        "online_held_out_mse": online_mse,
         "encoder": args.encoder or "shipped",
     }
     _timing.write_json(args.out, result)
@@ -137,6 +215,10 @@ def main() -> None:
     print(f"reset: new dynamics {cost['new_dynamics']:.2f} ms, simulate {DEFAULT_N} examples "
           f"{cost['simulate_examples']:.2f} ms, encode them {cost['encode_examples']:.2f} ms")  # fmt: skip
     print("held-out MSE vs examples: " + ", ".join(f"N={n}: {m:.4f}" for n, m in accuracy.items()))
+    for name, row in online_mse["median"].items():
+        print(
+            f"held-out MSE, median over tasks, {name}: " + ", ".join(f"{k}: {v:.4f}" for k, v in row.items())
+        )
     print(f"wrote {args.out}")
 
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+from threadpoolctl import ThreadpoolController
 
 if TYPE_CHECKING:
     from fe_envs.encoder.model import FunctionEncoder
@@ -40,7 +42,11 @@ class StreamingCoefficients:
     """
 
     def __init__(
-        self, encoder: FunctionEncoder, *, method: str | None = None, buffer_size: int = 256
+        self,
+        encoder: FunctionEncoder,
+        *,
+        method: str | None = None,
+        buffer_size: int = 256,
     ) -> None:
         if buffer_size < 1:
             raise ValueError(f"buffer_size must be >= 1, got {buffer_size}")
@@ -54,8 +60,8 @@ class StreamingCoefficients:
 
     def reset(self) -> None:
         """Forgets every point (a new function, e.g. a new episode)."""
-        # Views of the weights, taken anew per function so that training or moving the encoder in
-        # between is seen.
+        # A copy of the weights, taken anew per function so that training or moving the encoder in
+        # between is seen (about 50 µs for the shipped cheetah encoder).
         self._numpy_nets = _numpy_networks(self.encoder)
         k = self.encoder.n_basis
         lead = () if self.encoder.layout == "shared" else (self.encoder.output_dim,)
@@ -132,6 +138,10 @@ class StreamingCoefficients:
         # The torch path's maths in numpy: for the tens of points an online wrapper pushes at a time,
         # torch's per-operation dispatch costs more than the arithmetic. It also keeps a forked worker
         # (an async vector env) out of torch's thread pool.
+        with _single_threaded_blas():
+            return self._sums_numpy_unlimited(xs, ys)
+
+    def _sums_numpy_unlimited(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         encoder, (basis_net, average_net, x_mean, x_std, y_scale) = self.encoder, self._numpy_nets
         xs_n = (xs - x_mean) / x_std
         ys_n = ys / y_scale
@@ -169,25 +179,43 @@ class StreamingCoefficients:
         return b, gram
 
 
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    return ThreadpoolController()  # finds the loaded BLAS libraries once (milliseconds)
+
+
+def _single_threaded_blas() -> Any:
+    """BLAS on one thread for a block: products this small gain nothing from threads, and where cores
+    are shared (several env workers, a training process) threaded BLAS was 60x slower (25 points through
+    the shipped cheetah basis: 30 ms against 0.5 ms on one thread)."""
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
 def _numpy_networks(encoder: FunctionEncoder) -> tuple | None:
-    """Numpy views of the encoder's weights and statistics, or None where the numpy path cannot run."""
-    if encoder.device.type != "cpu" or encoder.config["activation"] not in _NUMPY_ACTIVATIONS:
+    """Numpy copies of the encoder's weights and statistics, or None where the numpy path cannot run."""
+    if encoder.config["activation"] not in _NUMPY_ACTIVATIONS:
         return None
 
     def view(tensor: torch.Tensor) -> np.ndarray:
-        return tensor.detach().numpy()
+        return tensor.detach().cpu().numpy()
 
     def layers(net: torch.nn.Sequential | None) -> list[tuple[np.ndarray, np.ndarray]] | None:
         if net is None:
             return None
-        return [(view(m.weight).T, view(m.bias)) for m in net if isinstance(m, torch.nn.Linear)]
+        # Weights as contiguous (in, out): BLAS on the transposed (out, in) view was 100x slower here
+        # (OpenBLAS, 5 points, a busy machine).
+        return [
+            (np.ascontiguousarray(view(m.weight).T), view(m.bias).copy())
+            for m in net
+            if isinstance(m, torch.nn.Linear)
+        ]
 
     return (
         layers(encoder.basis_net),
         layers(encoder.average_net),
-        view(encoder.x_mean),
-        view(encoder.x_std),
-        view(encoder.y_scale),
+        view(encoder.x_mean).copy(),
+        view(encoder.x_std).copy(),
+        view(encoder.y_scale).copy(),
     )
 
 

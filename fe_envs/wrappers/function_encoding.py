@@ -65,10 +65,13 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     - ``source="examples"`` (the paper's setting): at reset the coefficients are computed from the
       example data the environment puts in ``info["function_data"]``, and held for the episode.
     - ``source="online"``: the coefficients start at the training functions' mean coefficients (the
-      encoder's ``coefficient_mean``); every step's sample of the function is accumulated in constant
-      memory (``StreamingCoefficients``) and the coefficients are re-solved every ``update_every`` steps,
-      so the agent adapts within the episode. Samples come from ``info["function_sample"]`` or, for an
-      environment that is not ours, from ``function_spec``.
+      encoder's ``coefficient_mean``); every ``sample_every``-th step's sample of the function is
+      accumulated in constant memory (``StreamingCoefficients``) and the coefficients are re-solved every
+      ``update_every`` steps, so the agent adapts within the episode. Every step of the first
+      ``dense_steps`` is used; after them consecutive transitions add little that the coefficients do
+      not know, and a stride saves most of the encoder's work (``benchmarks/wrapper_overhead.py``
+      measures both). Samples come from
+      ``info["function_sample"]`` or, for an environment that is not ours, from ``function_spec``.
 
     The coefficients (flattened, and normalised by the training coefficients' mean and std when
     ``normalize``) are concatenated to the observation (``observation="concat"``; the observation
@@ -90,6 +93,10 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``info["function_sample"]``). ``FunctionSpec.transition`` and ``FunctionSpec.reward`` cover
             stock environments.
         update_every: steps between re-solving the online coefficients (1 = every step).
+        sample_every: for ``source="online"``, use every ``sample_every``-th transition (1 = all).
+        dense_steps: for ``source="online"``, the first ``dense_steps`` steps of an episode are all
+            used, where each new sample still changes the coefficients much; ``sample_every`` applies
+            after them.
         normalize: standardise the coefficients with the encoder's training statistics.
         observation: ``"auto"``, ``"concat"`` or ``"dict"``.
 
@@ -121,6 +128,8 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         source: str = "examples",
         function_spec: FunctionSpec | None = None,
         update_every: int = 25,
+        sample_every: int = 5,
+        dense_steps: int = 100,
         normalize: bool = True,
         observation: str = "auto",
     ) -> None:
@@ -130,19 +139,26 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             source=source,
             function_spec=function_spec,
             update_every=update_every,
+            sample_every=sample_every,
+            dense_steps=dense_steps,
             normalize=normalize,
             observation=observation,
         )
         gym.Wrapper.__init__(self, env)
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
-        if isinstance(update_every, bool) or not isinstance(update_every, int | np.integer):
-            raise ValueError(f"update_every must be a positive integer, got {update_every!r}")
-        if update_every < 1:
-            raise ValueError(f"update_every must be a positive integer, got {update_every!r}")
+        for name, value, least in (
+            ("update_every", update_every, 1),
+            ("sample_every", sample_every, 1),
+            ("dense_steps", dense_steps, 0),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
+                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
         self.encoder = resolve_encoder(encoder, env).eval()
         self.source = source
         self.update_every = int(update_every)
+        self.sample_every = int(sample_every)
+        self.dense_steps = int(dense_steps)
         self.normalize = normalize
         n, m = self.encoder.input_dim, self.encoder.output_dim
         if function_spec is not None and (function_spec.input_dim, function_spec.output_dim) != (n, m):
@@ -164,7 +180,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             from fe_envs.encoder import StreamingCoefficients
 
             self._stream = StreamingCoefficients(self.encoder, buffer_size=self.update_every)
-        self._since_update = 0
+        self._steps = 0
         self._last_obs: Any = None
 
     @property
@@ -179,7 +195,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             self._stream.reset()
             self._set_coefficients(self._mean.copy())
-            self._since_update = 0
+            self._steps = 0
         self._last_obs = obs
         info["coefficients"] = self.coefficients
         return self._observe(obs), info
@@ -187,21 +203,25 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self.source == "online":
-            try:
-                x, y = self.function_spec(self._last_obs, action, obs, reward, info)
-            except KeyError as error:
-                raise ValueError(
-                    f"source='online' reads {self.function_spec.name}, which this step's info lacks "
-                    f"({error!r}); pass function_spec= for an environment that does not provide it"
-                ) from error
-            self._stream.update(x[None], y[None])
-            self._since_update += 1
-            if self._since_update >= self.update_every:
+            self._steps += 1
+            if self._steps <= self.dense_steps or (self._steps - 1) % self.sample_every == 0:
+                self._stream.update(*self._sample(action, obs, reward, info))
+            if self._steps % self.update_every == 0 and self._stream.count:
                 self._set_coefficients(self._stream.coefficients)
-                self._since_update = 0
         self._last_obs = obs
         info["coefficients"] = self.coefficients
         return self._observe(obs), reward, terminated, truncated, info
+
+    def _sample(self, action: Any, obs: Any, reward: float, info: dict[str, Any]):
+        """This transition's sample of the function, as (1, n) and (1, m) arrays."""
+        try:
+            x, y = self.function_spec(self._last_obs, action, obs, reward, info)
+        except KeyError as error:
+            raise ValueError(
+                f"source='online' reads {self.function_spec.name}, which this step's info lacks "
+                f"({error!r}); pass function_spec= for an environment that does not provide it"
+            ) from error
+        return x[None], y[None]
 
     def _from_examples(self, info: dict[str, Any]) -> np.ndarray:
         data = info.get("function_data")

@@ -92,6 +92,7 @@ def test_online_coefficients_converge_to_the_example_coefficients(linear_encoder
         linear_encoder,
         source="online",
         update_every=10,
+        sample_every=1,
         normalize=False,
     )
     _, info = env.reset(seed=5)
@@ -106,6 +107,28 @@ def test_online_coefficients_converge_to_the_example_coefficients(linear_encoder
     assert distances[0] == pytest.approx(np.linalg.norm(prior - target["coefficients"]))  # not yet refreshed
     assert distances[1] < distances[0] and distances[3] < distances[2] < distances[0]
     assert distances[3] < 0.05 * distances[0]
+
+
+def test_online_with_a_stride_solves_exactly_the_dense_then_strided_samples(linear_encoder):
+    env = FunctionEncodingWrapper(
+        LinearTaskEnv(),
+        linear_encoder,
+        source="online",
+        update_every=10,
+        sample_every=3,
+        dense_steps=4,
+        normalize=False,
+    )
+    env.reset(seed=2)
+    xs, ys = [], []
+    for t in range(1, 21):
+        _, _, _, _, info = env.step(np.full(1, 0.1 * t, np.float32))
+        if t <= 4 or t % 3 == 1:  # steps 1, 2, 3, 4, then 7, 10, ...
+            xs.append(info["function_sample"]["x"])
+            ys.append(info["function_sample"]["y"])
+    assert len(xs) == 9
+    expected = linear_encoder.compute_coefficients(np.array(xs), np.array(ys))
+    np.testing.assert_allclose(info["coefficients"], expected, rtol=1e-4, atol=1e-5)
 
 
 def test_online_with_a_function_spec_on_an_env_that_is_not_ours(linear_encoder):
@@ -140,8 +163,11 @@ def test_bad_input_gives_clear_errors(linear_encoder):
         FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, function_spec=FunctionSpec.transition(3, 1))
     with pytest.raises(ValueError, match="source must be one of"):
         FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="oracle")
-    with pytest.raises(ValueError, match="update_every must be a positive integer"):
+    with pytest.raises(ValueError, match="update_every must be an integer >= 1, got 0"):
         FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, update_every=0)
+    for bad in (True, 2.0, -1):
+        with pytest.raises(ValueError, match="dense_steps must be an integer >= 0"):
+            FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="online", dense_steps=bad)
     with pytest.raises(TypeError, match="encoder must be a FunctionEncoder, a path or None"):
         FunctionEncodingWrapper(LinearTaskEnv(), 3)
     with pytest.raises(ValueError, match="no pretrained function encoder is shipped for 'CartPole-v1'"):
