@@ -65,13 +65,9 @@ def _parallel_loop(make: Callable[[], object]) -> Callable[[np.ndarray], None]:
 
 
 def _mpe2_simple_tag() -> object:
-    # mpe2 1.2 renamed simple_tag_v3 to simple_tag_v4; the range in pyproject admits both.
-    try:
-        from mpe2 import simple_tag_v4 as simple_tag
-    except ImportError:
-        from mpe2 import simple_tag_v3 as simple_tag
+    from mpe2 import simple_tag_v4  # mpe2 1.2 renamed simple_tag_v3; pyproject asks for mpe2 >= 1.2
 
-    return simple_tag.parallel_env(
+    return simple_tag_v4.parallel_env(
         num_good=1,
         num_adversaries=1,
         num_obstacles=0,

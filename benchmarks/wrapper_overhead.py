@@ -6,12 +6,12 @@ Usage:
 Measures full 1000-step episodes (reset included) per second:
 - bare: fe/HalfCheetahHiP-v0 with ``n_example_points=0``, no wrapper (the reference);
 - examples: the wrapper with ``source="examples"`` at the env's default N (goal ≥ 0.8×), and for other N;
-- online: ``source="online"``, ``n_example_points=0``, for several ``update_every`` and
-  ``sample_every`` (goal ≥ 0.7× at the defaults);
+- online: ``source="online"``, ``n_example_points=0``, for several ``update_every``, ``sample_every`` and
+  ``dense_steps`` (goal ≥ 0.7× at the defaults);
 and what a reset costs, split into simulating the example transitions and encoding them. Also the held-out
-MSE of the coefficients against N (how many examples the default needs), and of the online coefficients
-after 100/500/1000 steps of an episode next to the example coefficients of the same tasks, evaluated on the
-same held-out transitions.
+MSE of the coefficients against N (how many examples the default needs), and, in raw output units, of the
+online coefficients after 25/100/500/1000 steps of an episode next to the example coefficients of the same
+20 tasks, all evaluated on the same held-out transitions.
 """
 
 from __future__ import annotations
@@ -39,8 +39,14 @@ from fe_envs.wrappers.pretrained import pretrained_path  # noqa: E402
 DEFAULT_N = inspect.signature(HalfCheetahHiPEnv).parameters["n_example_points"].default
 _WRAPPER = inspect.signature(FunctionEncodingWrapper).parameters
 DEFAULT_ONLINE = {name: _WRAPPER[name].default for name in ("update_every", "sample_every", "dense_steps")}
-# Before the stride: every transition used (the previous release's default).
+# Before the stride: every transition a sample, a solve every 25 (the previous release's default).
 EVERY_STEP = {"update_every": 25, "sample_every": 1, "dense_steps": 0}
+# The settings measured side by side (speed and accuracy); --quick measures the first two.
+SETTINGS = [DEFAULT_ONLINE, EVERY_STEP] + [
+    {"update_every": u, "sample_every": s, "dense_steps": d}
+    for u, s, d in ((1, 1, 0), (25, 5, 0), (25, 5, 100), (10, 5, 100), (25, 10, 100), (25, 5, 50))
+    if {"update_every": u, "sample_every": s, "dense_steps": d} != DEFAULT_ONLINE
+]
 
 
 def episodes_per_second(env: gym.Env, n_episodes: int, episode_steps: int) -> float:
@@ -57,9 +63,7 @@ def online_name(update_every: int, sample_every: int, dense_steps: int) -> str:
     return f"online update_every={update_every} sample_every={sample_every} dense_steps={dense_steps}"
 
 
-def online_accuracy(
-    encoder: FunctionEncoder, n_tasks: int, steps: int, variants: dict[str, dict] | None = None
-) -> dict:
+def online_accuracy(encoder: FunctionEncoder, n_tasks: int, steps: int, settings: list[dict]) -> dict:
     """Held-out MSE of online coefficients after t steps, beside the example coefficients of each task.
 
     Every variant sees the same tasks, the same actions and the same held-out transitions (2,000 new
@@ -67,14 +71,7 @@ def online_accuracy(
     the reference for "no information".
     """
     checkpoints = [t for t in (25, 100, 500, 1000) if t <= steps]
-    variants = variants or {
-        online_name(**kwargs): kwargs
-        for kwargs in (
-            DEFAULT_ONLINE,
-            EVERY_STEP,
-            {"update_every": 25, "sample_every": 5, "dense_steps": 0},
-        )
-    }
+    variants = {online_name(**kwargs): kwargs for kwargs in settings}
     per_task: dict[str, dict[str, list[float]]] = {
         name: {str(t): [] for t in checkpoints} for name in variants
     }
@@ -139,13 +136,7 @@ def main() -> None:
     candidates = {"bare": make(wrap=False, n=0), f"examples N={DEFAULT_N}": make()}
     for n in (50, 1000) if not args.quick else ():
         candidates[f"examples N={n}"] = make(n=n)
-    settings = [DEFAULT_ONLINE, EVERY_STEP]
-    if not args.quick:
-        settings += [
-            {"update_every": 1, "sample_every": 1, "dense_steps": 0},
-            {"update_every": 25, "sample_every": 5, "dense_steps": 0},
-            {"update_every": 100, "sample_every": 5, "dense_steps": 100},
-        ]
+    settings = SETTINGS[:2] if args.quick else SETTINGS
     for online in settings:
         candidates[online_name(**online)] = make("online", **online)
     rates = _timing.interleaved(
@@ -188,7 +179,7 @@ def main() -> None:
         str(n): encoder.evaluate(xs, data["y"], n_examples=n, seed=0)["mse"]
         for n in (10, 25, 50, 100, 200, 500, 1000, 2000)
     }
-    online_mse = online_accuracy(encoder, n_tasks=2 if args.quick else 20, steps=steps)
+    online_mse = online_accuracy(encoder, n_tasks=2 if args.quick else 20, steps=steps, settings=settings)
     default_online = online_name(**DEFAULT_ONLINE)
     result = {
         "machine": _timing.machine(),

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -56,6 +58,7 @@ class StreamingCoefficients:
         n, m = encoder.input_dim, encoder.output_dim
         self._buffer_x = np.empty((self.buffer_size, n), dtype=np.float32)
         self._buffer_y = np.empty((self.buffer_size, m), dtype=np.float32)
+        self._diagonal = np.arange(encoder.n_basis)
         self.reset()
 
     def reset(self) -> None:
@@ -90,12 +93,14 @@ class StreamingCoefficients:
         if not (np.isfinite(xs_a).all() and np.isfinite(ys_a).all()):
             raise ValueError("update got NaN or inf in xs or ys; no points were added")
         if xs_a.shape[0] >= self.buffer_size:
-            self._flush()
-            self._accumulate(xs_a, ys_a)
+            with _single_threaded_blas():
+                self._flush()
+                self._accumulate(xs_a, ys_a)
             self.count += xs_a.shape[0]
             return
         if self._n_buffered + xs_a.shape[0] > self.buffer_size:
-            self._flush()
+            with _single_threaded_blas():
+                self._flush()
         end = self._n_buffered + xs_a.shape[0]
         self._buffer_x[self._n_buffered : end] = xs_a
         self._buffer_y[self._n_buffered : end] = ys_a
@@ -105,19 +110,21 @@ class StreamingCoefficients:
     @property
     def coefficients(self) -> np.ndarray:
         """The coefficients of all points seen, shape ``encoder.coefficient_shape``."""
-        self._flush()
-        if self.count == 0:
-            raise ValueError("no points seen yet: call update first (or use a prior)")
-        b = self._b_sum / self.count
-        if not self._needs_gram:
-            return b.astype(np.float32)
-        # c = (G + λI)⁻¹ b with the running means G = Σ gᵀg / d and b = Σ gᵀy / d.
-        system = self._g_sum / self.count + self.encoder.config["regularization"] * np.eye(b.shape[-1])
-        try:
-            c = np.linalg.solve(system, b[..., None])[..., 0]
-        except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
-            c = (np.linalg.pinv(system) @ b[..., None])[..., 0]
-        return c.astype(np.float32)
+        with _single_threaded_blas():
+            self._flush()
+            if self.count == 0:
+                raise ValueError("no points seen yet: call update first (or use a prior)")
+            b = self._b_sum / self.count
+            if not self._needs_gram:
+                return b.astype(np.float32)
+            # c = (G + λI)⁻¹ b with the running means G = Σ gᵀg / d and b = Σ gᵀy / d.
+            system = self._g_sum / self.count
+            system[..., self._diagonal, self._diagonal] += self.encoder.config["regularization"]
+            try:
+                c = np.linalg.solve(system, b[..., None])[..., 0]
+            except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
+                c = (np.linalg.pinv(system) @ b[..., None])[..., 0]
+            return c.astype(np.float32)
 
     def _flush(self) -> None:
         if self._n_buffered:
@@ -138,10 +145,6 @@ class StreamingCoefficients:
         # The torch path's maths in numpy: for the tens of points an online wrapper pushes at a time,
         # torch's per-operation dispatch costs more than the arithmetic. It also keeps a forked worker
         # (an async vector env) out of torch's thread pool.
-        with _single_threaded_blas():
-            return self._sums_numpy_unlimited(xs, ys)
-
-    def _sums_numpy_unlimited(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         encoder, (basis_net, average_net, x_mean, x_std, y_scale) = self.encoder, self._numpy_nets
         xs_n = (xs - x_mean) / x_std
         ys_n = ys / y_scale
@@ -180,15 +183,29 @@ class StreamingCoefficients:
 
 
 @functools.cache
-def _blas_controller() -> ThreadpoolController:
-    return ThreadpoolController()  # finds the loaded BLAS libraries once (milliseconds)
+def _blas_libraries() -> tuple[Any, ...]:
+    # Found once (milliseconds); numpy's BLAS is loaded by then, since this module imports numpy.
+    return tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
 
 
-def _single_threaded_blas() -> Any:
-    """BLAS on one thread for a block: products this small gain nothing from threads, and where cores
-    are shared (several env workers, a training process) threaded BLAS was 60x slower (25 points through
-    the shipped cheetah basis: 30 ms against 0.5 ms on one thread)."""
-    return _blas_controller().limit(limits=1, user_api="blas")
+@contextlib.contextmanager
+def _single_threaded_blas() -> Iterator[None]:
+    """BLAS (and LAPACK) on one thread for a block, then as it was.
+
+    Products and solves this small gain nothing from threads, and where cores are shared (several env
+    workers, a training process) threaded BLAS was 60x slower here (25 points through the shipped
+    cheetah basis: 30 ms against 0.5 ms on one thread). Set directly rather than with
+    ``threadpoolctl.threadpool_limits``, which costs 40 µs a call.
+    """
+    libraries = _blas_libraries()
+    before = [library.num_threads for library in libraries]
+    for library in libraries:
+        library.set_num_threads(1)
+    try:
+        yield
+    finally:
+        for library, threads in zip(libraries, before, strict=True):
+            library.set_num_threads(threads)
 
 
 def _numpy_networks(encoder: FunctionEncoder) -> tuple | None:

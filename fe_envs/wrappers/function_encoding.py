@@ -65,13 +65,15 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     - ``source="examples"`` (the paper's setting): at reset the coefficients are computed from the
       example data the environment puts in ``info["function_data"]``, and held for the episode.
     - ``source="online"``: the coefficients start at the training functions' mean coefficients (the
-      encoder's ``coefficient_mean``); every ``sample_every``-th step's sample of the function is
-      accumulated in constant memory (``StreamingCoefficients``) and the coefficients are re-solved every
-      ``update_every`` steps, so the agent adapts within the episode. Every step of the first
-      ``dense_steps`` is used; after them consecutive transitions add little that the coefficients do
-      not know, and a stride saves most of the encoder's work (``benchmarks/wrapper_overhead.py``
-      measures both). Samples come from
-      ``info["function_sample"]`` or, for an environment that is not ours, from ``function_spec``.
+      encoder's ``coefficient_mean``); the agent's own transitions are accumulated in constant memory
+      (``StreamingCoefficients``) and the coefficients are re-solved after every ``update_every`` new
+      samples, so the agent adapts within the episode. Every step of the first ``dense_steps`` is a
+      sample (a re-solve every ``update_every`` steps), when each one still moves the coefficients
+      much; after them every ``sample_every``-th step is, since consecutive transitions are nearly the
+      same point of the function. The work then follows what there is to learn: on fe/HalfCheetahHiP the
+      defaults cost a third of using every step, with the same coefficients at 100 steps and a held-out
+      error 2–4 % higher at 500–1000 (``benchmarks/wrapper_overhead.py`` measures both). Samples come
+      from ``info["function_sample"]`` or, for an environment that is not ours, from ``function_spec``.
 
     The coefficients (flattened, and normalised by the training coefficients' mean and std when
     ``normalize``) are concatenated to the observation (``observation="concat"``; the observation
@@ -92,11 +94,11 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         function_spec: how to read (x, y) from each transition for ``source="online"`` (default:
             ``info["function_sample"]``). ``FunctionSpec.transition`` and ``FunctionSpec.reward`` cover
             stock environments.
-        update_every: steps between re-solving the online coefficients (1 = every step).
-        sample_every: for ``source="online"``, use every ``sample_every``-th transition (1 = all).
-        dense_steps: for ``source="online"``, the first ``dense_steps`` steps of an episode are all
-            used, where each new sample still changes the coefficients much; ``sample_every`` applies
-            after them.
+        update_every: for ``source="online"``, new samples between re-solving the coefficients (1 =
+            every sample).
+        sample_every: for ``source="online"``, after ``dense_steps``, every ``sample_every``-th
+            transition is a sample (1 = all).
+        dense_steps: for ``source="online"``, how many first steps of an episode are all samples.
         normalize: standardise the coefficients with the encoder's training statistics.
         observation: ``"auto"``, ``"concat"`` or ``"dict"``.
 
@@ -179,7 +181,9 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if source == "online":
             from fe_envs.encoder import StreamingCoefficients
 
-            self._stream = StreamingCoefficients(self.encoder, buffer_size=self.update_every)
+            # The samples between two solves go through the encoder in one batch (at most 256 at a time,
+            # so that a large update_every does not allocate a large buffer).
+            self._stream = StreamingCoefficients(self.encoder, buffer_size=min(self.update_every, 256))
         self._steps = 0
         self._last_obs: Any = None
 
@@ -206,8 +210,8 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._steps += 1
             if self._steps <= self.dense_steps or (self._steps - 1) % self.sample_every == 0:
                 self._stream.update(*self._sample(action, obs, reward, info))
-            if self._steps % self.update_every == 0 and self._stream.count:
-                self._set_coefficients(self._stream.coefficients)
+                if self._stream.count % self.update_every == 0:
+                    self._set_coefficients(self._stream.coefficients)
         self._last_obs = obs
         info["coefficients"] = self.coefficients
         return self._observe(obs), reward, terminated, truncated, info

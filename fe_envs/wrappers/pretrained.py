@@ -34,8 +34,9 @@ def pretrained_path(env_id: str) -> str:
             k for k, v in PRETRAINED.items() if os.path.exists(os.path.join(ENCODER_DIR, f"{v}.pt"))
         )
         raise ValueError(
-            f"no pretrained function encoder is shipped for {env_id!r}; pass encoder= (a FunctionEncoder or "
-            f"a path), or train one with `fe-envs train-encoder`. Shipped for: {available}"
+            f"no pretrained function encoder is shipped for {env_id!r}; pass encoder= (a FunctionEncoder "
+            f"or a path), or train one with `fe-envs train-encoder ENV_ID` (it writes "
+            f"./encoders/<name>.pt; pass that path as encoder=). Shipped for: {available}"
         )
     return path
 

@@ -7,7 +7,6 @@ finite zero-shot evaluation metrics for every held-out split.
 
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -45,8 +44,8 @@ def run_cli(script: str, tmp_path: Path, flags: list[str], summary: str = "summa
     tmp_path.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, str(AGENTS / script), "--runs-dir", str(tmp_path / "runs")]
     command += ["--summary-path", str(tmp_path / "out" / summary), *flags]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    # The user's environment as it is: no thread settings that a user's run would not have.
+    return subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
 
 
 def tensorboard_scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:

@@ -110,11 +110,12 @@ def test_online_coefficients_converge_to_the_example_coefficients(linear_encoder
 
 
 def test_online_with_a_stride_solves_exactly_the_dense_then_strided_samples(linear_encoder):
+    # Samples: steps 1-4, then every 3rd (7, 10, ..., 19); a solve after every 3 new samples.
     env = FunctionEncodingWrapper(
         LinearTaskEnv(),
         linear_encoder,
         source="online",
-        update_every=10,
+        update_every=3,  # samples between solves: after steps 3, 10 and 19
         sample_every=3,
         dense_steps=4,
         normalize=False,
@@ -126,7 +127,11 @@ def test_online_with_a_stride_solves_exactly_the_dense_then_strided_samples(line
         if t <= 4 or t % 3 == 1:  # steps 1, 2, 3, 4, then 7, 10, ...
             xs.append(info["function_sample"]["x"])
             ys.append(info["function_sample"]["y"])
+        if t == 9:
+            held = info["coefficients"]
     assert len(xs) == 9
+    first_three = linear_encoder.compute_coefficients(np.array(xs[:3]), np.array(ys[:3]))
+    np.testing.assert_allclose(held, first_three, rtol=1e-4, atol=1e-5)
     expected = linear_encoder.compute_coefficients(np.array(xs), np.array(ys))
     np.testing.assert_allclose(info["coefficients"], expected, rtol=1e-4, atol=1e-5)
 
