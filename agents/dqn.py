@@ -26,7 +26,6 @@ from gymnasium.vector import AutoresetMode
 
 import fe_envs
 from fe_envs import checkpoint as ckpt
-from fe_envs.atomic import atomic_path
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.wrappers import with_context
 
@@ -433,10 +432,7 @@ if __name__ == "__main__":
     writer.add_scalar("charts/SPS", int((global_step - start_step) / wall_time), global_step)
 
     if args.save_model:
-        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        with atomic_path(model_path) as tmp:
-            torch.save(q_network.state_dict(), tmp)
-        print(f"model and checkpoint saved to {model_path}, {os.path.join(run_dir, ckpt.CHECKPOINT_NAME)}")
+        ckpt.save_model(run_dir, args.exp_name, q_network)
     ckpt.write_summary(
         args.summary_path or os.path.join(run_dir, "summary.json"), args=asdict(args), run_name=run_name,
         global_step=global_step, start_step=start_step, wall_time=wall_time, final_eval=final_eval, log=log,

@@ -231,6 +231,15 @@ def restore(checkpoint: dict, objects: dict[str, Stateful], rng: np.random.Gener
     return RunLog(checkpoint["episodes"], checkpoint["eval_history"])
 
 
+def save_model(run_dir: str, exp_name: str, model: torch.nn.Module) -> str:
+    """Writes the trained model's state dict to ``<run_dir>/<exp_name>.cleanrl_model`` atomically."""
+    path = os.path.join(run_dir, f"{exp_name}.cleanrl_model")
+    with atomic_path(path) as tmp:
+        torch.save(model.state_dict(), tmp)
+    print(f"model and checkpoint saved to {path}, {os.path.join(run_dir, CHECKPOINT_NAME)}")
+    return path
+
+
 def write_summary(
     path: str | os.PathLike,
     *,

@@ -79,7 +79,7 @@ class TagParallelEnv(ParallelEnv, EzPickle):
         self._game = TagGame()
         self._steps = 0
         self._runner_path: deque[np.ndarray] = deque(maxlen=PATH_LENGTH)
-        self._window: HumanWindow | None = None
+        self._window = HumanWindow("tag_po_v0", RENDER_FPS, scale=2)  # opens on the first frame
 
     def observation_space(self, agent: str) -> spaces.Box:
         """The (cached) observation space of ``agent``."""
@@ -163,16 +163,12 @@ class TagParallelEnv(ParallelEnv, EzPickle):
         frame = draw_frame(self._game.pos[0], self._game.pos[1], self._runner_path)
         if self.render_mode == "rgb_array":
             return frame
-        if self._window is None:
-            self._window = HumanWindow("tag_po_v0", RENDER_FPS, scale=2)
         self._window.show(frame)
         return None
 
     def close(self) -> None:
         """Closes the ``"human"`` window, if one is open."""
-        if self._window is not None:
-            self._window.close()
-            self._window = None
+        self._window.close()
 
     def state(self) -> np.ndarray:
         """Global state ``(tagger pos, tagger vel, runner pos, runner vel)``, float32 ``(8,)``."""

@@ -218,7 +218,9 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         self._task = np.zeros(2, np.float32)
         self._task_xy = (0.0, 0.0)
         self._has_episode = False
-        self._window: HumanWindow | None = None
+        self._window = HumanWindow(
+            "fe/MsPacmanGoal-v0", self.metadata["render_fps"], scale=3
+        )  # opens on the first "human" frame
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -317,16 +319,12 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             self._draw_goal(frame)
         if self.render_mode == "rgb_array":
             return frame
-        if self._window is None:
-            self._window = HumanWindow("fe/MsPacmanGoal-v0", self.metadata["render_fps"], scale=3)
         self._window.show(frame)
         return None
 
     def close(self) -> None:
         """Closes the ``"human"`` window, if one is open."""
-        if self._window is not None:
-            self._window.close()
-            self._window = None
+        self._window.close()
 
     def _draw_goal(self, frame: np.ndarray) -> None:
         column = round(self._goal_xy[0] + SPRITE_OFFSET[0])

@@ -167,7 +167,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._example_rng: np.random.Generator | None = None
         # The runner's latest positions, kept only when rendering.
         self._runner_path: deque[np.ndarray] = deque(maxlen=PATH_LENGTH)
-        self._window: HumanWindow | None = None
+        self._window = HumanWindow("fe/TagPO-v0", RENDER_FPS, scale=2)  # opens on the first frame
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -241,16 +241,12 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         frame = draw_frame(self._game.pos[0], self._game.pos[1], self._runner_path)
         if self.render_mode == "rgb_array":
             return frame
-        if self._window is None:
-            self._window = HumanWindow("fe/TagPO-v0", RENDER_FPS, scale=2)
         self._window.show(frame)
         return None
 
     def close(self) -> None:
         """Closes the `"human"` window, if one is open."""
-        if self._window is not None:
-            self._window.close()
-            self._window = None
+        self._window.close()
 
     def _requested_adversary(self, options: Mapping[str, Any] | None) -> int | None:
         index = check_reset_options(options, _RESET_OPTIONS).get("adversary")
