@@ -1,0 +1,322 @@
+"""fe/HalfCheetahHiP as one batched vector env on MuJoCo Warp: many worlds, each with its own dynamics."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from fe_envs.envs import _cheetah_params as params
+from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator
+from fe_envs.envs._contract import (
+    check_keywords,
+    check_n_example_points,
+    check_reset_options,
+    spawn_generators,
+)
+from fe_envs.envs.half_cheetah_hip import RESET_OPTIONS, HalfCheetahHiPEnv, load_state_pool
+
+# A world whose velocities pass this is treated as diverged, as MuJoCo C treats |qacc| > mjMAXVAL.
+DIVERGED = 1e10
+
+
+def make_vector_env(num_envs: int, device: str | None = None, **kwargs: Any) -> gym.vector.VectorEnv:
+    """The ``vector_entry_point`` of fe/HalfCheetahHiP: the Warp vector env, or the reference CPU envs.
+
+    ``gym.make_vec`` picks a registered ``vector_entry_point`` whenever no ``vectorization_mode`` is given,
+    so without ``device`` this returns what ``make_vec`` returned before there was one: the CPU
+    environment in a ``SyncVectorEnv`` (with the registered time limit). With ``device="cpu"`` or
+    ``"cuda"`` it returns :class:`HalfCheetahHiPWarpVectorEnv`.
+    """
+    if device is None:
+        steps = kwargs.pop("max_episode_steps", None)
+
+        def make_one() -> gym.Env:
+            env = HalfCheetahHiPEnv(**kwargs)
+            return gym.wrappers.TimeLimit(env, steps) if steps else env
+
+        return gym.vector.SyncVectorEnv([make_one] * num_envs)
+    return HalfCheetahHiPWarpVectorEnv(num_envs, device=device, **kwargs)
+
+
+class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
+    """fe/HalfCheetahHiP with ``num_envs`` worlds simulated together on MuJoCo Warp (CPU or GPU).
+
+    ## Description
+    The batched twin of :class:`~fe_envs.envs.half_cheetah_hip.HalfCheetahHiPEnv`: sub-environment i is
+    that environment, seeded with ``seed + i`` (as ``SyncVectorEnv`` seeds its sub-environments), so
+    tasks, start states and example inputs are drawn exactly as the CPU envs draw them. The physics of
+    every world runs in one MuJoCo Warp batch (float32), ``frame_skip`` steps per call as one captured
+    graph; each world's hidden parameters live in its own slot of the batched model fields
+    (``_warp_sim.PER_WORLD_FIELDS``), filled from a model compiled on the host with MjSpec for that task.
+
+    ## Action Space, Observation Space, Rewards, Starting State
+    As the CPU env, batched: actions ``(N, 6)``, observations float64 ``(N, 17)``, rewards float64 ``(N,)``.
+
+    ## Episode End
+    Never terminates; truncated after ``max_episode_steps`` (the registered 1000). Autoreset is
+    ``NEXT_STEP``: the step after a done resets that world (action ignored, reward 0, the new episode's
+    reset info) with newly drawn hidden parameters. A diverging world (non-finite velocities or beyond
+    1e10; checked once per env step where MuJoCo C checks every physics step) is reset to qpos0 and its
+    episode truncated with reward 0 and ``info["unstable"]`` set for it.
+
+    ## Perturbing Function
+    As the CPU env. ``info`` batches the CPU env's contract: at reset (and for the worlds that reset in a
+    step) ``function_data`` ``{"x": float32 (N, n, 23), "y": float32 (N, n, 17)}`` and ``task`` float32
+    ``(N, 14)``; on steps ``function_sample`` ``{"x": (N, 23), "y": (N, 17)}``, ``x_position``,
+    ``x_velocity``, ``reward_forward``, ``reward_ctrl``; every key with a ``_key`` mask as Gymnasium's
+    vector envs write them. Example transitions are simulated on the host with ``mujoco.rollout`` in
+    float64 (the CPU env's simulator), not on the device. ``reset(options={"hidden_params": ...})`` takes
+    an array ``(N, 14)`` (or one vector / name → ratio mapping for every world).
+
+    ## Arguments
+    ``num_envs`` (int), ``device`` (Warp device: ``"cpu"``, ``"cuda"``, ``"cuda:0"``),
+    ``max_episode_steps`` (int or None: 1000 when made through ``gym.make_vec``), and the CPU env's
+    ``ranges``, ``n_example_points``, ``n_threads``, ``frame_skip``, ``forward_reward_weight``,
+    ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults. Rendering is not supported.
+
+    ## Registered Configurations
+    ``gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=N, vectorization_mode="vector_entry_point",
+    device="cpu")`` and the same for ``fe/HalfCheetahHiP-OOD-v0``.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        device: str = "cpu",
+        max_episode_steps: int | None = None,
+        ranges: str | Mapping[str, Any] = "train",
+        n_example_points: int = 100,
+        n_threads: int | None = None,
+        frame_skip: int = 5,
+        forward_reward_weight: float = 1.0,
+        ctrl_cost_weight: float = 0.1,
+        reset_noise_scale: float = 0.1,
+        **kwargs: Any,
+    ) -> None:
+        check_keywords("HalfCheetahHiPWarpVectorEnv", kwargs, ())
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"expected num_envs to be an int >= 1, received {num_envs!r}")
+        if max_episode_steps is not None and max_episode_steps < 1:
+            raise ValueError(f"expected max_episode_steps to be None or >= 1, received {max_episode_steps!r}")
+        from fe_envs.envs._warp_sim import WarpWorlds  # warp is imported only when this env is made
+
+        self.num_envs = num_envs
+        self.max_episode_steps = max_episode_steps
+        self.n_example_points = check_n_example_points(n_example_points)
+        self._ranges = params.make_ranges(ranges)
+        self._forward_reward_weight = forward_reward_weight
+        self._ctrl_cost_weight = ctrl_cost_weight
+        self._reset_noise_scale = reset_noise_scale
+        self._builder = CheetahModelBuilder()
+        stock = self._builder.build(np.ones(len(params.NAMES)))
+        self._init_qpos, self._init_qvel = stock.qpos0.copy(), np.zeros(stock.nv)
+        self.dt = stock.opt.timestep * frame_skip
+        self._simulator = TransitionSimulator(frame_skip, n_threads or 1)
+        self.worlds = WarpWorlds(stock, num_envs, device, frame_skip)
+        self.device = device
+        self.hidden_param_names: tuple[str, ...] = params.NAMES
+        big = np.finfo(np.float64).max
+        self.single_observation_space = gym.spaces.Box(-big, big, (17,), np.float64)
+        low, high = stock.actuator_ctrlrange.T.astype(np.float32)
+        self.single_action_space = gym.spaces.Box(low, high, (stock.nu,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.task_space = gym.spaces.Box(0.0, np.finfo(np.float32).max, (len(params.NAMES),), np.float32)
+        self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
+        self.spec_kwargs = {"ranges": ranges, "n_example_points": n_example_points, "frame_skip": frame_skip}
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._task_rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._data_rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._tasks = np.ones((num_envs, len(params.NAMES)), dtype=np.float32)
+        self._models: list[mujoco.MjModel | None] = [None] * num_envs
+        self._obs = np.zeros((num_envs, 17))
+        self._elapsed = np.zeros(num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._has_episode = False
+
+    @property
+    def task(self) -> np.ndarray:
+        """Every world's hidden-parameter ratios, float32 (N, 14) (a copy)."""
+        return self._tasks.copy()
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets every world with newly drawn dynamics (or ``options["hidden_params"]``).
+
+        Raises:
+            ValueError: on unknown options, invalid hidden parameters or a seed list of the wrong length.
+        """
+        options = check_reset_options(options, RESET_OPTIONS)
+        exact = self._parse_exact(options["hidden_params"]) if "hidden_params" in options else None
+        if seed is None or isinstance(seed, int):
+            seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"expected {self.num_envs} seeds, received {len(seeds)}")
+        for i, world_seed in enumerate(seeds):
+            if world_seed is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(world_seed)
+            if world_seed is not None or self._task_rngs[i] is None:
+                self._task_rngs[i], self._data_rngs[i] = spawn_generators(world_seed, 2)
+        mask = np.ones(self.num_envs, dtype=bool)
+        info = self._reset_worlds(mask, exact)
+        self._has_episode = True
+        return self._obs.copy(), info
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One env step of every world; worlds done at the previous step reset instead (NEXT_STEP).
+
+        Raises:
+            ValueError: if ``actions`` is not (N, 6) or holds NaN or infinity.
+            RuntimeError: before the first ``reset``.
+        """
+        if not self._has_episode:
+            raise RuntimeError("call reset() before step(): the vector environment has no episodes yet")
+        actions = np.asarray(actions)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(
+                f"Action dimension mismatch. Expected {self.action_space.shape}, found {actions.shape}"
+            )
+        if not np.isfinite(actions).all():
+            raise ValueError("actions must be finite numbers; got NaN or infinity")
+        stepping = ~self._autoreset
+        previous = self._obs
+        x_before = self.worlds.data.qpos.numpy()[:, 0].astype(np.float64)
+        self.worlds.step(actions)
+        qpos, qvel = self.worlds.state()
+        unstable = stepping & ~(np.isfinite(qvel).all(axis=1) & (np.abs(qvel) < DIVERGED).all(axis=1))
+        if unstable.any():
+            self.worlds.reset_worlds(unstable, self._init_qpos, self._init_qvel)
+            qpos, qvel = self.worlds.state()
+        x_velocity = (qpos[:, 0] - x_before) / self.dt
+        obs = np.concatenate((qpos[:, 1:], qvel), axis=1)
+        forward = self._forward_reward_weight * x_velocity
+        ctrl_cost = self._ctrl_cost_weight * np.square(actions).sum(axis=1)
+        rewards = np.where(stepping & ~unstable, forward - ctrl_cost, 0.0)
+        self._elapsed += stepping
+        limit = self.max_episode_steps or math.inf
+        truncated = stepping & ((self._elapsed >= limit) | unstable)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        x = np.concatenate(
+            (previous, np.clip(actions, self.single_action_space.low, self.single_action_space.high)), axis=1
+        )
+        step_info = {
+            "x_position": qpos[:, 0],
+            "x_velocity": x_velocity,
+            "reward_forward": forward,
+            "reward_ctrl": -ctrl_cost,
+            "function_sample": {"x": x.astype(np.float32), "y": (obs - previous).astype(np.float32)},
+        }
+        self._obs = obs
+        info = _masked(step_info, stepping)
+        if unstable.any():
+            info.update(_masked({"unstable": unstable.copy()}, unstable))
+        resetting = self._autoreset.copy()  # _reset_worlds clears the flags
+        if resetting.any():
+            info = _merge(info, self._reset_worlds(resetting, None), resetting)
+        info["task"], info["_task"] = self.task, np.ones(self.num_envs, dtype=bool)
+        self._autoreset = truncated | terminated
+        return self._obs.copy(), rewards, terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Releases the device arrays."""
+        self.worlds = None
+
+    def _parse_exact(self, value: Any) -> np.ndarray:
+        array = None if isinstance(value, Mapping) else np.asarray(value, dtype=np.float64)
+        if array is not None and array.shape == (self.num_envs, len(params.NAMES)):
+            return np.stack([params.parse_hidden_params(row) for row in array])
+        if array is not None and array.ndim == 2:
+            raise ValueError(
+                f"hidden_params must be ({self.num_envs}, {len(params.NAMES)}) ratios, one row per world, "
+                f"or one task for every world; got an array of shape {array.shape}"
+            )
+        return np.repeat(params.parse_hidden_params(value)[None], self.num_envs, axis=0)
+
+    def _reset_worlds(self, mask: np.ndarray, exact: np.ndarray | None) -> dict[str, Any]:
+        """Draws the masked worlds' tasks and start states exactly as the CPU env's ``reset`` does."""
+        worlds = np.flatnonzero(mask)
+        models, qpos, qvel = [], [], []
+        n = self.n_example_points
+        data_x = np.zeros((self.num_envs, n, 23), dtype=np.float32)
+        data_y = np.zeros((self.num_envs, n, 17), dtype=np.float32)
+        scale = self._reset_noise_scale
+        for i in worlds:
+            sampled = self._ranges.sample(self._task_rngs[i])  # advances on every reset, as on the CPU
+            ratios = sampled if exact is None else exact[i]
+            model = self._builder.build(ratios)
+            models.append(model)
+            self._tasks[i] = ratios.astype(np.float32)
+            rng = self._rngs[i]
+            qpos.append(self._init_qpos + rng.uniform(low=-scale, high=scale, size=model.nq))
+            qvel.append(self._init_qvel + scale * rng.standard_normal(model.nv))
+            if n > 0:
+                data_x[i], data_y[i] = self._example_transitions(model, n, self._data_rngs[i])
+        self.worlds.set_worlds(worlds, models)
+        self.worlds.reset_worlds(mask, np.array(qpos), np.array(qvel))
+        all_qpos, all_qvel = self.worlds.state()
+        self._obs = self._obs.copy()
+        self._obs[mask] = np.concatenate((all_qpos[mask, 1:], all_qvel[mask]), axis=1)
+        self._elapsed[mask] = 0
+        self._autoreset[mask] = False
+        info: dict[str, Any] = {"x_position": all_qpos[:, 0], "task": self.task}
+        if n > 0:
+            info["function_data"] = {"x": data_x, "y": data_y}
+        return _masked(info, mask)
+
+    def _example_transitions(
+        self, model: mujoco.MjModel, n: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        # The CPU env's example_transitions, with this world's model (the same draws, the same simulator).
+        pool_qpos, pool_qvel = load_state_pool()
+        index = rng.integers(len(pool_qpos), size=n)
+        obs = np.concatenate([pool_qpos[index, 1:], pool_qvel[index]], axis=1)
+        actions = rng.uniform(-1.0, 1.0, size=(n, model.nu))
+        qpos = np.concatenate([np.zeros((n, 1)), obs[:, :8]], axis=1)
+        next_qpos, next_qvel = self._simulator.next_states(model, qpos, obs[:, 8:], actions)
+        y = np.concatenate([next_qpos[:, 1:], next_qvel], axis=1) - obs
+        x = np.concatenate([obs, actions], axis=1)
+        return x.astype(np.float32), y.astype(np.float32)
+
+
+def _masked(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """Gymnasium's vector info layout: every key (nested dicts too) with its ``_key`` boolean mask."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        out[key] = _masked(value, mask) if isinstance(value, dict) else value
+        out[f"_{key}"] = mask.copy()
+    return out
+
+
+def _merge(step_info: dict[str, Any], reset_info: dict[str, Any], reset: np.ndarray) -> dict[str, Any]:
+    """Step info of the stepped worlds and reset info of the reset ones, one key set with their masks."""
+    out = dict(step_info)
+    for key, value in reset_info.items():
+        if key.startswith("_"):
+            continue
+        if key not in out:
+            out[key], out[f"_{key}"] = value, reset_info[f"_{key}"]
+        elif isinstance(value, dict):
+            out[key] = _merge(out[key], value, reset)
+            out[f"_{key}"] = out[f"_{key}"] | reset
+        else:
+            out[key] = np.where(reset.reshape(-1, *([1] * (value.ndim - 1))), value, out[key])
+            out[f"_{key}"] = out[f"_{key}"] | reset
+    return out
