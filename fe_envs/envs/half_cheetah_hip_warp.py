@@ -83,8 +83,10 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults. Rendering is not supported.
 
     ## Registered Configurations
+    ``make_vector_env`` is the ``vector_entry_point`` for fe/HalfCheetahHiP-v0 and -OOD-v0:
     ``gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=N, vectorization_mode="vector_entry_point",
-    device="cpu")`` and the same for ``fe/HalfCheetahHiP-OOD-v0``.
+    device="cpu")`` once the ids register it; until then pass the spec with it set
+    (``dataclasses.replace(gym.spec(id), vector_entry_point=...)``) or call ``make_vector_env`` directly.
 
     ## Version History
     - v0: initial release.

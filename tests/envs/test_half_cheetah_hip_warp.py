@@ -6,6 +6,8 @@ module shares one small env where it can and keeps worlds and steps few.
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from fe_envs.envs import _cheetah_params as params  # noqa: E402
 from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv  # noqa: E402
 
 N = 3
+ENTRY_POINT = "fe_envs.envs.half_cheetah_hip_warp:make_vector_env"
 # Float32 Warp against float64 MuJoCo C, same tasks, same gait, reset_noise_scale=0. Contacts make the
 # trajectory chaotic: MuJoCo C itself, with its start velocities moved by 1e-6 (float32 rounding), ends
 # 100 steps of this gait up to 0.06 apart in positions and 1.4 in velocities. Measured Warp-vs-C
@@ -26,16 +29,22 @@ EARLY_STEPS, EARLY_POS_TOL, EARLY_VEL_TOL = 20, 1e-3, 2e-2
 POS_TOL, VEL_TOL = 0.5, 10.0  # over all 100 steps: the same motion, not a different gait
 
 
+def make_vec(env_id: str, num_envs: int, **kwargs) -> gym.vector.VectorEnv:
+    # The registered ids do not name the Warp entry point yet (it would make make_vec's default mode
+    # refuse vector_kwargs and wrappers); the spec gets it here, so the path is the one users will take.
+    spec = dataclasses.replace(gym.spec(env_id), vector_entry_point=ENTRY_POINT)
+    return gym.make_vec(spec, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+
+
 def gait(step: int, n: int = N) -> np.ndarray:
     return np.repeat((0.5 * np.sin(0.3 * step + np.arange(6)))[None], n, axis=0).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
 def envs():
-    env = gym.make_vec(
+    env = make_vec(
         "fe/HalfCheetahHiP-v0",
-        num_envs=N,
-        vectorization_mode="vector_entry_point",
+        N,
         device="cpu",
         n_example_points=8,
         max_episode_steps=4,
@@ -171,19 +180,17 @@ def test_exact_hidden_params_and_bad_inputs(envs):
 
 
 def test_ood_id_draws_outside_the_training_ranges():
-    envs = gym.make_vec(
-        "fe/HalfCheetahHiP-OOD-v0",
-        num_envs=2,
-        vectorization_mode="vector_entry_point",
-        device="cpu",
-        n_example_points=0,
-    )
+    envs = make_vec("fe/HalfCheetahHiP-OOD-v0", 2, device="cpu", n_example_points=0)
     _, info = envs.reset(seed=0)
     for param, column in zip(params.HIDDEN_PARAMETERS, info["task"].T, strict=True):
         low, high = param.train
         assert ((column <= low + 1e-6) | (column >= high - 1e-6)).all(), param.name
 
 
-def test_make_vec_without_a_device_stays_the_cpu_reference():
-    envs = gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=2, n_example_points=0)
+def test_the_entry_point_without_a_device_is_the_cpu_reference():
+    envs = make_vec("fe/HalfCheetahHiP-v0", 2, n_example_points=0)
     assert isinstance(envs, gym.vector.SyncVectorEnv)
+    envs.reset(seed=0)
+    for _ in range(3):
+        *_, truncated, _ = envs.step(envs.action_space.sample())
+    assert not truncated.any() and envs.envs[0]._max_episode_steps == 1000  # the registered TimeLimit
