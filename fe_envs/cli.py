@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from fe_envs.atomic import OutputLockedError, check_writable_dir, check_writable_folder, sigterm_raises
+from fe_envs.collect import CollectWorkerError
 
 # Where `train-encoder` writes unless told otherwise: a folder in the current directory, like most
 # training tools' outputs (visible, next to the user's work, never inside the installed package, which may
@@ -59,6 +60,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     gather.add_argument("--test-fraction", type=_fraction, default=0.5)
     gather.add_argument("--seed", type=count, default=0)
+    gather.add_argument(
+        "--ray",
+        action="store_true",
+        help="collect on Ray (local, or the cluster in RAY_ADDRESS) with per-function seeds: the same "
+        "dataset for every --num-workers, not the same as without --ray (needs fe-envs[ray])",
+    )
+    gather.add_argument(
+        "--num-workers", type=positive_int, default=None, help="with --ray: K workers (default: every CPU)"
+    )
     trainer = commands.add_parser("train-encoder", help="train an encoder with a shipped encoder's recipe")
     trainer.add_argument("env_id", help="e.g. fe/HalfCheetahHiP-v0")
     where = trainer.add_mutually_exclusive_group()
@@ -84,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # SIGTERM raises like Ctrl-C, so interrupted runs release their locks and remove temporary files.
         with sigterm_raises():
             _run(args)
-    except (ValueError, PermissionError, IsADirectoryError, OutputLockedError) as error:
+    except (ValueError, PermissionError, IsADirectoryError, OutputLockedError, CollectWorkerError) as error:
         print(f"fe-envs {args.command}: error: {error}", file=sys.stderr)
         return 1
     return 0
@@ -96,6 +106,8 @@ def _run(args: argparse.Namespace) -> None:
 
         quickstart(n_steps=args.steps, seed=args.seed)
     elif args.command == "collect":
+        if args.num_workers is not None and not args.ray:
+            raise ValueError("--num-workers needs --ray")
         # Before the imports and the work: a bad output path fails in the first second.
         check_writable_folder(args.out)
         from fe_envs.collect import collect
@@ -108,6 +120,8 @@ def _run(args: argparse.Namespace) -> None:
             test_fraction=args.test_fraction,
             n_ood_functions=args.ood_functions,
             seed=args.seed,
+            use_ray=args.ray,
+            num_workers=args.num_workers,
         )
         shapes = ", ".join(f"{k} {v.shape}" for k, v in data.items() if v.ndim)
         print(f"wrote {args.out}: {shapes}")

@@ -11,10 +11,19 @@ File format: a NumPy ``.npz`` archive (``numpy.load``), with
 | ``x_ood``, ``y_ood``, ``task_ood`` | as above | optional out-of-distribution functions (same x) |
 | ``task_names`` | str (t,) | names of the task entries, where the env has them |
 | ``env_id``, ``seed``, ``format_version`` | scalars | provenance |
+| ``seeding`` | str scalar | ``"per-function"``, only in datasets collected on Ray (see below) |
 
 For fe/HalfCheetahHiP every function shares the same D (state, action) inputs: states from the shipped
 pool, actions uniform in [-1, 1], x = (obs, action), y = next obs − obs. For other environments each
 function's reset ``info["function_data"]`` is stored as it comes (inputs per function).
+
+Seeding. By default the functions come one after the other from one environment seeded once with
+``seed`` (function f's task depends on the f before it). With ``use_ray=True`` (``fe-envs collect --ray
+--num-workers K``) the functions are collected by K Ray workers (``fe_envs.integrations.ray_collect``),
+and each function's environment is reset with its own seed, spawned from ``seed`` with
+``numpy.random.SeedSequence.spawn``, so the dataset is byte-identical for every K (and every order in
+which the workers finish). The two schemes give different datasets for the same ``seed``: the default
+keeps the stream seeding so that datasets collected before Ray support can be reproduced exactly.
 
 The target is locked and its folder checked before collection starts, so a read-only folder or a second
 run aimed at the same file fails at once; the archive is written to a unique temporary file beside the
@@ -24,6 +33,7 @@ complete.
 
 from __future__ import annotations
 
+import functools
 import numbers
 import os
 from typing import Any
@@ -37,6 +47,10 @@ from fe_envs.atomic import atomic_path, output_lock
 FORMAT_VERSION = 1
 
 
+class CollectWorkerError(RuntimeError):
+    """A worker of a ``use_ray`` collection failed; the message names the functions and the worker's error."""
+
+
 def collect(
     env_id: str,
     n_functions: int,
@@ -48,6 +62,8 @@ def collect(
     seed: int = 0,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
+    use_ray: bool = False,
+    num_workers: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Collects a dataset and writes it to ``path`` (see the module docstring for the schema).
 
@@ -61,14 +77,19 @@ def collect(
         seed: seeds the task stream and the inputs.
         progress: show a progress bar.
         env_kwargs: extra ``gym.make`` arguments.
+        use_ray: collect on Ray (local, or the cluster named by ``RAY_ADDRESS``), with per-function
+            seeds (module docstring); needs ``fe-envs[ray]``.
+        num_workers: with ``use_ray``, K workers of one CPU each (None: every CPU of the cluster).
 
     Returns:
         The arrays written.
 
-    Raises (all three before any work starts):
+    Raises (the first three before any work starts):
         ValueError: a bad argument.
         PermissionError: the folder of ``path`` cannot be written.
         fe_envs.atomic.OutputLockedError: another process is writing ``path``.
+        CollectWorkerError: a Ray worker failed (the message is the worker's); nothing is written.
+        ModuleNotFoundError: ``use_ray`` without Ray installed.
     """
     for name, value in (
         ("n_functions", n_functions),
@@ -84,17 +105,31 @@ def collect(
         raise ValueError(f"n_ood_functions and seed must be >= 0, got {n_ood_functions} and {seed}")
     if not 0.0 <= test_fraction <= 1.0:  # also False for NaN
         raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    if num_workers is not None:
+        if not use_ray:
+            raise ValueError("num_workers needs use_ray=True (the default collection runs in this process)")
+        if not isinstance(num_workers, numbers.Integral) or isinstance(num_workers, bool) or num_workers < 1:
+            raise ValueError(f"num_workers must be an integer >= 1, got {num_workers!r}")
+    args = (env_id, n_functions, n_points, test_fraction, n_ood_functions, seed, progress, env_kwargs)
+    if use_ray:
+        try:
+            from fe_envs.integrations.ray_collect import collect_on_ray
+        except ModuleNotFoundError as error:
+            if error.name != "ray":
+                raise
+            raise ModuleNotFoundError('use_ray needs Ray: pip install "fe-envs[ray]"', name="ray") from error
+
+        gather = functools.partial(collect_on_ray, *args, num_workers=num_workers)
+    else:
+        gather = functools.partial(_collect, *args)
+
     if path is None:
-        return _collect(
-            env_id, n_functions, n_points, test_fraction, n_ood_functions, seed, progress, env_kwargs
-        )
+        return gather()
     path = os.fspath(path)
     if not path.endswith(".npz"):
         raise ValueError(f"path must end in .npz, got {path!r}")
     with output_lock(path):
-        arrays = _collect(
-            env_id, n_functions, n_points, test_fraction, n_ood_functions, seed, progress, env_kwargs
-        )
+        arrays = gather()
         with atomic_path(path) as tmp, open(tmp, "wb") as out:
             np.savez(out, **arrays)
     return arrays
@@ -140,12 +175,17 @@ def _collect(
     names = getattr(env, "hidden_param_names", None)
     if names is not None:
         arrays["task_names"] = np.array(names)
+    arrays["is_test"] = split_functions(n_functions, test_fraction, rng)
+    arrays["format_version"] = np.array(FORMAT_VERSION)
+    return arrays
+
+
+def split_functions(n_functions: int, test_fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """``is_test``: a random ``round(test_fraction * n_functions)`` of the functions, drawn with ``rng``."""
     n_test = int(round(test_fraction * n_functions))
     is_test = np.zeros(n_functions, dtype=bool)
     is_test[rng.permutation(n_functions)[:n_test]] = True
-    arrays["is_test"] = is_test
-    arrays["format_version"] = np.array(FORMAT_VERSION)
-    return arrays
+    return is_test
 
 
 def _shared_inputs(
