@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -65,7 +66,8 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     ``NEXT_STEP``: the step after a done resets that world (action ignored, reward 0, the new episode's
     reset info) with newly drawn hidden parameters. A diverging world (non-finite velocities or beyond
     1e10; checked once per env step where MuJoCo C checks every physics step) is reset to qpos0 and its
-    episode truncated with reward 0 and ``info["unstable"]`` set for it.
+    episode truncated (a world that overflows MjWarp's contact or constraint buffers too), with a
+    ``RuntimeWarning``, with reward 0 and ``info["unstable"]`` set for it.
 
     ## Perturbing Function
     As the CPU env. ``info`` batches the CPU env's contract: at reset (and for the worlds that reset in a
@@ -203,8 +205,11 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         x_before = self.worlds.data.qpos.numpy()[:, 0].astype(np.float64)
         self.worlds.step(actions)
         qpos, qvel = self.worlds.state()
-        unstable = stepping & ~(np.isfinite(qvel).all(axis=1) & (np.abs(qvel) < DIVERGED).all(axis=1))
+        finite = np.isfinite(qvel).all(axis=1) & (np.abs(qvel) < DIVERGED).all(axis=1)
+        # A world that ran out of contact or constraint slots has wrong physics: treated alike.
+        unstable = stepping & (~finite | (self.worlds.data.overflow.numpy() != 0))
         if unstable.any():
+            self._warn_unstable(unstable)
             self.worlds.reset_worlds(unstable, self._init_qpos, self._init_qvel)
             qpos, qvel = self.worlds.state()
         x_velocity = (qpos[:, 0] - x_before) / self.dt
@@ -240,6 +245,17 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         """Releases the device arrays."""
         self.worlds = None
+
+    def _warn_unstable(self, unstable: np.ndarray) -> None:
+        worlds = np.flatnonzero(unstable)
+        warnings.warn(
+            f"fe/HalfCheetahHiP (Warp): the simulation diverged (non-finite or huge velocities, or a contact "
+            f"overflow) in world(s) {worlds.tolist()} under hidden_params {self._tasks[worlds].tolist()} (in "
+            f"the order of hidden_param_names); they are reset to qpos0 and their episodes truncated "
+            "(info['unstable'])",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
     def _parse_exact(self, value: Any) -> np.ndarray:
         array = None if isinstance(value, Mapping) else np.asarray(value, dtype=np.float64)

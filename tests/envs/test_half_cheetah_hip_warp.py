@@ -194,3 +194,16 @@ def test_the_entry_point_without_a_device_is_the_cpu_reference():
     for _ in range(3):
         *_, truncated, _ = envs.step(envs.action_space.sample())
     assert not truncated.any() and envs.envs[0]._max_episode_steps == 1000  # the registered TimeLimit
+
+
+def test_a_diverging_world_is_truncated_and_reset_alone():
+    warp_env = HalfCheetahHiPWarpVectorEnv(N, n_example_points=0)
+    hidden = np.ones((N, 14))
+    hidden[1, params.GEARS] = 1e4
+    warp_env.reset(seed=0, options={"hidden_params": hidden})
+    with pytest.warns(RuntimeWarning, match=r"diverged .* world\(s\) \[1\]"):
+        obs, reward, terminated, truncated, info = warp_env.step(np.ones((N, 6), np.float32))
+    np.testing.assert_array_equal(info["unstable"], [False, True, False])
+    np.testing.assert_array_equal(truncated, [False, True, False])
+    assert reward[1] == 0.0 and (reward[[0, 2]] != 0).all() and not terminated.any()
+    np.testing.assert_array_equal(obs[1], 0.0)  # qpos0 without the x position, at rest
