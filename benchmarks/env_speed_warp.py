@@ -8,8 +8,9 @@ Measured, in env-steps/s (one env step = frame_skip = 5 physics steps of one wor
 - the Warp vector env's ``step`` at 1 … 4096 worlds (1 … 65,536 on a GPU), its physics alone (the captured
   graph) beside it, with no resets inside the timed steps;
 - the resampling cost, separately: a reset of every world (a host MjSpec compile per world, the copy into
-  the world's slots and, with ``n_example_points=100``, the examples simulated with ``mujoco.rollout``), per
-  world, what it adds per env step when episodes last 1000 steps, and the step rate with it included;
+  the world's slots and, with ``n_example_points=100``, the examples simulated with ``mujoco.rollout`` on
+  the host, or on the device with ``examples_on_device=True``), per world, what it adds per env step when
+  episodes last 1000 steps, and the step rate with it included;
 - references on the same machine in the same run: the CPU env (``n_example_points=0``) in a Gymnasium
   ``SyncVectorEnv``, and ``mujoco.rollout`` stepping N states 5 physics steps (the C floor, 2 threads).
 The 1-minute load average is recorded before and after: this machine is shared.
@@ -84,12 +85,15 @@ def warp_curve(device: str, sizes: list[int], quick: bool, repeats: int) -> list
 
 def resampling(device: str, n: int, repeats: int) -> dict:
     out: dict = {"num_worlds": n}
-    for points in (0, 100):
-        env = HalfCheetahHiPWarpVectorEnv(n, device=device, n_example_points=points)
+    for points, on_device in ((0, False), (100, False), (100, True)):
+        env = HalfCheetahHiPWarpVectorEnv(
+            n, device=device, n_example_points=points, examples_on_device=on_device
+        )
         env.reset(seed=0)
         seconds = min(_seconds(env.reset) for _ in range(repeats))
-        out[f"reset_all_ms_n_example_points_{points}"] = 1e3 * seconds
-        out[f"per_world_ms_n_example_points_{points}"] = 1e3 * seconds / n
+        name = f"n_example_points_{points}" + ("_on_device" if on_device else "")
+        out[f"reset_all_ms_{name}"] = 1e3 * seconds
+        out[f"per_world_ms_{name}"] = 1e3 * seconds / n
         env.close()
     builder = CheetahModelBuilder()
     rng = np.random.default_rng(0)

@@ -35,6 +35,8 @@ PER_WORLD_FIELDS = (
     "actuator_gear",
     "actuator_acc0",
 )
+# Example transitions are simulated in batches of at most this many worlds (device memory grows with it).
+EXAMPLE_WORLDS = 16_384
 
 
 class WarpWorlds:
@@ -62,6 +64,8 @@ class WarpWorlds:
             self.data = mjw.put_data(model, mujoco.MjData(model), nworld=nworld)
         self._host = {name: getattr(self.model, name).numpy() for name in PER_WORLD_FIELDS}
         self._graph = None
+        self._stock = model
+        self._scratch: mjw.Data | None = None
 
     def set_worlds(self, worlds: Sequence[int], models: Sequence[mujoco.MjModel]) -> None:
         """Copies each compiled model's per-world constants into its world's slot."""
@@ -94,3 +98,40 @@ class WarpWorlds:
                         mjw.step(self.model, self.data)
                 self._graph = capture.graph
             wp.capture_launch(self._graph)
+
+    def one_step_from(
+        self, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """qpos, qvel after ``frame_skip`` steps from each state, each under its own world's dynamics.
+
+        Args:
+            qpos: (n, nworld, nq) start positions, ``qpos[k, i]`` simulated with world i's constants.
+            qvel: (n, nworld, nv) start velocities.
+            ctrl: (n, nworld, nu) constant controls.
+
+        Every simulation starts from a reset state (zero solver warm start), as the host simulator's do.
+        Batched model fields are read at ``world % nworld`` (MjWarp's convention), so a scratch Data of
+        ``c * nworld`` worlds simulates c states of every world at once.
+        """
+        n = qpos.shape[0]
+        chunk = max(1, min(n, EXAMPLE_WORLDS // self.nworld))
+        if self._scratch is None or self._scratch.nworld != chunk * self.nworld:
+            with wp.ScopedDevice(self.device):
+                self._scratch = mjw.put_data(
+                    self._stock, mujoco.MjData(self._stock), nworld=chunk * self.nworld
+                )
+        scratch = self._scratch
+        next_qpos, next_qvel = np.empty(qpos.shape), np.empty(qvel.shape)
+        for start in range(0, n, chunk):
+            rows = slice(start, min(n, start + chunk))
+            k = rows.stop - rows.start
+            pad = ((0, chunk - k), (0, 0), (0, 0))  # a short last chunk runs on zero states, discarded
+            with wp.ScopedDevice(self.device):
+                mjw.reset_data(self.model, scratch)
+                for array, host in ((scratch.qpos, qpos), (scratch.qvel, qvel), (scratch.ctrl, ctrl)):
+                    array.assign(np.pad(host[rows], pad).reshape(chunk * self.nworld, -1).astype(np.float32))
+                for _ in range(self.frame_skip):
+                    mjw.step(self.model, scratch)
+            next_qpos[rows] = scratch.qpos.numpy().reshape(chunk, self.nworld, -1)[:k]
+            next_qvel[rows] = scratch.qvel.numpy().reshape(chunk, self.nworld, -1)[:k]
+        return next_qpos, next_qvel

@@ -74,15 +74,18 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     step) ``function_data`` ``{"x": float32 (N, n, 23), "y": float32 (N, n, 17)}`` and ``task`` float32
     ``(N, 14)``; on steps ``function_sample`` ``{"x": (N, 23), "y": (N, 17)}``, ``x_position``,
     ``x_velocity``, ``reward_forward``, ``reward_ctrl``; every key with a ``_key`` mask as Gymnasium's
-    vector envs write them. Example transitions are simulated on the host with ``mujoco.rollout`` in
-    float64 (the CPU env's simulator), not on the device. ``reset(options={"hidden_params": ...})`` takes
+    vector envs write them. Example inputs are drawn as the CPU env draws them; by default their next
+    states are simulated on the host with ``mujoco.rollout`` in float64 (the CPU env's simulator, so
+    ``function_data`` equals the CPU env's); with ``examples_on_device=True`` every world's examples run
+    in one batch of Warp worlds on the device (float32, within ~1e-4 of the host's). ``reset(options={"hidden_params": ...})`` takes
     an array ``(N, 14)`` (or one vector / name → ratio mapping for every world).
 
     ## Arguments
     ``num_envs`` (int), ``device`` (Warp device: ``"cpu"``, ``"cuda"``, ``"cuda:0"``),
     ``max_episode_steps`` (int or None: 1000 when made through ``gym.make_vec``), and the CPU env's
     ``ranges``, ``n_example_points``, ``n_threads``, ``frame_skip``, ``forward_reward_weight``,
-    ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults. Rendering is not supported.
+    ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults, and ``examples_on_device``
+    (bool, default False; see above). Rendering is not supported.
 
     ## Registered Configurations
     ``make_vector_env`` is the ``vector_entry_point`` for fe/HalfCheetahHiP-v0 and -OOD-v0:
@@ -108,6 +111,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         forward_reward_weight: float = 1.0,
         ctrl_cost_weight: float = 0.1,
         reset_noise_scale: float = 0.1,
+        examples_on_device: bool = False,
         **kwargs: Any,
     ) -> None:
         check_keywords("HalfCheetahHiPWarpVectorEnv", kwargs, ())
@@ -115,11 +119,18 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"expected num_envs to be an int >= 1, received {num_envs!r}")
         if max_episode_steps is not None and max_episode_steps < 1:
             raise ValueError(f"expected max_episode_steps to be None or >= 1, received {max_episode_steps!r}")
-        from fe_envs.envs._warp_sim import WarpWorlds  # warp is imported only when this env is made
+        try:
+            from fe_envs.envs._warp_sim import WarpWorlds  # warp is imported only when this env is made
+        except ImportError as error:
+            raise ImportError(
+                "HalfCheetahHiPWarpVectorEnv needs MuJoCo Warp: pip install mujoco-warp==4.0.0 "
+                f"'warp-lang>=1.20,<1.21' (tested with mujoco 4.0.1); importing it failed: {error}"
+            ) from error
 
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
         self.n_example_points = check_n_example_points(n_example_points)
+        self.examples_on_device = bool(examples_on_device)
         self._ranges = params.make_ranges(ranges)
         self._forward_reward_weight = forward_reward_weight
         self._ctrl_cost_weight = ctrl_cost_weight
@@ -273,20 +284,18 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         worlds = np.flatnonzero(mask)
         models, qpos, qvel = [], [], []
         n = self.n_example_points
-        data_x = np.zeros((self.num_envs, n, 23), dtype=np.float32)
-        data_y = np.zeros((self.num_envs, n, 17), dtype=np.float32)
+        data_x = np.zeros((self.num_envs, n, 23))
         scale = self._reset_noise_scale
         for i in worlds:
             sampled = self._ranges.sample(self._task_rngs[i])  # advances on every reset, as on the CPU
             ratios = sampled if exact is None else exact[i]
-            model = self._builder.build(ratios)
-            models.append(model)
+            models.append(self._builder.build(ratios))
             self._tasks[i] = ratios.astype(np.float32)
             rng = self._rngs[i]
-            qpos.append(self._init_qpos + rng.uniform(low=-scale, high=scale, size=model.nq))
-            qvel.append(self._init_qvel + scale * rng.standard_normal(model.nv))
+            qpos.append(self._init_qpos + rng.uniform(low=-scale, high=scale, size=len(self._init_qpos)))
+            qvel.append(self._init_qvel + scale * rng.standard_normal(len(self._init_qvel)))
             if n > 0:
-                data_x[i], data_y[i] = self._example_transitions(model, n, self._data_rngs[i])
+                data_x[i] = _example_inputs(n, self._data_rngs[i])
         self.worlds.set_worlds(worlds, models)
         self.worlds.reset_worlds(mask, np.array(qpos), np.array(qvel))
         all_qpos, all_qvel = self.worlds.state()
@@ -296,22 +305,37 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         self._autoreset[mask] = False
         info: dict[str, Any] = {"x_position": all_qpos[:, 0], "task": self.task}
         if n > 0:
-            info["function_data"] = {"x": data_x, "y": data_y}
+            data_y = np.zeros((self.num_envs, n, 17))
+            if self.examples_on_device:
+                data_y[mask] = self._device_examples(data_x)[mask]
+            else:
+                for i, model in zip(worlds, models, strict=True):
+                    data_y[i] = self._host_examples(model, data_x[i])
+            info["function_data"] = {"x": data_x.astype(np.float32), "y": data_y.astype(np.float32)}
         return _masked(info, mask)
 
-    def _example_transitions(
-        self, model: mujoco.MjModel, n: int, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray]:
-        # The CPU env's example_transitions, with this world's model (the same draws, the same simulator).
-        pool_qpos, pool_qvel = load_state_pool()
-        index = rng.integers(len(pool_qpos), size=n)
-        obs = np.concatenate([pool_qpos[index, 1:], pool_qvel[index]], axis=1)
-        actions = rng.uniform(-1.0, 1.0, size=(n, model.nu))
-        qpos = np.concatenate([np.zeros((n, 1)), obs[:, :8]], axis=1)
-        next_qpos, next_qvel = self._simulator.next_states(model, qpos, obs[:, 8:], actions)
-        y = np.concatenate([next_qpos[:, 1:], next_qvel], axis=1) - obs
-        x = np.concatenate([obs, actions], axis=1)
-        return x.astype(np.float32), y.astype(np.float32)
+    def _host_examples(self, model: mujoco.MjModel, x: np.ndarray) -> np.ndarray:
+        # The CPU env's simulate_transitions with this world's model: the same simulator, float64.
+        n = x.shape[0]
+        qpos = np.concatenate([np.zeros((n, 1)), x[:, :8]], axis=1)
+        next_qpos, next_qvel = self._simulator.next_states(model, qpos, x[:, 8:17], x[:, 17:])
+        return np.concatenate([next_qpos[:, 1:], next_qvel], axis=1) - x[:, :17]
+
+    def _device_examples(self, x: np.ndarray) -> np.ndarray:
+        # Every world's examples in one batch of worlds on the device (float32); x is (N, n, 23).
+        x = x.transpose(1, 0, 2)
+        qpos = np.concatenate([np.zeros((*x.shape[:2], 1)), x[..., :8]], axis=2)
+        next_qpos, next_qvel = self.worlds.one_step_from(qpos, x[..., 8:17], x[..., 17:])
+        y = np.concatenate([next_qpos[..., 1:], next_qvel], axis=2) - x[..., :17]
+        return y.transpose(1, 0, 2)
+
+
+def _example_inputs(n: int, rng: np.random.Generator) -> np.ndarray:
+    """The CPU env's example inputs x = (obs, action), (n, 23): pool states, uniform actions, same draws."""
+    pool_qpos, pool_qvel = load_state_pool()
+    index = rng.integers(len(pool_qpos), size=n)
+    obs = np.concatenate([pool_qpos[index, 1:], pool_qvel[index]], axis=1)
+    return np.concatenate([obs, rng.uniform(-1.0, 1.0, size=(n, 6))], axis=1)
 
 
 def _masked(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:

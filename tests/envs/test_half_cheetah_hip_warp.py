@@ -207,3 +207,15 @@ def test_a_diverging_world_is_truncated_and_reset_alone():
     np.testing.assert_array_equal(truncated, [False, True, False])
     assert reward[1] == 0.0 and (reward[[0, 2]] != 0).all() and not terminated.any()
     np.testing.assert_array_equal(obs[1], 0.0)  # qpos0 without the x position, at rest
+
+
+def test_examples_on_the_device_match_the_host_simulator():
+    on_device = HalfCheetahHiPWarpVectorEnv(N, n_example_points=8, examples_on_device=True)
+    host = HalfCheetahHiPWarpVectorEnv(N, n_example_points=8)
+    device_data = on_device.reset(seed=4)[1]["function_data"]
+    host_data = host.reset(seed=4)[1]["function_data"]
+    np.testing.assert_array_equal(device_data["x"], host_data["x"])
+    # Float32 one-step simulations against float64: measured max |Δ| 1.4e-4 where |y| reaches 25.
+    np.testing.assert_allclose(device_data["y"], host_data["y"], atol=2e-3)
+    on_device.step(gait(0))
+    assert on_device.reset(seed=4)[1]["function_data"]["y"].tolist() == device_data["y"].tolist()
