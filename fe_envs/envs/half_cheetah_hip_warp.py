@@ -57,6 +57,11 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     every world runs in one MuJoCo Warp batch (float32), ``frame_skip`` steps per call as one captured
     graph; each world's hidden parameters live in its own slot of the batched model fields
     (``_warp_sim.PER_WORLD_FIELDS``), filled from a model compiled on the host with MjSpec for that task.
+    Trajectories agree with the CPU env's to float32 precision at first (same tasks, actions and start
+    state: within 1e-3 in positions over 20 steps of a gait, tested) and then drift apart as contacts
+    amplify rounding, as much as MuJoCo C's own trajectory moves when its start velocities move by 1e-6.
+    The first env of a process compiles MjWarp's kernels (≈ 35 s, cached in ~/.cache/warp); each new
+    ``num_envs`` compiles one more kernel (≈ 0.4 s, cached too).
 
     ## Action Space, Observation Space, Rewards, Starting State
     As the CPU env, batched: actions ``(N, 6)``, observations float64 ``(N, 17)``, rewards float64 ``(N,)``.
