@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
+from numbers import Integral
 from typing import Any
 
 import gymnasium as gym
@@ -156,12 +157,10 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.task_space = gym.spaces.Box(0.0, np.finfo(np.float32).max, (len(params.NAMES),), np.float32)
         self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
-        self.spec_kwargs = {"ranges": ranges, "n_example_points": n_example_points, "frame_skip": frame_skip}
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
         self._task_rngs: list[np.random.Generator | None] = [None] * num_envs
         self._data_rngs: list[np.random.Generator | None] = [None] * num_envs
         self._tasks = np.ones((num_envs, len(params.NAMES)), dtype=np.float32)
-        self._models: list[mujoco.MjModel | None] = [None] * num_envs
         self._obs = np.zeros((num_envs, 17))
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=bool)
@@ -182,7 +181,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         """
         options = check_reset_options(options, RESET_OPTIONS)
         exact = self._parse_exact(options["hidden_params"]) if "hidden_params" in options else None
-        if seed is None or isinstance(seed, int):
+        if seed is None or isinstance(seed, Integral):
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
         else:
             seeds = list(seed)
