@@ -6,11 +6,11 @@ and its environment is reset with that seed alone; so function f's task and data
 The seed tree: ``SeedSequence(seed).spawn(4)`` gives the streams of the shared inputs, the train/test
 split, the functions (``.spawn(F)``, one child per function) and the OOD functions (``.spawn(F_ood)``).
 
-The driver hands out chunks of functions to K actors of one CPU each (each keeps its environment between
-chunks) and reports progress as chunks complete. Results are assembled in memory; ``fe_envs.collect``
-writes the archive only when every function is in, so a failed or interrupted run leaves no file. A
-worker's error is raised here as ``fe_envs.collect.CollectWorkerError``, with the worker's exception
-type and message.
+The driver runs the functions in chunks as Ray tasks of one CPU each, at most K at a time (a new one
+as one finishes; Ray reuses its worker processes), and reports progress as chunks complete. Results
+are assembled in memory; ``fe_envs.collect`` writes the archive only when every function is in, so a
+failed or interrupted run leaves no file. A worker's error is raised here as
+``fe_envs.collect.CollectWorkerError``, with the worker's exception type and message.
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from tqdm.auto import tqdm
 
 from fe_envs.collect import FORMAT_VERSION, CollectWorkerError, split_functions
 
-# Chunks per worker: enough to balance uneven workers and report progress, few enough that the
-# per-call overhead (about a millisecond) stays negligible.
-CHUNKS_PER_WORKER = 4
+# Chunks per task slot: enough to balance uneven workers and report progress, few enough that each
+# task's overhead (about a millisecond, plus building the environment) stays small.
+CHUNKS_PER_TASK_SLOT = 4
 MAX_CHUNK = 16
 
 
@@ -42,61 +42,53 @@ def ood_id(env_id: str) -> str:
     return env_id.replace("-v", "-OOD-v", 1)
 
 
+def _make(env_id: str, n_example_points: int, env_kwargs: dict[str, Any]) -> Any:
+    import fe_envs  # noqa: F401  (registers the ids in the worker process)
+
+    kwargs = {"n_example_points": n_example_points, **env_kwargs}
+    # One simulation thread per task: the K tasks running at once are the parallelism.
+    creator = gym.envs.registration.load_env_creator(gym.spec(env_id).entry_point)
+    if "n_threads" in inspect.signature(creator).parameters:
+        kwargs.setdefault("n_threads", 1)
+    return gym.make(env_id, **kwargs).unwrapped
+
+
 @ray.remote(num_cpus=1)
-class FunctionWorker:
-    """One Ray worker: builds its environments on first use and collects the functions it is given.
+def _describe(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Whether the functions share inputs (``simulate_transitions``), and the task names if any."""
+    env = _make(env_id, 0, env_kwargs)
+    return {
+        "shared": hasattr(env, "simulate_transitions"),
+        "task_names": getattr(env, "hidden_param_names", None),
+    }
 
-    Environments are built in the methods, not the constructor, so that a bad argument comes back as the
-    failed call's error (with its message) instead of as a dead actor.
-    """
 
-    def __init__(self, env_id: str, n_points: int, env_kwargs: dict[str, Any]) -> None:
-        self._env_id, self._n_points, self._kwargs = env_id, n_points, env_kwargs
-        self._envs: dict[tuple[str, int], Any] = {}
+@ray.remote(num_cpus=1)
+def _shared_inputs(env_id: str, n_points: int, env_kwargs: dict[str, Any], seed: Any) -> np.ndarray:
+    """The D shared inputs x, drawn with the generator of ``seed`` (a ``SeedSequence``)."""
+    return _make(env_id, 0, env_kwargs).example_transitions(n_points, np.random.default_rng(seed))["x"]
 
-    def _env(self, env_id: str, n_example_points: int) -> Any:
-        if (env_id, n_example_points) not in self._envs:
-            import fe_envs  # noqa: F401  (registers the ids in this worker process)
 
-            kwargs = {"n_example_points": n_example_points, **self._kwargs}
-            # One simulation thread per worker: the workers are the parallelism.
-            creator = gym.envs.registration.load_env_creator(gym.spec(env_id).entry_point)
-            if "n_threads" in inspect.signature(creator).parameters:
-                kwargs.setdefault("n_threads", 1)
-            self._envs[env_id, n_example_points] = gym.make(env_id, **kwargs).unwrapped
-        return self._envs[env_id, n_example_points]
-
-    def describe(self) -> dict[str, Any]:
-        """Whether the functions share inputs (``simulate_transitions``), and the task names if any."""
-        env = self._env(self._env_id, 0)
-        return {
-            "shared": hasattr(env, "simulate_transitions"),
-            "task_names": getattr(env, "hidden_param_names", None),
-        }
-
-    def shared_inputs(self, seed: np.random.SeedSequence) -> np.ndarray:
-        """The D shared inputs x, drawn with ``seed``'s generator."""
-        return self._env(self._env_id, 0).example_transitions(self._n_points, np.random.default_rng(seed))[
-            "x"
-        ]
-
-    def functions(self, seeds: list[int], x: np.ndarray | None, ood: bool) -> dict[str, np.ndarray]:
-        """Function f for each seed: ``y`` (and ``x`` unless shared) and ``task``, stacked."""
-        if x is not None:
-            env = self._env(ood_id(self._env_id) if ood else self._env_id, 0)
-            ys, tasks = [], []
-            for seed in seeds:
-                _, info = env.reset(seed=seed)
-                ys.append(env.simulate_transitions(x).astype(np.float32))
-                tasks.append(info["task"])
-            return {"y": np.stack(ys), "task": np.stack(tasks).astype(np.float32)}
-        env = self._env(self._env_id, self._n_points)
-        infos = [env.reset(seed=seed)[1] for seed in seeds]
-        return {
-            "x": np.stack([info["function_data"]["x"] for info in infos]),
-            "y": np.stack([info["function_data"]["y"] for info in infos]),
-            "task": np.stack([info["task"] for info in infos]),
-        }
+@ray.remote(num_cpus=1)
+def _functions(
+    env_id: str, n_points: int, env_kwargs: dict[str, Any], seeds: list[int], x: np.ndarray | None
+) -> dict[str, np.ndarray]:
+    """Function f for each seed, stacked: ``y`` and ``task``, and ``x`` unless the inputs are shared."""
+    if x is not None:
+        env = _make(env_id, 0, env_kwargs)
+        ys, tasks = [], []
+        for seed in seeds:
+            _, info = env.reset(seed=seed)
+            ys.append(env.simulate_transitions(x).astype(np.float32))
+            tasks.append(info["task"])
+        return {"y": np.stack(ys), "task": np.stack(tasks).astype(np.float32)}
+    env = _make(env_id, n_points, env_kwargs)
+    infos = [env.reset(seed=seed)[1] for seed in seeds]
+    return {
+        "x": np.stack([info["function_data"]["x"] for info in infos]),
+        "y": np.stack([info["function_data"]["y"] for info in infos]),
+        "task": np.stack([info["task"] for info in infos]),
+    }
 
 
 def collect_on_ray(
@@ -118,7 +110,7 @@ def collect_on_ray(
 
     Raises:
         ValueError: an unknown id, OOD functions for an env without an OOD variant, or more workers than
-            the cluster has CPUs (the actors would wait forever).
+            the cluster has CPUs (the tasks would wait forever).
         CollectWorkerError: a worker failed; the message names the functions and gives the worker's error.
     """
     import fe_envs  # noqa: F401  (registers the ids)
@@ -130,34 +122,31 @@ def collect_on_ray(
     started = not ray.is_initialized()
     if started:
         ray.init()
-    workers: list[Any] = []
     try:
         cpus = int(ray.cluster_resources().get("CPU", 0))
         k = cpus if num_workers is None else num_workers
         if not 1 <= k <= cpus:
-            raise ValueError(f"num_workers={k} needs {k} CPUs of one worker each; the Ray cluster has {cpus}")
-        workers = [FunctionWorker.remote(env_id, n_points, dict(env_kwargs or {})) for _ in range(k)]
+            raise ValueError(f"num_workers={k} needs {k} CPUs, one per task; the Ray cluster has {cpus}")
+        kwargs = dict(env_kwargs or {})
         inputs_seq, split_seq, functions_seq, ood_seq = np.random.SeedSequence(seed).spawn(4)
-        about = _get(workers[0].describe.remote(), "the environment's description")
+        about = _get(_describe.remote(env_id, kwargs), "the environment's description")
         if n_ood_functions and not about["shared"]:
             raise ValueError(f"{env_id} has no OOD variant to collect from")
         arrays: dict[str, Any] = {"env_id": np.array(env_id), "seed": np.array(seed)}
-        x = (
-            _get(workers[0].shared_inputs.remote(inputs_seq), "the shared inputs")
-            if about["shared"]
-            else None
-        )
-        if x is not None:
-            arrays["x"] = x
-        x_ref = None if x is None else ray.put(x)
-        jobs = [(False, f, s) for f, s in enumerate(functions_seq.spawn(n_functions))]
-        jobs += [(True, f, s) for f, s in enumerate(ood_seq.spawn(n_ood_functions))]
-        results = _run(workers, jobs, x_ref, progress)
-        for ood, key in ((False, ""), (True, "_ood")):
-            parts = [results[(o, start)] for o, start in sorted(results) if o == ood]
-            if parts:
-                for name in parts[0]:
-                    arrays[name + key] = np.concatenate([p[name] for p in parts])
+        x_ref = None
+        if about["shared"]:
+            arrays["x"] = _get(
+                _shared_inputs.remote(env_id, n_points, kwargs, inputs_seq), "the shared inputs"
+            )
+            x_ref = ray.put(arrays["x"])
+        with tqdm(total=n_functions + n_ood_functions, desc="functions", disable=not progress) as bar:
+            for env, children, key, label in (
+                (env_id, functions_seq.spawn(n_functions), "", "functions"),
+                (ood_id(env_id), ood_seq.spawn(n_ood_functions), "_ood", "OOD functions"),
+            ):
+                if children:
+                    part = _run(k, children, (env, n_points, kwargs), x_ref, bar, label)
+                    arrays.update({name + key: value for name, value in part.items()})
         if about["task_names"] is not None:
             arrays["task_names"] = np.array(about["task_names"])
         arrays["is_test"] = split_functions(n_functions, test_fraction, np.random.default_rng(split_seq))
@@ -165,37 +154,41 @@ def collect_on_ray(
         arrays["format_version"] = np.array(FORMAT_VERSION)
         return arrays
     finally:
-        for worker in workers:
-            ray.kill(worker)
         if started:
             ray.shutdown()
 
 
 def _run(
-    workers: list[Any], jobs: list[tuple[bool, int, np.random.SeedSequence]], x_ref: Any, progress: bool
-) -> dict[tuple[bool, int], dict[str, np.ndarray]]:
-    """Runs ``jobs`` (ood, index, seed) in chunks on ``workers``, a new chunk to each worker that finishes."""
-    size = max(1, min(MAX_CHUNK, math.ceil(len(jobs) / (CHUNKS_PER_WORKER * len(workers)))))
-    chunks = []
-    for ood in (False, True):
-        mine = [(f, s) for o, f, s in jobs if o == ood]
-        chunks += [(ood, mine[i : i + size]) for i in range(0, len(mine), size)]
-    chunks.reverse()  # popped from the end: the in-distribution functions first
-    idle, pending, results = list(workers), {}, {}
-    with tqdm(total=len(jobs), desc="functions", disable=not progress) as bar:
+    k: int,
+    children: list[np.random.SeedSequence],
+    env: tuple[str, int, dict[str, Any]],
+    x_ref: Any,
+    bar: tqdm,
+    label: str,
+) -> dict[str, np.ndarray]:
+    """The functions of ``children``, stacked in order, collected in chunks by at most ``k`` tasks at once.
+
+    ``env`` is (id, points, kwargs) of the environment and ``x_ref`` the shared inputs (None if none).
+    """
+    size = max(1, min(MAX_CHUNK, math.ceil(len(children) / (CHUNKS_PER_TASK_SLOT * k))))
+    chunks = [(i, [seed_of(c) for c in children[i : i + size]]) for i in range(0, len(children), size)]
+    chunks.reverse()  # popped from the end: submitted in order
+    pending: dict[Any, tuple[int, int]] = {}
+    parts: dict[int, dict[str, np.ndarray]] = {}
+    try:
         while chunks or pending:
-            while idle and chunks:
-                worker, (ood, chunk) = idle.pop(), chunks.pop()
-                ref = worker.functions.remote([seed_of(s) for _, s in chunk], x_ref, ood)
-                pending[ref] = (worker, ood, chunk)
+            while chunks and len(pending) < k:
+                first, seeds = chunks.pop()
+                pending[_functions.remote(*env, seeds, x_ref)] = (first, len(seeds))
             (ready,), _ = ray.wait(list(pending), num_returns=1)
-            worker, ood, chunk = pending.pop(ready)
-            first, last = chunk[0][0], chunk[-1][0]
-            what = f"{'OOD ' if ood else ''}functions {first}..{last}"
-            results[(ood, first)] = _get(ready, what)
-            bar.update(len(chunk))
-            idle.append(worker)
-    return results
+            first, count = pending.pop(ready)
+            parts[first] = _get(ready, f"{label} {first}..{first + count - 1}")
+            bar.update(count)
+    finally:
+        for ref in pending:  # after a failure or Ctrl-C: the rest would only be thrown away
+            ray.cancel(ref)
+    ordered = [parts[first] for first in sorted(parts)]
+    return {name: np.concatenate([part[name] for part in ordered]) for name in ordered[0]}
 
 
 def _get(ref: Any, what: str) -> Any:
