@@ -195,8 +195,10 @@ def _get(ref: Any, what: str) -> Any:
     """``ray.get(ref)``, with a worker's exception raised as ``CollectWorkerError`` carrying its message."""
     try:
         return ray.get(ref)
-    except ray.exceptions.RayTaskError as error:
+    except ray.exceptions.RayTaskError as error:  # the task raised: report its own exception
         cause = getattr(error, "cause", None) or error
         raise CollectWorkerError(
             f"a collect worker failed on {what}: {type(cause).__name__}: {cause}"
         ) from error
+    except ray.exceptions.RayError as error:  # the worker process died (killed, out of memory, ...)
+        raise CollectWorkerError(f"a collect worker was lost on {what}: {error}") from error
