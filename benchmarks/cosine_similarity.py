@@ -1,7 +1,7 @@
 """Do similar hidden parameters give similar encodings? The paper's Figure 5, on fe/HalfCheetahHiP-v0.
 
 Usage:
-    python benchmarks/cosine_similarity.py [--encoder PATH] [--train] [--points 4000] [--values 11]
+    python -m benchmarks.cosine_similarity [--encoder PATH] [--train] [--points 4000] [--values 11]
                                            [--tiny] [--out-dir benchmarks/results] [--threads 1]
 
 Each of the 14 hidden parameters is swept over ``--values`` ratios spanning its training range, the
@@ -49,8 +49,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
-import shlex
-import sys
 import tempfile
 import time
 from typing import Any
@@ -59,17 +57,15 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _timing  # noqa: E402
+import fe_envs  # noqa: F401
+from benchmarks import _output
+from fe_envs.collect import collect
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.envs import _cheetah_params as params
+from fe_envs.train_encoder import RECIPES
+from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
 
-import fe_envs  # noqa: E402, F401
-from fe_envs.collect import collect  # noqa: E402
-from fe_envs.encoder import FunctionEncoder  # noqa: E402
-from fe_envs.envs import _cheetah_params as params  # noqa: E402
-from fe_envs.train_encoder import RECIPES  # noqa: E402
-from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED  # noqa: E402
-
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+RESULTS = str(_output.RESULTS)
 ENV_ID = "fe/HalfCheetahHiP-v0"
 SHIPPED = os.path.normpath(os.path.join(ENCODER_DIR, f"{PRETRAINED[ENV_ID]}.pt"))
 
@@ -192,11 +188,7 @@ def sweep(
 
 
 def plot(parameters: dict[str, Any], ranking: dict[str, list[str]], path: str, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _output.pyplot()
     names = list(parameters)
     low = min(float(np.min(p["cosine"])) for p in parameters.values())
     fig, axes = plt.subplots(3, 5, figsize=(18, 10.5))
@@ -222,7 +214,7 @@ def plot(parameters: dict[str, Any], ranking: dict[str, list[str]], path: str, t
     bar.set_xlabel("change per unit ratio (÷ largest)", fontsize=8)
     bar.legend(fontsize=7)
     fig.suptitle(title, fontsize=11)
-    _timing.save_figure(fig, path, dpi=100)
+    _output.save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -261,11 +253,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     pooled_dynamics = np.concatenate([p["dynamics_distance"] for p in parameters.values()])
     payload = {
         "meta": {
-            **_timing.machine(),
+            **_output.machine(),
             "torch_threads": torch.get_num_threads(),
-            "command": shlex.join(
-                ["python", "benchmarks/cosine_similarity.py", *(sys.argv[1:] if argv is None else argv)]
-            ),
+            "command": _output.command("benchmarks.cosine_similarity", argv),
             "wall_s": round(time.perf_counter() - start, 1),
         },
         "encoder": {
@@ -296,7 +286,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         },
     }
     stem = os.path.join(args.out_dir, "cosine_similarity" + ("_tiny" if args.tiny else ""))
-    _timing.write_json(stem + ".json", payload)
+    _output.write_json(stem + ".json", payload)
     title = (
         f"{ENV_ID}: cosine similarity of encodings along each hidden parameter (others at 1), "
         f"{n_points} inputs; encoder: {os.path.basename(path) if path else source}"

@@ -1,22 +1,21 @@
 """Environment speed: each fe/ environment against the stock environment it is built on, side by side.
 
 Usage:
-    python benchmarks/env_speed.py [--quick] [--out benchmarks/results/env_speed.json]
+    python -m benchmarks.env_speed [--quick] [--out benchmarks/results/env_speed.json]
 
-fe/HalfCheetahHiP-v0 (goals from the issue tracker):
+fe/HalfCheetahHiP-v0, against goals:
 - steps/s with ``n_example_points=0`` relative to HalfCheetah-v5, both through ``gym.make`` (goal ≥ 0.95×);
 - a reset with new dynamics, in ms (goal ≤ 3 ms);
 - generating N = 1,000 and 5,000 example transitions, relative to the bare physics floor of N × frame_skip
   ``mj_step`` calls from set states in a plain loop (goal ≤ 1.3×).
-fe/TagPO-v0 and fe/MsPacmanGoal-v0 are measured by env_speed_tag.py / env_speed_pacman.py beside this file,
-included here when present.
+fe/TagPO-v0 and fe/MsPacmanGoal-v0 are measured by ``benchmarks.env_speed_tag`` and
+``benchmarks.env_speed_pacman``, included here when they can be imported.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import sys
+import importlib
 import time
 import warnings
 
@@ -24,13 +23,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _timing  # noqa: E402
-
-import fe_envs  # noqa: E402, F401
-from fe_envs.envs import _cheetah_params as params  # noqa: E402
-from fe_envs.envs._cheetah_model import mujoco_warnings_to_python  # noqa: E402
-from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv  # noqa: E402
+import fe_envs  # noqa: F401
+from benchmarks import _output, _timing
+from fe_envs.envs import _cheetah_params as params
+from fe_envs.envs._cheetah_model import mujoco_warnings_to_python
+from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
 
 
 def _stepper(env: gym.Env, n_steps: int):
@@ -87,9 +84,9 @@ def cheetah(quick: bool) -> dict:
         floor = _physics_floor(env, n)
         timings = _timing.interleaved(
             {
-                "ours": lambda n=n, rng=rng: _seconds(lambda: env.example_transitions(n, rng)),
+                "ours": lambda n=n, rng=rng: _timing.seconds(lambda: env.example_transitions(n, rng)),
                 "floor": floor,
-                "ours_1_thread": lambda n=n, rng=rng: _seconds(lambda: _one_thread(env, n, rng)),
+                "ours_1_thread": lambda n=n, rng=rng: _timing.seconds(lambda: _one_thread(env, n, rng)),
             },
             repeats,
         )
@@ -118,12 +115,6 @@ def cheetah(quick: bool) -> dict:
         "example_transitions": examples,
         "example_transitions_goal_ratio": 1.3,
     }
-
-
-def _seconds(fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
 
 
 def _one_thread(env: HalfCheetahHiPEnv, n: int, rng: np.random.Generator) -> None:
@@ -158,17 +149,17 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--quick", action="store_true", help="a few seconds, for tests")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "env_speed.json"))
+    parser.add_argument("--out", default=str(_output.RESULTS / "env_speed.json"))
     args = parser.parse_args()
-    result = {"machine": _timing.machine(), "quick": args.quick, "fe/HalfCheetahHiP-v0": cheetah(args.quick)}
+    result = {"machine": _output.machine(), "quick": args.quick, "fe/HalfCheetahHiP-v0": cheetah(args.quick)}
     for name, env_id in (("env_speed_tag", "fe/TagPO-v0"), ("env_speed_pacman", "fe/MsPacmanGoal-v0")):
         try:
-            module = __import__(name)
+            module = importlib.import_module(f"benchmarks.{name}")
         except ImportError as error:
-            result[env_id] = {"skipped": f"{name}.py not importable: {error}"}
+            result[env_id] = {"skipped": f"benchmarks.{name} not importable: {error}"}
             continue
         result[env_id] = module.run(0.3 if args.quick else 2.0)
-    _timing.write_json(args.out, result)
+    _output.write_json(args.out, result)
     cheetah_result = result["fe/HalfCheetahHiP-v0"]
     print(
         f"fe/HalfCheetahHiP-v0 / HalfCheetah-v5 steps/s: {cheetah_result['steps_ratio']:.3f} with v5's "

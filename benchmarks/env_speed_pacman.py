@@ -16,16 +16,15 @@ step-rate ratio of at least 0.9.
 
 Usage::
 
-    python benchmarks/env_speed_pacman.py --out benchmarks/results/env_speed_pacman.json
+    python -m benchmarks.env_speed_pacman --out benchmarks/results/env_speed_pacman.json
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
-import platform
 import statistics
-import time
 from pathlib import Path
 
 import ale_py
@@ -34,13 +33,13 @@ import numpy as np
 from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation
 
 import fe_envs
-from fe_envs.atomic import atomic_path
+from benchmarks import _output, _timing
 from fe_envs.envs._pacman_emulator import FRAME_SKIP, INTRO_FRAMES
 
 gym.register_envs(ale_py)
 gym.register_envs(fe_envs)
 
-DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "env_speed_pacman.json"
+DEFAULT_OUT = _output.RESULTS / "env_speed_pacman.json"
 EPISODE_STEPS = 50
 INTRO_STEPS = INTRO_FRAMES // FRAME_SKIP
 
@@ -70,16 +69,13 @@ def time_episode(env: gym.Env, actions: list[int], intro_steps: int) -> tuple[fl
     Returns:
         ``(seconds spent in step calls, steps, seconds spent in the reset)``.
     """
-    start = time.perf_counter()
-    env.reset()
-    reset_s = time.perf_counter() - start
+    reset_s = _timing.seconds(env.reset)
     for _ in range(intro_steps):
         env.step(0)
     step_s, steps = 0.0, 0
     for action in actions[:EPISODE_STEPS]:
-        start = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
-        step_s += time.perf_counter() - start
+        (_, _, terminated, truncated, _), seconds = _timing.timed(functools.partial(env.step, action))
+        step_s += seconds
         steps += 1
         if terminated or truncated:
             break
@@ -141,13 +137,10 @@ def run(duration_s: float = 2.0) -> dict:
     actions = np.random.default_rng(0).integers(0, 5, size=4096)
     result: dict = {obs_type: compare(obs_type, duration_s, actions) for obs_type in ("pixels", "ram")}
     result["meta"] = {
+        **_output.machine(),
         "duration_s_per_obs_type": duration_s,
         "episode_steps": EPISODE_STEPS,
-        "python": platform.python_version(),
         "ale_py": ale_py.__version__,
-        "gymnasium": gym.__version__,
-        "machine": platform.machine(),
-        "processor": platform.processor(),
     }
     return result
 
@@ -159,8 +152,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=2.0, help="seconds per observation type")
     args = parser.parse_args()
     result = run(args.duration)
-    with atomic_path(args.out) as tmp:
-        Path(tmp).write_text(json.dumps(result, indent=2) + "\n")
+    _output.write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

@@ -6,7 +6,7 @@ round, because a shared machine drifts (by up to ~1.7x) within seconds.
 
 Usage::
 
-    python benchmarks/env_speed_tag.py [--duration 2.0] [--out PATH]
+    python -m benchmarks.env_speed_tag [--duration 2.0] [--out PATH]
 
 ``--out`` defaults to ``benchmarks/results/env_speed_tag.json``.
 """
@@ -14,8 +14,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,15 +21,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _timing  # noqa: E402
-
-import fe_envs  # noqa: E402, F401  (registers fe/TagPO-v0)
-from fe_envs.envs.tag import TagParallelEnv  # noqa: E402
+import fe_envs  # noqa: F401  (registers fe/TagPO-v0)
+from benchmarks import _output, _timing
+from fe_envs.envs.tag import TagParallelEnv
 
 EPISODE = 50
 ROUNDS = 5
-DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "env_speed_tag.json"
+DEFAULT_OUT = _output.RESULTS / "env_speed_tag.json"
 
 
 def _actions(steps: int) -> np.ndarray:
@@ -125,7 +121,7 @@ def run(duration_s: float = 2.0) -> dict:
         "ratio_no_function_data": ratio("fe_TagPO_v0_no_function_data"),
         "episode_steps": EPISODE,
         "duration_s": duration_s,
-        "machine": _timing.machine(),
+        "machine": _output.machine(),
     }
 
 
@@ -138,7 +134,7 @@ def main() -> None:
     for name, entry in report["results"].items():
         print(f"{name:32s} {entry['steps_per_s']:10.0f} steps/s")
     print(f"fe/TagPO-v0 / mpe2 parallel: {report['ratio']:.2f}x")
-    _timing.write_json(str(args.out), report)
+    _output.write_json(str(args.out), report)
     print(f"wrote {args.out}")
 
 

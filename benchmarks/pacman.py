@@ -1,7 +1,7 @@
 """Zero-shot goal-reaching Ms. Pac-Man: DQN with no context, the true goal (oracle) and the function encoding.
 
 Usage:
-    python benchmarks/pacman.py [--scale tiny|cpu|paper] [--seeds N] [--jobs 2]
+    python -m benchmarks.pacman [--scale tiny|cpu|paper] [--seeds N] [--jobs 2]
                                 [--out-dir benchmarks/results] [--work-dir DIR] [--replot RESULT.json]
 
 Runs ``agents/dqn.py`` on fe/MsPacmanGoal-v0 with the paper's DQN settings (lr 5e-4, γ 0.9, Polyak 0.95,
@@ -15,8 +15,8 @@ at a time:
 - ``fe_psi``: the same encoding with the paper's head Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c̃_k.
 
 Observations are the RAM at ``--scale tiny`` and ``cpu`` and 4 × 84 × 84 frames at ``--scale paper``
-(Nature CNN, a 50,000-transition buffer; ``oracle`` is left out there, since the agent's oracle
-wrapper only appends to flat observations). The agent evaluates its greedy policy every ``eval_every``
+(Nature CNN, a 50,000-transition buffer; on pixels every context, the oracle's included, goes beside
+the frames in a Dict observation). The agent evaluates its greedy policy every ``eval_every``
 steps on the training goals (``train``) and the held-out goals (``test``); this script reads the final
 evaluation (success rate, final Chebyshev distance in pixels, return) and the curves from its JSON
 summary. The agent has no hindsight relabelling, which the paper's 0.92 rests on (docs/agents.md).
@@ -26,7 +26,7 @@ median over seeds with the min–max range shaded, one column per split) and pac
 command, the paper's numbers). File names get ``_<scale>`` except at ``--scale cpu``. The runs' logs go
 to ``--work-dir`` (default: a temporary folder, deleted at the end).
 
-JSON keys (pacman.json): as tag.json (see benchmarks/tag.py), with metrics success_rate, final_distance
+JSON keys (pacman.json): as tag.json (see benchmarks.tag), with metrics success_rate, final_distance
 and return per split, and no ``reference``.
 """
 
@@ -34,23 +34,20 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import machine, write_json  # noqa: E402
-from tag import (
-    collect,
+from benchmarks._agent_runs import (
+    collect_variant,
     finish,
     main_arguments,
-    plot_curves,
-    results_table,
     run_agents,
     shell_line,
     work_folder,
-)  # noqa: E402, I001
+)
+from benchmarks._output import command, machine, write_json, write_text
+from benchmarks._report import plot_curves, results_table
 
 PACMAN_AGENT = ["agents/dqn.py", "--env-id", "fe/MsPacmanGoal-v0", "--exploration", "boltzmann"]
 PIXELS = ["--obs-type", "pixels", "--buffer-size", "50000", "--hidden-size", "512", "--n-layers", "1"]
@@ -121,11 +118,11 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
         "(median, min–max)",
         out_dir / f"pacman{suffix}.png",
     )
-    (out_dir / f"pacman{suffix}.md").write_text(markdown(payload, suffix))
+    write_text(out_dir / f"pacman{suffix}.md", markdown(payload, suffix))
 
 
 def main() -> None:
-    args = main_arguments(__doc__.splitlines()[0]).parse_args()
+    args = main_arguments(__doc__.splitlines()[0], list(SCALES)).parse_args()
     if args.replot:
         payload = json.loads(Path(args.replot).read_text())
         scale_name = payload["meta"]["scale"]
@@ -138,30 +135,25 @@ def main() -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     work_dir, temporary = work_folder(args.work_dir)
     cmd = agent_command(scale)
-    chosen = {
-        name: variant
-        for name, variant in PACMAN_VARIANTS.items()
-        if not (name == "oracle" and scale.obs_type == "pixels")
-    }
 
     load_start = os.getloadavg()
     start = time.time()
     summaries = run_agents(
-        [(n, s, cmd + extra) for s in seeds for n, (_, extra) in chosen.items()], work_dir, args.jobs
+        [(n, s, cmd + extra) for s in seeds for n, (_, extra) in PACMAN_VARIANTS.items()], work_dir, args.jobs
     )
     wall = time.time() - start
 
     splits = ["train", "test"]
     variants = {
-        name: collect(summaries[name], splits, list(METRICS), label, extra)
-        for name, (label, extra) in chosen.items()
+        name: collect_variant(summaries[name], splits, list(METRICS), label, extra)
+        for name, (label, extra) in PACMAN_VARIANTS.items()
     }
     payload = {
         "meta": {
             **machine(),
             "scale": args.scale,
             "jobs": args.jobs,
-            "command": " ".join(["python", *sys.argv]),
+            "command": command("benchmarks.pacman"),
             "wall_s": wall,
             "load_average_start": load_start,
             "load_average_end": os.getloadavg(),

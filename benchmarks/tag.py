@@ -1,7 +1,7 @@
 """Zero-shot tag: PPO with no context, the one-hot runner id (oracle) and the function encoding (fe).
 
 Usage:
-    python benchmarks/tag.py [--scale tiny|cpu|paper] [--seeds N] [--jobs 2] [--out-dir benchmarks/results]
+    python -m benchmarks.tag [--scale tiny|cpu|paper] [--seeds N] [--jobs 2] [--out-dir benchmarks/results]
                              [--work-dir DIR] [--replot RESULT.json]
 
 Runs ``agents/ppo_continuous.py`` on fe/TagPO-v0 with the paper's hyperparameters (the tag command line of
@@ -35,24 +35,22 @@ JSON keys (tag.json):
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import shutil
-import subprocess
-import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import machine, median, save_figure, write_json  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
+from benchmarks._agent_runs import (
+    collect_variant,
+    finish,
+    main_arguments,
+    run_agents,
+    shell_line,
+    work_folder,
+)
+from benchmarks._output import command, machine, write_json, write_text
+from benchmarks._report import plot_curves, results_table
 
 TAG_AGENT = [
     "agents/ppo_continuous.py", "--env-id", "fe/TagPO-v0",
@@ -103,186 +101,6 @@ TAG_PAPER = {
 }
 
 
-# ---------------------------------------------------------------------------------------------------------
-# Shared with benchmarks/pacman.py: run agent subprocesses, gather their summaries, plot, tabulate.
-
-
-def summary_stats(values: list[float]) -> dict[str, float]:
-    return {"median": median(values), "min": float(min(values)), "max": float(max(values))}
-
-
-def run_agents(jobs_spec: list[tuple[str, int, list[str]]], work_dir: Path, jobs: int) -> dict:
-    """Runs ``python <cmd> --seed S --summary-path ...`` for every (variant, seed, cmd), ``jobs`` at a time.
-
-    Each process is niced and limited to one thread; a summary already in ``work_dir`` from the same
-    command line is reused (so an interrupted benchmark resumes). Returns {variant: {seed: summary}}.
-    """
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    pending = list(jobs_spec)
-    running: list[tuple[str, int, subprocess.Popen, Path, Any]] = []
-    summaries: dict[str, dict[int, dict]] = {}
-    while pending or running:
-        while pending and len(running) < jobs:
-            variant, seed, cmd = pending.pop(0)
-            summary_path = work_dir / f"{variant}__{seed}.json"
-            argv = [sys.executable, *cmd, "--seed", str(seed), "--torch-threads", "1",
-                    "--runs-dir", str(work_dir / "runs"), "--summary-path", str(summary_path)]  # fmt: skip
-            command_path = work_dir / f"{variant}__{seed}.cmd"
-            if summary_path.exists() and command_path.exists() and command_path.read_text() == " ".join(argv):
-                summaries.setdefault(variant, {})[seed] = json.loads(summary_path.read_text())
-                print(f"reusing {summary_path}", flush=True)  # a finished run of the same command
-                continue
-            command_path.write_text(" ".join(argv))
-            log = open(work_dir / f"{variant}__{seed}.log", "w")  # noqa: SIM115 (closed when it ends)
-            print(f"[{time.strftime('%H:%M:%S')}] start {variant} seed {seed}", flush=True)
-            process = subprocess.Popen(
-                argv, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=lambda: os.nice(10)
-            )
-            running.append((variant, seed, process, summary_path, log))
-        time.sleep(0.2)
-        for item in list(running):
-            variant, seed, process, summary_path, log = item
-            if process.poll() is None:
-                continue
-            running.remove(item)
-            log.close()
-            if process.returncode != 0:
-                for _, _, other, _, _ in running:
-                    other.kill()
-                tail = Path(log.name).read_text()[-3000:]
-                raise RuntimeError(f"{variant} seed {seed} failed (exit {process.returncode}):\n{tail}")
-            summaries.setdefault(variant, {})[seed] = json.loads(summary_path.read_text())
-            wall = summaries[variant][seed]["wall_time_s"]
-            print(f"[{time.strftime('%H:%M:%S')}] done  {variant} seed {seed} ({wall:.0f} s)", flush=True)
-    return summaries
-
-
-def collect(
-    summaries: dict[int, dict], splits: list[str], metrics: list[str], label: str, extra: list[str]
-) -> dict[str, Any]:
-    """One variant's final metrics per split, wall times and learning curves, over its seeds."""
-    seeds = sorted(summaries)
-    runs = [summaries[s] for s in seeds]
-    final: dict[str, dict[str, Any]] = {}
-    for split in splits:
-        final[split] = {}
-        for metric in metrics:
-            values = [float(r["eval"][split][metric]) for r in runs]
-            final[split][metric] = values
-            final[split][f"{metric}_summary"] = summary_stats(values)
-    # Every seed evaluates on the same schedule; keep the steps all of them reached.
-    steps = sorted(set.intersection(*({h["global_step"] for h in r["eval_history"]} for r in runs)))
-    curve: dict[str, Any] = {"steps": steps}
-    for split in splits:
-        curve[split] = {}
-        for metric in metrics:
-            rows = []
-            for r in runs:
-                by_step = {h["global_step"]: float(h[split][metric]) for h in r["eval_history"]}
-                rows.append([by_step[s] for s in steps])
-            curve[split][metric] = rows
-    walls = [float(r["wall_time_s"]) for r in runs]
-    return {
-        "label": label,
-        "args": extra,
-        "steps": int(runs[0]["global_step"]),
-        "wall_time_s": walls,
-        "wall_time_summary": summary_stats(walls),
-        "sps": [float(r["sps"]) for r in runs],
-        "encoder": runs[0].get("encoder"),
-        "final": final,
-        "curve": curve,
-    }
-
-
-def plot_curves(
-    variants: dict[str, dict], splits: list[str], metrics: dict[str, str], title: str, path: Path
-) -> None:
-    """Median over seeds against steps, min–max shaded; one column per split, one row per metric."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(
-        len(metrics), len(splits), figsize=(5 * len(splits), 3.3 * len(metrics)), squeeze=False, sharex=True
-    )
-    for row, (metric, ylabel) in enumerate(metrics.items()):
-        for col, split in enumerate(splits):
-            ax = axes[row][col]
-            for result in variants.values():
-                steps = np.asarray(result["curve"]["steps"])
-                values = np.asarray(result["curve"][split][metric])
-                line = ax.plot(steps, np.median(values, axis=0), label=result["label"])[0]
-                ax.fill_between(
-                    steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2
-                )
-            ax.set_title(f"{split} split")
-            ax.set_ylabel(ylabel)
-            ax.grid(alpha=0.3)
-            if row == len(metrics) - 1:
-                ax.set_xlabel("environment steps")
-    axes[0][0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    plt.close(fig)
-
-
-def fmt_summary(summary: dict[str, float], digits: int = 2) -> str:
-    return f"{summary['median']:.{digits}f} [{summary['min']:.{digits}f}, {summary['max']:.{digits}f}]"
-
-
-def results_table(variants: dict[str, dict], splits: list[str], metrics: dict[str, tuple[str, int]]) -> str:
-    """Markdown table: one row per variant, median [min, max] over seeds of each split × metric."""
-    header = ["variant", *(f"`{split}` {name}" for split in splits for name, _ in metrics.values())]
-    header += ["steps", "wall per run (median)"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for result in variants.values():
-        cells = [result["label"]]
-        for split in splits:
-            for metric, (_, digits) in metrics.items():
-                cells.append(fmt_summary(result["final"][split][f"{metric}_summary"], digits))
-        cells += [f"{result['steps']:,}", f"{result['wall_time_summary']['median']:.0f} s"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def shell_line(cmd: list[str]) -> str:
-    return "python " + " ".join(cmd)
-
-
-def main_arguments(description: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=description)
-    parser.add_argument("--scale", choices=list(SCALES), default="cpu")
-    parser.add_argument("--seeds", type=int, default=None, help="number of seeds (default: the scale's)")
-    parser.add_argument("--jobs", type=int, default=2, help="runs at the same time")
-    parser.add_argument("--out-dir", default=str(ROOT / "benchmarks" / "results"))
-    parser.add_argument(
-        "--replot", metavar="JSON", default=None, help="redraw the figure and table of a result"
-    )
-    parser.add_argument(
-        "--work-dir", default=None, help="keep the runs' logs and summaries here (and reuse finished ones)"
-    )
-    return parser
-
-
-def work_folder(work_dir: str | None) -> tuple[Path, bool]:
-    """The folder for the runs, and whether it is temporary (deleted at the end)."""
-    if work_dir is not None:
-        Path(work_dir).mkdir(parents=True, exist_ok=True)
-        return Path(work_dir), False
-    return Path(tempfile.mkdtemp(prefix="fe_envs_bench_")), True
-
-
-def finish(work_dir: Path, temporary: bool) -> None:
-    if temporary:
-        shutil.rmtree(work_dir, ignore_errors=True)
-
-
-# ---------------------------------------------------------------------------------------------------------
-
-
 def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
     plot_curves(
         payload["variants"],
@@ -291,11 +109,11 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
         f"fe/TagPO-v0, PPO, {len(payload['seeds'])} seeds (median, min–max)",
         out_dir / f"tag{suffix}.png",
     )
-    (out_dir / f"tag{suffix}.md").write_text(markdown(payload, suffix))
+    write_text(out_dir / f"tag{suffix}.md", markdown(payload, suffix))
 
 
 def main() -> None:
-    args = main_arguments(__doc__.splitlines()[0]).parse_args()
+    args = main_arguments(__doc__.splitlines()[0], list(SCALES)).parse_args()
     if args.replot:
         payload = json.loads(Path(args.replot).read_text())
         scale_name = payload["meta"]["scale"]
@@ -320,7 +138,7 @@ def main() -> None:
 
     splits, metrics = ["train", "test"], ["return"]
     variants = {
-        name: collect(summaries[name], splits, metrics, label, extra)
+        name: collect_variant(summaries[name], splits, metrics, label, extra)
         for name, (label, extra) in TAG_VARIANTS.items()
     }
     payload = {
@@ -328,7 +146,7 @@ def main() -> None:
             **machine(),
             "scale": args.scale,
             "jobs": args.jobs,
-            "command": " ".join(["python", *sys.argv]),
+            "command": command("benchmarks.tag"),
             "wall_s": wall,
             "load_average_start": load_start,
             "load_average_end": os.getloadavg(),

@@ -1,7 +1,7 @@
 """Cost of FunctionEncodingWrapper on fe/HalfCheetahHiP-v0, against the bare env in the same run.
 
 Usage:
-    python benchmarks/wrapper_overhead.py [--quick] [--encoder PATH] [--out PATH]
+    python -m benchmarks.wrapper_overhead [--quick] [--encoder PATH] [--out PATH]
 
 Measures full 1000-step episodes (reset included) per second:
 - bare: fe/HalfCheetahHiP-v0 with ``n_example_points=0``, no wrapper (the reference);
@@ -17,24 +17,22 @@ online coefficients after 25/100/500/1000 steps of an episode next to the exampl
 from __future__ import annotations
 
 import argparse
+import functools
 import inspect
 import os
-import sys
 import time
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _timing  # noqa: E402
-
-import fe_envs  # noqa: E402, F401
-from fe_envs.collect import collect  # noqa: E402
-from fe_envs.encoder import FunctionEncoder  # noqa: E402
-from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv  # noqa: E402
-from fe_envs.wrappers import FunctionEncodingWrapper  # noqa: E402
-from fe_envs.wrappers.pretrained import pretrained_path  # noqa: E402
+import fe_envs  # noqa: F401
+from benchmarks import _output, _timing
+from fe_envs.collect import collect
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
+from fe_envs.wrappers import FunctionEncodingWrapper
+from fe_envs.wrappers.pretrained import pretrained_path
 
 DEFAULT_N = inspect.signature(HalfCheetahHiPEnv).parameters["n_example_points"].default
 _WRAPPER = inspect.signature(FunctionEncodingWrapper).parameters
@@ -118,9 +116,7 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="seconds, for tests")
     parser.add_argument("--encoder", default=None, help="default: the shipped fe/HalfCheetahHiP-v0 encoder")
-    parser.add_argument(
-        "--out", default=os.path.join(os.path.dirname(__file__), "results", "wrapper_overhead.json")
-    )
+    parser.add_argument("--out", default=str(_output.RESULTS / "wrapper_overhead.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     encoder = FunctionEncoder.load(args.encoder or pretrained_path("fe/HalfCheetahHiP-v0"))
@@ -158,15 +154,10 @@ def main() -> None:
     rng = np.random.default_rng(0)
     simulate, encode, bare_reset = [], [], []
     for _ in range(5 if args.quick else 50):
-        start = time.perf_counter()
-        data = env.example_transitions(DEFAULT_N, rng)
-        simulate.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        encoder.compute_coefficients(data["x"], data["y"])
-        encode.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        env._set_dynamics(env._ranges.sample(rng))
-        bare_reset.append(time.perf_counter() - start)
+        data, seconds = _timing.timed(lambda: env.example_transitions(DEFAULT_N, rng))
+        simulate.append(seconds)
+        encode.append(_timing.seconds(functools.partial(encoder.compute_coefficients, data["x"], data["y"])))
+        bare_reset.append(_timing.seconds(lambda: env._set_dynamics(env._ranges.sample(rng))))
 
     # Held-out MSE of the coefficients against the number of examples.
     import tempfile
@@ -182,7 +173,7 @@ def main() -> None:
     online_mse = online_accuracy(encoder, n_tasks=2 if args.quick else 20, steps=steps, settings=settings)
     default_online = online_name(**DEFAULT_ONLINE)
     result = {
-        "machine": _timing.machine(),
+        "machine": _output.machine(),
         "quick": args.quick,
         "episode_steps": steps,
         "default_n_example_points": DEFAULT_N,
@@ -199,7 +190,7 @@ def main() -> None:
         "online_held_out_mse": online_mse,
         "encoder": args.encoder or "shipped",
     }
-    _timing.write_json(args.out, result)
+    _output.write_json(args.out, result)
     for name, ratio in ratios.items():
         print(f"{name:<28} {ratio:.3f}x the bare env's episodes/s")
     cost = result["reset_cost_ms"]

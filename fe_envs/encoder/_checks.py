@@ -11,8 +11,6 @@ from typing import Any
 import numpy as np
 import torch
 
-ArrayLike = np.ndarray | torch.Tensor
-
 
 def as_tensor(value: Any, name: str, *, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
     """Converts numpy arrays, tensors and nested sequences to a floating tensor on ``device``."""

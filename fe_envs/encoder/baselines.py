@@ -1,7 +1,9 @@
-"""Baselines that cannot use example data: a plain MLP regressor over all functions of a family.
+"""Baselines for the function encoder: an MLP that sees no example data, and a transformer that does.
 
-The comparison the paper makes: an MLP trained on the pooled data of every function learns the family's
-mean function, so its error is what knowing nothing about the current function costs.
+The comparisons the paper makes: an MLP trained on the pooled data of every function learns the family's
+mean function, so its error is what knowing nothing about the current function costs
+(``MLPRegressor``); a transformer given the example (x, y) pairs is the other way to use them
+(``ExampleTransformer``).
 """
 
 from __future__ import annotations
@@ -97,3 +99,77 @@ class MLPRegressor(torch.nn.Module):
             "mse": float(((error / self.y_scale) ** 2).mean()),
             "mse_raw": float((error**2).mean()),
         }
+
+
+class ExampleTransformer(torch.nn.Module):
+    """Predicts f(x) from example pairs: an encoder over embedded (x, y) pairs, a decoder over queries.
+
+    The paper's transformer baseline: no positional encodings, so the examples are a set, and each query
+    attends only to itself in the decoder's self-attention, so a prediction does not depend on which
+    other queries share its batch (evaluation can use any number). Inputs are normalised by the caller.
+
+    Args:
+        input_dim: n.
+        output_dim: m.
+        d_model: width of the embeddings and of attention.
+        n_heads: attention heads.
+        n_layers: encoder layers (and as many decoder layers).
+        dim_feedforward: width of each layer's feed-forward block.
+
+    Example:
+        >>> _ = torch.manual_seed(0)
+        >>> model = ExampleTransformer(3, 2, d_model=8, n_heads=2, n_layers=1, dim_feedforward=16)
+        >>> model(torch.randn(4, 10, 3), torch.randn(4, 10, 2), torch.randn(4, 5, 3)).shape
+        torch.Size([4, 5, 2])
+    """
+
+    query_chunk = 1024
+    """queries decoded at once: bounds the (q, q) attention mask's memory"""
+
+    def __init__(
+        self,
+        input_dim: int,
+        output_dim: int,
+        *,
+        d_model: int,
+        n_heads: int,
+        n_layers: int,
+        dim_feedforward: int,
+    ) -> None:
+        super().__init__()
+        self.pair_embedding = torch.nn.Linear(input_dim + output_dim, d_model)
+        self.query_embedding = torch.nn.Linear(input_dim, d_model)
+        layer = {
+            "d_model": d_model,
+            "nhead": n_heads,
+            "dim_feedforward": dim_feedforward,
+            "dropout": 0.0,
+            "batch_first": True,
+            "norm_first": True,
+        }
+        self.encoder = torch.nn.TransformerEncoder(
+            torch.nn.TransformerEncoderLayer(**layer),
+            n_layers,
+            norm=torch.nn.LayerNorm(d_model),
+            enable_nested_tensor=False,
+        )
+        self.decoder = torch.nn.TransformerDecoder(
+            torch.nn.TransformerDecoderLayer(**layer), n_layers, norm=torch.nn.LayerNorm(d_model)
+        )
+        self.head = torch.nn.Linear(d_model, output_dim)
+
+    def forward(self, ex_x: torch.Tensor, ex_y: torch.Tensor, q_x: torch.Tensor) -> torch.Tensor:
+        """Predictions (f, q, m) at q_x (f, q, n) from examples ex_x (f, e, n), ex_y (f, e, m)."""
+        if ex_x.shape[:2] != ex_y.shape[:2] or q_x.shape[0] != ex_x.shape[0]:
+            raise ValueError(
+                "expected ex_x (f, e, n), ex_y (f, e, m) and q_x (f, q, n) with the same f and e, got "
+                f"{tuple(ex_x.shape)}, {tuple(ex_y.shape)} and {tuple(q_x.shape)}"
+            )
+        memory = self.encoder(self.pair_embedding(torch.cat([ex_x, ex_y], dim=-1)))
+        queries = self.query_embedding(q_x)
+        out = []
+        for chunk in queries.split(self.query_chunk, dim=1):
+            q = chunk.shape[1]
+            mask = torch.full((q, q), float("-inf"), device=q_x.device).fill_diagonal_(0.0)
+            out.append(self.decoder(chunk, memory, tgt_mask=mask))
+        return self.head(torch.cat(out, dim=1))

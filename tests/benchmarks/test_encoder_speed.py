@@ -1,6 +1,5 @@
-"""benchmarks/encoder_speed.py runs from the command line and writes every figure it documents."""
+"""python -m benchmarks.encoder_speed runs from the command line and writes every figure it documents."""
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -9,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "encoder_speed.py"
+ROOT = Path(__file__).resolve().parents[2]
 STEP_VARIANTS = {"mlp", "fe_inner_product", "fe_least_squares", "fe_residual", "mlp_param_matched"}
 
 
@@ -21,7 +20,8 @@ def positive(value) -> bool:
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("encoder_speed") / "x.json"
     completed = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--out", str(out)],
+        [sys.executable, "-m", "benchmarks.encoder_speed", "--quick", "--out", str(out)],
+        cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=600,
@@ -79,8 +79,7 @@ def test_summary_is_printed(quick_run):
 
 
 def test_a_missing_authors_library_is_skipped_with_a_reason(tmp_path):
-    spec = importlib.util.spec_from_file_location("encoder_speed", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    library, reason = module.import_authors_library(str(tmp_path / "absent"))
+    from benchmarks.encoder_speed_authors import import_authors_library
+
+    library, reason = import_authors_library(str(tmp_path / "absent"))
     assert library is None and "pip install --no-deps --target" in reason

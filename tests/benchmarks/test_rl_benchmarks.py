@@ -1,4 +1,4 @@
-"""benchmarks/tag.py and benchmarks/pacman.py run the agents end to end and write what they document."""
+"""benchmarks.tag and benchmarks.pacman run the agents end to end and write what they document."""
 
 import json
 import math
@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[2]
 SPLITS = ("train", "test")
 
 
@@ -14,9 +14,10 @@ def finite(value) -> bool:
     return isinstance(value, int | float) and math.isfinite(value)
 
 
-def run(script: str, out_dir: Path, *args: str) -> None:
+def run(module: str, out_dir: Path, *args: str) -> None:
     completed = subprocess.run(
-        [sys.executable, str(BENCHMARKS / script), "--scale", "tiny", "--out-dir", str(out_dir), *args],
+        [sys.executable, "-m", f"benchmarks.{module}", "--scale", "tiny", "--out-dir", str(out_dir), *args],
+        cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=600,
@@ -58,18 +59,18 @@ def check_outputs(out_dir: Path, stem: str, variants: set[str], metrics: tuple[s
 def test_tag_tiny_and_resume(tmp_path):
     """Writes its outputs; a second run with the same --work-dir reads the summaries instead of training."""
     work = tmp_path / "work"
-    run("tag.py", tmp_path / "first", "--work-dir", str(work))
+    run("tag", tmp_path / "first", "--work-dir", str(work))
     first = check_outputs(tmp_path / "first", "tag_tiny", {"none", "oracle", "fe"}, ("return",))
     assert len(first["seeds"]) == 2
     stamps = {p.name: p.stat().st_mtime_ns for p in work.glob("*.json")}
     assert len(stamps) == 6
-    run("tag.py", tmp_path / "second", "--work-dir", str(work))
+    run("tag", tmp_path / "second", "--work-dir", str(work))
     assert {p.name: p.stat().st_mtime_ns for p in work.glob("*.json")} == stamps
     second = json.loads((tmp_path / "second" / "tag_tiny.json").read_text())
     assert second["variants"] == first["variants"]
 
 
 def test_pacman_tiny(tmp_path):
-    run("pacman.py", tmp_path)
+    run("pacman", tmp_path)
     variants = {"none", "oracle", "fe_plain", "fe_psi"}
     check_outputs(tmp_path, "pacman_tiny", variants, ("success_rate", "final_distance", "return"))

@@ -1,6 +1,5 @@
-"""benchmarks/sysid.py and benchmarks/cosine_similarity.py run end to end and write what they document."""
+"""benchmarks.sysid and benchmarks.cosine_similarity run end to end and write what they document."""
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -11,7 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+from fe_envs.encoder.baselines import ExampleTransformer
+
+ROOT = Path(__file__).resolve().parents[2]
 MODELS = {"mlp", "transformer", "fe_inner_product", "fe_least_squares", "fe_mlp", "oracle"}
 N_SEEDS = 3
 
@@ -24,17 +25,10 @@ def positive(value) -> bool:
     return finite(value) and value > 0
 
 
-def load(name: str):
-    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the file executes
-    spec.loader.exec_module(module)
-    return module
-
-
-def run(script: str, out_dir: Path, *args: str) -> None:
+def run(module: str, out_dir: Path, *args: str) -> None:
     completed = subprocess.run(
-        [sys.executable, str(BENCHMARKS / script), "--out-dir", str(out_dir), *args],
+        [sys.executable, "-m", f"benchmarks.{module}", "--out-dir", str(out_dir), *args],
+        cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=600,
@@ -51,21 +45,21 @@ def check_summary(summary: dict) -> None:
 @pytest.fixture(scope="module")
 def sysid_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("sysid")
-    run("sysid.py", out, "--scale", "tiny")
+    run("sysid", out, "--scale", "tiny")
     return out
 
 
 @pytest.fixture(scope="module", params=["basis", "examples"])
 def ablation(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(f"ablation_{request.param}")
-    run("sysid.py", out, "--scale", "tiny", "--ablation", request.param)
+    run("sysid", out, "--scale", "tiny", "--ablation", request.param)
     return request.param, out
 
 
 @pytest.fixture(scope="module")
 def cosine_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("cosine")
-    run("cosine_similarity.py", out, "--tiny", "--train")
+    run("cosine_similarity", out, "--tiny", "--train")
     return out
 
 
@@ -150,7 +144,8 @@ def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
 
 
 def test_spearman_handles_ties_and_direction():
-    cosine = load("cosine_similarity")
+    from benchmarks import cosine_similarity as cosine
+
     assert cosine.spearman(np.array([1, 2, 3, 4]), np.array([1, 4, 9, 16])) == pytest.approx(1.0)
     assert cosine.spearman(np.array([1, 2, 3, 4]), np.array([4, 3, 2, 1])) == pytest.approx(-1.0)
     # Ties share their mean rank: ranks of [0, 1, 1, 2] are [0, 1.5, 1.5, 3].
@@ -158,9 +153,8 @@ def test_spearman_handles_ties_and_direction():
 
 
 def test_transformer_predictions_ignore_example_order_and_other_queries():
-    sysid = load("sysid")
     torch.manual_seed(0)
-    model = sysid.ExampleTransformer(d_model=16, n_heads=2, n_layers=1, dim_feedforward=32).eval()
+    model = ExampleTransformer(23, 17, d_model=16, n_heads=2, n_layers=1, dim_feedforward=32).eval()
     ex_x, ex_y, q_x = torch.randn(2, 30, 23), torch.randn(2, 30, 17), torch.randn(2, 10, 23)
     with torch.no_grad():
         full = model(ex_x, ex_y, q_x)

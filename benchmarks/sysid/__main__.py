@@ -1,0 +1,105 @@
+"""Command line of ``python -m benchmarks.sysid`` (see the package docstring)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import time
+from typing import Any
+
+import torch
+
+import benchmarks.sysid
+from benchmarks import _output
+from benchmarks._output import RESULTS
+from benchmarks.sysid.config import LABELS, SCALES, load_data
+from benchmarks.sysid.report import write_figures
+from benchmarks.sysid.training import ABLATIONS, run_ablation, run_main
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Runs the comparison or an ablation (or redraws a result) and writes its files; returns the payload."""
+    parser = argparse.ArgumentParser(description=benchmarks.sysid.__doc__.split("\n")[0])
+    parser.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    parser.add_argument("--device", default="cpu", help="torch device, e.g. cuda")
+    parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
+    parser.add_argument("--steps", type=int, default=None, help="override the scale's number of steps")
+    parser.add_argument(
+        "--ablation",
+        choices=sorted(ABLATIONS),
+        default=None,
+        help="run this ablation (over k or over example points) instead",
+    )
+    parser.add_argument(
+        "--models",
+        default=",".join(LABELS),
+        help="comma-separated subset of the comparison's models (mlp is always included)",
+    )
+    parser.add_argument("--out-dir", default=str(RESULTS))
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy CPU)")
+    parser.add_argument(
+        "--replot",
+        metavar="JSON",
+        default=None,
+        help="redraw the figure (and table) of a result file, without training",
+    )
+    args = parser.parse_args(argv)
+    if args.replot:
+        with open(args.replot) as f:
+            payload = json.load(f)
+        write_figures(payload, args.replot[: -len(".json")])
+        return payload
+    names = ["mlp"] + [n for n in LABELS if n in args.models.split(",") and n != "mlp"]
+    unknown = set(args.models.split(",")) - set(LABELS)
+    if unknown:
+        parser.error(f"unknown model(s) {sorted(unknown)}; choose from {list(LABELS)}")
+    torch.set_num_threads(args.threads)
+    scale = SCALES[args.scale]
+    start, load_start = time.perf_counter(), os.getloadavg()[0]
+    seeds = list(range(args.seeds))
+    data, collect_s = load_data(scale, args.device)
+    n_steps = args.steps or (scale.ablation_steps if args.ablation else scale.n_steps)
+    if args.ablation:
+        result = run_ablation(args.ablation, data, scale, seeds, args.device, n_steps)
+    else:
+        result = run_main(data, scale, seeds, args.device, n_steps, names)
+    # Only the default run of a scale writes the canonical file names; variants say what they changed.
+    suffix = ("" if args.scale == "cpu" else f"_{args.scale}") + (f"_{n_steps}steps" if args.steps else "")
+    suffix += "" if args.ablation or names == list(LABELS) else "_" + "-".join(names)
+    stem = os.path.join(args.out_dir, (f"ablation_{args.ablation}" if args.ablation else "sysid") + suffix)
+    meta = {
+        **_output.machine(),
+        "torch_threads": torch.get_num_threads(),
+        "device": args.device,
+        "scale": args.scale,
+        "n_steps": n_steps,
+        "load_average_start": load_start,
+        "load_average_end": os.getloadavg()[0],
+        "command": _output.command("benchmarks.sysid", argv),
+        "wall_s": round(time.perf_counter() - start, 1),
+        "collect_s": round(collect_s, 1),
+    }
+    payload = {
+        "meta": meta,
+        "scale": dataclasses.asdict(scale),
+        "data": {
+            "train_functions": int(data.y["train"].shape[0]),
+            "test_functions": int(data.y["test"].shape[0]),
+            "ood_functions": int(data.y["ood"].shape[0]),
+            "points_per_function": int(data.x.shape[0]),
+            "y_std": data.y_std.tolist(),
+        },
+        "seeds": seeds,
+        **({"ablation_steps": n_steps} if args.ablation else {}),
+        **result,
+    }
+    _output.write_json(stem + ".json", payload)
+    write_figures(payload, stem)
+    print(f"wrote {stem}.json ({meta['wall_s']:.0f} s)")
+    return payload
+
+
+if __name__ == "__main__":
+    main()

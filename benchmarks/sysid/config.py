@@ -1,0 +1,211 @@
+"""The sizes of each scale, the shared constants, and the one dataset every model of a run trains on."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+
+import torch
+
+from fe_envs.collect import collect
+
+ENV_ID = "fe/HalfCheetahHiP-v0"
+LR, CLIP, N_IN, N_OUT, N_TASK = 1e-3, 1.0, 23, 17, 14
+LABELS = {
+    "mlp": "MLP",
+    "transformer": "Transformer",
+    "fe_inner_product": "FE (inner product)",
+    "fe_least_squares": "FE (least squares)",
+    "fe_mlp": "FE + MLP",
+    "oracle": "Oracle",
+}
+# Read off the paper's Figure 4 (≈, 1000 steps) and its text (ratios).
+PAPER = {
+    "test_mse": {
+        "mlp": 0.235,
+        "transformer": 0.11,
+        "fe_inner_product": 0.09,
+        "oracle": 0.08,
+        "fe_mlp": 0.068,
+    },
+    "fe_to_transformer": 1 - 0.197,
+    "fe_mlp_to_transformer": 1 - 0.375,
+    "time_ratio_to_mlp": {"fe_inner_product": 1.05, "fe_mlp": 1.75, "transformer": 2.94},
+    "ablation_500_steps": {"k5": 0.15, "k10": 0.133, "k100": 0.116, "transformer": 0.135},
+    "units": "next state (absolute) normalised by the state's std; ours is Δobs / std(Δobs), a harder unit",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """Sizes of one run. Widths of None are matched to the FE's parameter count."""
+
+    n_functions: int  # collected in distribution, split into train and test by test_fraction
+    test_fraction: float
+    n_ood: int
+    n_points: int  # shared (state, action) inputs per function
+    n_basis: int
+    fe_hidden: int
+    n_layers: int
+    mlp_hidden: int | None
+    tf_d_model: int
+    tf_heads: int
+    tf_layers: int  # encoder layers = decoder layers
+    n_steps: int
+    functions_per_step: int
+    n_examples: int  # per function per step
+    n_queries: int
+    tf_examples: int
+    tf_queries: int
+    eval_examples: int
+    eval_queries: int
+    eval_every: int
+    curve_functions: int
+    curve_queries: int
+    eval_chunk: int  # functions per forward pass when evaluating
+    ablation_steps: int
+    ablation_basis: tuple[int, ...]
+    ablation_examples: tuple[int, ...]
+
+
+SCALES = {
+    "tiny": Scale(
+        n_functions=12,
+        test_fraction=1 / 3,
+        n_ood=4,
+        n_points=300,
+        n_basis=4,
+        fe_hidden=16,
+        n_layers=2,
+        mlp_hidden=None,
+        tf_d_model=16,
+        tf_heads=2,
+        tf_layers=1,
+        n_steps=4,
+        functions_per_step=4,
+        n_examples=40,
+        n_queries=40,
+        tf_examples=20,
+        tf_queries=20,
+        eval_examples=100,
+        eval_queries=100,
+        eval_every=2,
+        curve_functions=3,
+        curve_queries=50,
+        eval_chunk=4,
+        ablation_steps=3,
+        ablation_basis=(2, 4),
+        ablation_examples=(20, 40),
+    ),
+    # Sized for two shared CPU cores (about 15 minutes on an idle machine).
+    "cpu": Scale(
+        n_functions=150,
+        test_fraction=1 / 3,
+        n_ood=50,
+        n_points=2000,
+        n_basis=32,
+        fe_hidden=256,
+        n_layers=4,
+        mlp_hidden=None,
+        tf_d_model=96,
+        tf_heads=4,
+        tf_layers=2,
+        n_steps=200,
+        functions_per_step=10,
+        n_examples=200,
+        n_queries=200,
+        tf_examples=200,
+        tf_queries=200,
+        eval_examples=1000,
+        eval_queries=1000,
+        eval_every=20,
+        curve_functions=8,
+        curve_queries=500,
+        eval_chunk=10,
+        ablation_steps=100,
+        ablation_basis=(5, 10, 50, 100),
+        ablation_examples=(50, 100, 200, 500),
+    ),
+    # The paper's sizes: 100 + 100 functions, 5,000 example + 45,000 query points,
+    # k = 100 per output, FE 700×4, MLP 1000×4, transformer d_model 200, 4 heads, 4 + 4 layers limited to
+    # 200 examples + 200 queries; 1000 steps, ablations after 500. For a GPU (--device cuda).
+    "paper": Scale(
+        n_functions=200,
+        test_fraction=0.5,
+        n_ood=100,
+        n_points=50_000,
+        n_basis=100,
+        fe_hidden=700,
+        n_layers=4,
+        mlp_hidden=1000,
+        tf_d_model=200,
+        tf_heads=4,
+        tf_layers=4,
+        n_steps=1000,
+        functions_per_step=10,
+        n_examples=5000,
+        n_queries=45_000,
+        tf_examples=200,
+        tf_queries=200,
+        eval_examples=5000,
+        eval_queries=45_000,
+        eval_every=50,
+        curve_functions=10,
+        curve_queries=5000,
+        eval_chunk=1,
+        ablation_steps=500,
+        ablation_basis=(5, 10, 50, 100, 200),
+        ablation_examples=(50, 100, 500, 1000, 5000),
+    ),
+}
+
+
+@dataclasses.dataclass
+class Data:
+    """Shared inputs x (D, n); outputs y (F, D, m) and tasks (F, t) per split; training statistics."""
+
+    x: torch.Tensor
+    y: dict[str, torch.Tensor]
+    task: dict[str, torch.Tensor]
+    x_mean: torch.Tensor
+    x_std: torch.Tensor
+    y_std: torch.Tensor
+    task_mean: torch.Tensor
+    task_std: torch.Tensor
+
+
+def load_data(scale: Scale, device: str) -> tuple[Data, float]:
+    """Collects the scale's dataset (seed 0) into tensors on ``device``; returns it and the seconds taken."""
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = collect(
+            ENV_ID,
+            scale.n_functions,
+            scale.n_points,
+            os.path.join(tmp, "sysid.npz"),
+            test_fraction=scale.test_fraction,
+            n_ood_functions=scale.n_ood,
+            seed=0,
+            progress=False,
+        )
+    collect_s = time.perf_counter() - start
+    t = {
+        k: torch.as_tensor(v, device=device)
+        for k, v in raw.items()
+        if k in ("x", "y", "task", "y_ood", "task_ood", "is_test")
+    }
+    train = ~t["is_test"]
+    y = {"train": t["y"][train], "test": t["y"][~train], "ood": t["y_ood"]}
+    task = {"train": t["task"][train], "test": t["task"][~train], "ood": t["task_ood"]}
+
+    def std(v: torch.Tensor) -> torch.Tensor:
+        s = v.std(0, correction=0)
+        return torch.where(s > 1e-8, s, torch.ones_like(s))  # a constant dimension is left unscaled
+
+    flat_y = y["train"].reshape(-1, N_OUT)
+    data = Data(
+        t["x"], y, task, t["x"].mean(0), std(t["x"]), std(flat_y), task["train"].mean(0), std(task["train"])
+    )
+    return data, collect_s

@@ -1,0 +1,121 @@
+"""The figures and the Markdown table of a sysid result."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from benchmarks._output import pyplot, save_figure, write_text
+from benchmarks.sysid.config import ENV_ID
+
+COLOURS = {
+    "mlp": "tab:gray",
+    "transformer": "tab:red",
+    "fe_inner_product": "tab:blue",
+    "fe_least_squares": "tab:cyan",
+    "fe_mlp": "tab:green",
+    "oracle": "black",
+}
+
+
+def plot_curves(result: dict[str, Any], path: str, title: str) -> None:
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    panels = (("test_mse", "held-out functions"), ("ood_mse", "OOD functions (every ratio outside training)"))
+    for ax, (split, name) in zip(axes, panels, strict=True):
+        for model, r in result["models"].items():
+            steps, values = r["curve"]["steps"], np.asarray(r["curve"][split])
+            ax.plot(steps, np.median(values, 0), label=r["label"], color=COLOURS[model])
+            ax.fill_between(steps, values.min(0), values.max(0), color=COLOURS[model], alpha=0.2, lw=0)
+        ax.set_yscale("log")
+        ax.set_xlabel("gradient step")
+        ax.set_ylabel("MSE (Δobs / training std)")
+        ax.set_title(name, fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def plot_ablation(result: dict[str, Any], path: str, title: str) -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    values, reference = result["values"], result["transformer"]["summary"]
+    for name, r in result["models"].items():
+        med = [s["median"] for s in r["summary"]]
+        low = [s["median"] - s["min"] for s in r["summary"]]
+        high = [s["max"] - s["median"] for s in r["summary"]]
+        ax.errorbar(
+            values, med, yerr=[low, high], marker="o", capsize=3, label=r["label"], color=COLOURS[name]
+        )
+    ax.axhline(
+        reference["median"],
+        color=COLOURS["transformer"],
+        ls="--",
+        label=f"Transformer ({result['transformer']['examples']} examples)",
+    )
+    ax.axhspan(reference["min"], reference["max"], color=COLOURS["transformer"], alpha=0.1, lw=0)
+    ax.set_xscale("log")
+    ax.set_xticks(values, [str(v) for v in values])
+    ax.minorticks_off()
+    ax.set_xlabel("basis functions k (per output)" if result["axis"] == "basis" else "example points")
+    ax.set_ylabel(f"held-out MSE after {result['ablation_steps']} steps")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def markdown(payload: dict[str, Any]) -> str:
+    def cell(s: dict[str, float]) -> str:
+        return f"{s['median']:.4f} [{s['min']:.4f}, {s['max']:.4f}]"
+
+    meta, scale, m = payload["meta"], payload["scale"], payload["models"]
+    lines = [
+        f"System identification on {ENV_ID}, `--scale {meta['scale']}`: {payload['data']['train_functions']} "
+        f"training functions, {payload['data']['test_functions']} held-out and "
+        f"{payload['data']['ood_functions']} OOD functions, {payload['data']['points_per_function']} shared "
+        f"points each; {meta['n_steps']} steps of {scale['functions_per_step']} functions × "
+        f"({scale['n_examples']} examples + {scale['n_queries']} queries); FE k = {scale['n_basis']} per "
+        f"output, {scale['fe_hidden']}×{scale['n_layers']}; evaluation with {scale['eval_examples']} "
+        f"examples (transformer {scale['tf_examples']}) and {scale['eval_queries']} queries per function; "
+        f"seeds {payload['seeds']}. MSE in Δobs / std units, median [min, max] over seeds.",
+        "",
+        "| model | parameters | held-out MSE | OOD MSE | MSE / transformer | time per step / MLP (wall) "
+        "| (CPU time) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in m.values():
+        to_tf = (
+            f"{r['test_mse_summary']['median'] / m['transformer']['test_mse_summary']['median']:.3f}"
+            if "transformer" in m
+            else "–"
+        )
+        lines.append(
+            f"| {r['label']} | {r['parameters']:,} | {cell(r['test_mse_summary'])} | "
+            f"{cell(r['ood_mse_summary'])} | {to_tf} | {r['time_ratio_to_mlp']['median']:.2f} | "
+            f"{r['cpu_time_ratio_to_mlp']['median']:.2f} |"
+        )
+    lines += [
+        "",
+        f"Machine: {meta.get('cpu', '?')}, {meta['torch_threads']} torch thread(s), device "
+        f"{meta['device']}; wall time {meta['wall_s']:.0f} s. Command: `{meta['command']}`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_figures(payload: dict[str, Any], stem: str) -> None:
+    """``stem``.png, and for the comparison ``stem``.md, from a result payload."""
+    meta = payload["meta"]
+    title = f"{ENV_ID}, --scale {meta['scale']}, {meta['n_steps']} steps, {len(payload['seeds'])} seeds"
+    if "axis" in payload:
+        plot_ablation(payload, stem + ".png", title)
+        return
+    plot_curves(payload, stem + ".png", title)
+    write_text(stem + ".md", markdown(payload))

@@ -1,0 +1,221 @@
+"""Training in lockstep, held-out evaluation, and the two experiments: the comparison and an ablation."""
+
+from __future__ import annotations
+
+import functools
+import random
+from typing import Any
+
+import numpy as np
+import torch
+
+from benchmarks import _timing
+from benchmarks._sizing import n_parameters
+from benchmarks.sysid.config import CLIP, LABELS, PAPER, Data, Scale
+from benchmarks.sysid.models import Model, build_model
+
+
+@torch.no_grad()
+def evaluate(
+    model: Model, split: str, scale: Scale, n_functions: int | None = None, n_queries: int | None = None
+) -> float:
+    """MSE (y / std units) on the split's functions: examples from a fixed pool, scored on fixed queries."""
+    data = model.data
+    y, task = data.y[split][:n_functions], data.task[split][:n_functions]
+    order = torch.randperm(data.x.shape[0], generator=torch.Generator().manual_seed(12345)).to(data.x.device)
+    ex = order[: model.eval_examples]
+    q = order[scale.eval_examples : scale.eval_examples + (n_queries or scale.eval_queries)]
+    was_training = model.module.training
+    model.module.eval()
+    total, count = 0.0, 0
+    for start in range(0, y.shape[0], scale.eval_chunk):
+        yf, tf = y[start : start + scale.eval_chunk], task[start : start + scale.eval_chunk]
+        f = yf.shape[0]
+        pred = model.predict(data.x[ex].expand(f, -1, -1), yf[:, ex], data.x[q].expand(f, -1, -1), tf)
+        total += float((((pred - yf[:, q]) / data.y_std) ** 2).sum())
+        count += pred.numel()
+    model.module.train(was_training)
+    return total / count
+
+
+def _step(
+    model: Model, x: torch.Tensor, y: torch.Tensor, task: torch.Tensor, n_slots: int, where: str, sync: Any
+) -> None:
+    """One Adam step of ``model`` on the batch, clipped; ``sync`` waits for a GPU to finish it."""
+    loss = model.loss(x, y, task, n_slots)
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"{model.name}: loss {float(loss)} at {where}")
+    model.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters, CLIP)
+    model.optimizer.step()
+    sync()
+
+
+def train_lockstep(
+    models: list[Model], scale: Scale, n_steps: int, seed: int, curves: bool, log: str
+) -> dict[str, dict[str, Any]]:
+    """Trains every model on the same batches, one step each in a shuffled order, timing each step."""
+    data = models[0].data
+    device = data.x.device
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    n_slots = max(m.n_examples for m in models)
+    n_points = n_slots + max(m.n_queries for m in models)
+    generator = torch.Generator().manual_seed(seed)
+    order_rng = random.Random(seed)
+    record = {m.name: {"wall": [], "cpu": [], "steps": [], "test": [], "ood": []} for m in models}
+    n_train = data.y["train"].shape[0]
+    for step in range(1, n_steps + 1):
+        functions = torch.randperm(n_train, generator=generator)[: scale.functions_per_step].to(device)
+        points = torch.randperm(data.x.shape[0], generator=generator)[:n_points].to(device)
+        x = data.x[points].expand(len(functions), -1, -1)
+        y, task = data.y["train"][functions][:, points], data.task["train"][functions]
+        order = list(models)
+        order_rng.shuffle(order)
+        for model in order:
+            sync()
+            where = f"step {step} (seed {seed})"
+            wall, cpu = _timing.clocks(functools.partial(_step, model, x, y, task, n_slots, where, sync))
+            record[model.name]["wall"].append(wall)
+            record[model.name]["cpu"].append(cpu)
+        if curves and (step % scale.eval_every == 0 or step == n_steps or step == 1):
+            for model in models:
+                r = record[model.name]
+                r["steps"].append(step)
+                for split in ("test", "ood"):
+                    r[split].append(evaluate(model, split, scale, scale.curve_functions, scale.curve_queries))
+            print(
+                f"  {log} step {step}: "
+                + ", ".join(f"{m.name} {record[m.name]['test'][-1]:.3f}" for m in models),
+                flush=True,
+            )
+    for model in models:
+        model.module.eval()
+        if model.kind == "fe":
+            model.module.trained_method = model.module.method
+    return record
+
+
+def paired_ratio(times: list[float], reference: list[float]) -> float:
+    return float(np.median(np.asarray(times) / np.asarray(reference)))
+
+
+# -- the two experiments ---------------------------------------------------------------------------------
+
+
+def run_main(
+    data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int, names: list[str]
+) -> dict[str, Any]:
+    """The comparison: every model in ``names`` (the MLP first, the reference of the time ratios)."""
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
+    parameters: dict[str, int] = {}
+    configs: dict[str, dict[str, Any]] = {}
+    for seed in seeds:
+        models = [build_model(name, data, scale, seed, device) for name in names]
+        parameters = {m.name: n_parameters(m.module) for m in models}
+        configs = {m.name: m.config for m in models}
+        record = train_lockstep(models, scale, n_steps, seed, curves=True, log=f"seed {seed}")
+        for model in models:
+            r = record[model.name]
+            r["final"] = {split: evaluate(model, split, scale) for split in ("test", "ood")}
+            r["ratio_wall"] = paired_ratio(r["wall"], record["mlp"]["wall"])
+            r["ratio_cpu"] = paired_ratio(r["cpu"], record["mlp"]["cpu"])
+            runs[model.name].append(r)
+        print(
+            f"seed {seed} final test MSE: "
+            + ", ".join(f"{n} {runs[n][-1]['final']['test']:.4f}" for n in names),
+            flush=True,
+        )
+    models_out: dict[str, Any] = {}
+    for name, seed_runs in runs.items():
+        test = [r["final"]["test"] for r in seed_runs]
+        ood = [r["final"]["ood"] for r in seed_runs]
+        models_out[name] = {
+            "label": LABELS[name],
+            "parameters": parameters[name],
+            "config": configs[name],
+            "test_mse": test,
+            "ood_mse": ood,
+            "test_mse_summary": _timing.summary(test),
+            "ood_mse_summary": _timing.summary(ood),
+            "seconds_per_step": [float(np.median(r["wall"])) for r in seed_runs],
+            "cpu_seconds_per_step": [float(np.median(r["cpu"])) for r in seed_runs],
+            "time_ratio_to_mlp": _timing.summary([r["ratio_wall"] for r in seed_runs]),
+            "cpu_time_ratio_to_mlp": _timing.summary([r["ratio_cpu"] for r in seed_runs]),
+            "curve": {
+                "steps": seed_runs[0]["steps"],
+                "test_mse": [r["test"] for r in seed_runs],
+                "ood_mse": [r["ood"] for r in seed_runs],
+            },
+        }
+
+    def ratio(name: str, split: str) -> float:
+        key = f"{split}_mse_summary"
+        return models_out[name][key]["median"] / models_out["transformer"][key]["median"]
+
+    fe_names = [n for n in ("fe_inner_product", "fe_least_squares", "fe_mlp") if n in runs]
+    ratios: dict[str, Any] = {}
+    if "transformer" in runs:
+        ratios = {f"{n}_to_transformer": ratio(n, "test") for n in fe_names}
+        ratios["ood"] = {f"{n}_to_transformer": ratio(n, "ood") for n in fe_names}
+    return {"models": models_out, "ratios": ratios, "paper": PAPER}
+
+
+# The models each ablation trains. The paper ablated its FE (inner product) and FE + MLP after half its
+# steps; at CPU scale the inner-product basis has not yet learned to use examples by then (see the main
+# run's curves), so both ablations train the least-squares FE and FE + MLP.
+ABLATIONS = {"basis": ("fe_least_squares", "fe_mlp"), "examples": ("fe_least_squares", "fe_mlp")}
+
+
+def run_ablation(
+    axis: str, data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int
+) -> dict[str, Any]:
+    """Held-out MSE after ``n_steps`` against k or against example points; the transformer as reference."""
+    names = ABLATIONS[axis]
+    values = scale.ablation_basis if axis == "basis" else scale.ablation_examples
+    mse: dict[str, list[list[float]]] = {name: [[] for _ in values] for name in names}
+    transformer: list[float] = []
+    configs: dict[str, list[dict[str, Any]]] = {}
+    for seed in seeds:
+        models, where = [], []
+        for name in names:
+            for i, value in enumerate(values):
+                kwargs = {"n_basis": value} if axis == "basis" else {"n_examples": value}
+                model = build_model(name, data, scale, seed, device, **kwargs)
+                model.name = f"{name}@{value}"
+                models.append(model)
+                where.append((name, i))
+        models.append(build_model("transformer", data, scale, seed, device))
+        configs = {
+            name: [m.config for m, (n, _) in zip(models[:-1], where, strict=True) if n == name]
+            for name in names
+        }
+        train_lockstep(models, scale, n_steps, seed, curves=False, log=axis)
+        for model, (name, i) in zip(models[:-1], where, strict=True):
+            mse[name][i].append(evaluate(model, "test", scale))
+        transformer.append(evaluate(models[-1], "test", scale))
+        print(
+            f"ablation {axis} seed {seed}: "
+            + ", ".join(f"{m.name} {mse[n][i][-1]:.4f}" for m, (n, i) in zip(models[:-1], where, strict=True))
+            + f", transformer {transformer[-1]:.4f}",
+            flush=True,
+        )
+    return {
+        "axis": axis,
+        "values": list(values),
+        "models": {
+            name: {
+                "label": LABELS[name],
+                "configs": configs[name],
+                "test_mse": mse[name],
+                "summary": [_timing.summary(v) for v in mse[name]],
+            }
+            for name in names
+        },
+        "transformer": {
+            "test_mse": transformer,
+            "summary": _timing.summary(transformer),
+            "examples": scale.tf_examples,
+            "config": models[-1].config,
+        },
+    }
