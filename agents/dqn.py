@@ -11,8 +11,7 @@ on them, every `--eval-every` steps and at the end; a JSON summary is written be
 """
 
 import os
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Literal
 
 import gymnasium as gym
@@ -22,38 +21,21 @@ import torch.nn as nn
 import torch.nn.functional as F
 import torch.optim as optim
 import tyro
-from gymnasium.vector import AutoresetMode
 
 import fe_envs
+from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
-from fe_envs.encoder import FunctionEncoder
-from fe_envs.wrappers import with_context
+from fe_envs.agent_tools import RunArgs
 
 gym.register_envs(fe_envs)
 
-# The goals each training environment is evaluated on: split name -> env kwargs. "train" draws
-# training goals with other seeds than training; "test" holds goals never trained on.
-EVAL_SPLITS: dict[str, dict[str, dict]] = {
-    "fe/MsPacmanGoal-v0": {"train": {"goal_set": "train"}, "test": {"goal_set": "test"}},
-}
-TRAIN_KWARGS: dict[str, dict] = {"fe/MsPacmanGoal-v0": {"goal_set": "train"}}
-EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse a training seed
-
 
 @dataclass
-class Args:
+class Args(RunArgs):
+    """DQN's arguments; those every agent takes (seed, context, encoder, logging) are in RunArgs."""
+
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment (torch, numpy, random, environments, action spaces)"""
-    torch_threads: int = 1
-    """torch CPU threads (1: the machine is shared, and small networks gain nothing from more)"""
-    cuda: bool = False
-    """use CUDA when it is available"""
-    runs_dir: str = "runs"
-    """TensorBoard logs go to `<runs-dir>/<run_name>`"""
-    summary_path: str | None = None
-    """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
     save_model: bool = False
     """checkpoint every `--checkpoint-every` steps and at the end; save the Q-network's state_dict too"""
     checkpoint_every: int = 10_000
@@ -63,19 +45,11 @@ class Args:
     the replay buffer is not saved: it refills for `learning-starts` steps before learning goes on"""
 
     env_id: str = "fe/MsPacmanGoal-v0"
-    """the environment id (Discrete actions)"""
+    """a catalog id with Discrete actions"""
     obs_type: Literal["ram", "pixels"] = "ram"
     """fe/MsPacmanGoal-v0 only: the 128-byte RAM (MLP) or 4 stacked 84x84 frames (Nature CNN)"""
-    context: Literal["none", "fe", "oracle"] = "fe"
-    """task information in the observation: none, function-encoder coefficients, or the true task"""
-    context_source: Literal["examples", "online"] = "examples"
-    """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
-    encoder_path: str | None = None
-    """fe only: a saved FunctionEncoder (default: the encoder shipped for --env-id)"""
     n_example_points: int | None = None
     """fe with examples: example points per reset (a square for Ms. Pac-Man's grid; default: the env's)"""
-    max_episode_steps: int | None = None
-    """override the registered time limit (default: the registered one)"""
     head: Literal["plain", "psi"] = "plain"
     """plain: Q(s, c) from the concatenation; psi: Q(s, a, c) = sum_k psi_{a,k}(s, c) c~_k, c~ = (1, c)"""
 
@@ -118,42 +92,6 @@ class Args:
 
     eval_every: int = 10_000
     """evaluate on the held-out splits every this many timesteps (0: only at the end)"""
-    eval_episodes: int = 10
-    """episodes per split and evaluation (one per evaluation environment)"""
-
-
-def make_env(env_id: str, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
-    """A thunk making one environment with the whole wrapper stack, for SyncVectorEnv."""
-
-    def thunk():
-        kwargs = dict(env_kwargs)
-        if env_id == "fe/MsPacmanGoal-v0":
-            kwargs["obs_type"] = args.obs_type
-        if env_id.startswith("fe/"):
-            # Example data is only read by the encoder at reset; skip computing it otherwise.
-            if not (args.context == "fe" and args.context_source == "examples"):
-                kwargs["n_example_points"] = 0
-            elif args.n_example_points is not None:
-                kwargs["n_example_points"] = args.n_example_points
-        if args.max_episode_steps is not None:
-            kwargs["max_episode_steps"] = args.max_episode_steps
-        env = gym.make(env_id, **kwargs)
-        # Frames cannot take a vector appended: the coefficients come beside them in a Dict.
-        pixels = len(env.observation_space.shape) > 1
-        fe_kwargs = {"encoder": encoder, "source": args.context_source} if args.context == "fe" else {}
-        env = with_context(env, args.context, observation="dict" if pixels else "concat", **fe_kwargs)
-        env = gym.wrappers.RecordEpisodeStatistics(env)  # per env: robust to any vector autoreset mode
-        return env
-
-    return thunk
-
-
-def make_vec(env_id: str, n: int, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
-    # SAME_STEP: a finished episode's last observation and info come in final_obs / final_info.
-    return gym.vector.SyncVectorEnv(
-        [make_env(env_id, args, encoder, **env_kwargs) for _ in range(n)],
-        autoreset_mode=AutoresetMode.SAME_STEP,
-    )
 
 
 def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -250,36 +188,19 @@ def linear_schedule(start_e: float, end_e: float, duration: int, t: int) -> floa
 
 def evaluate(q_network: Agent, envs: gym.vector.VectorEnv, seed: int, dims, device: torch.device) -> dict:
     """One greedy episode in every sub-environment; the same seeds (so the same goals) every time."""
-    obs, _ = envs.reset(seed=seed)
-    n = envs.num_envs
-    returns, lengths = np.full(n, np.nan), np.zeros(n)
-    success, distance = np.full(n, np.nan), np.full(n, np.nan)
-    while np.isnan(returns).any():
+
+    def act(obs) -> np.ndarray:
         base, ctx = split_obs(obs, *dims)
         with torch.no_grad():
             q = q_network(torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device))
-        obs, _, _, _, infos = envs.step(q.argmax(1).cpu().numpy())
-        final = infos.get("final_info", {})
-        for i in np.flatnonzero(final.get("_episode", [])):
-            if np.isnan(returns[i]):
-                returns[i], lengths[i] = final["episode"]["r"][i], final["episode"]["l"][i]
-                if "is_success" in final:
-                    success[i], distance[i] = final["is_success"][i], final["distance"][i]
-    result = {
-        "return": float(returns.mean()),
-        "return_std": float(returns.std()),
-        "length": float(lengths.mean()),
-    }
-    if not np.isnan(success).any():
-        result.update(success_rate=float(success.mean()), final_distance=float(distance.mean()))
-    return result
+        return q.argmax(1).cpu().numpy()
+
+    return tools.evaluate(envs, seed, act)
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device) if args.resume else None
-    start_iteration = resumed["iteration"] if resumed else 0
+    device, resumed, start_iteration = tools.load_resumed(args)
     unit = f"vector step ({args.num_envs} envs)"
     num_iterations = ckpt.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
     # The replay buffer is not checkpointed (frames: 5.6 GB at 100k): a resumed run refills it with
@@ -294,22 +215,13 @@ if __name__ == "__main__":
             f"--total-timesteps {args.total_timesteps} ({num_iterations * args.num_envs} env steps) is not"
             f" larger than {where}: the Q-network would never be trained"
         )
-    run_dir, run_name, writer = ckpt.open_run(args, resumed)  # TensorBoard: a new run, or the resumed one
+    run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
+    rng, writer = run.rng, run.writer  # rng: replay samples and epsilon draws
 
-    rng = np.random.default_rng(args.seed)  # replay samples and epsilon draws
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.torch_threads)
-
-    # One encoder instance, shared by every environment (training and evaluation).
-    encoder, encoder_record = ckpt.load_run_encoder(args)
-    envs = make_vec(args.env_id, args.num_envs, args, encoder, **TRAIN_KWARGS.get(args.env_id, {}))
+    envs, eval_envs = tools.make_run_envs(args, run.encoder)
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
         "only discrete action space is supported"
     )
-    splits = EVAL_SPLITS.get(args.env_id, {"train": {}})
-    eval_envs = {
-        name: make_vec(args.env_id, args.eval_episodes, args, encoder, **kw) for name, kw in splits.items()
-    }
 
     base_space = envs.envs[0].unwrapped.observation_space
     obs_space = envs.single_observation_space
@@ -328,16 +240,13 @@ if __name__ == "__main__":
     # A resumed run continues every state but the environments' (new episodes, from a seed of their own)
     # and the replay buffer's (refilled, above).
     stateful = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}
-    log = ckpt.restore(resumed, stateful, rng) if resumed else ckpt.RunLog()
-    global_step = start_step
+    global_step, env_seed = run.restore(stateful)
     next_eval = (global_step // args.eval_every + 1) * args.eval_every if args.eval_every else 0
-    env_seed = ckpt.resume_seed(args.seed, global_step) if resumed else args.seed
-    start_time = time.time()
 
     def run_evaluation() -> dict:
-        seed = args.seed + EVAL_SEED_OFFSET
+        seed = args.seed + tools.EVAL_SEED_OFFSET
         result = {name: evaluate(q_network, e, seed, dims, device) for name, e in eval_envs.items()}
-        return log.record_eval(writer, result, global_step)
+        return run.log.record_eval(writer, result, global_step)
 
     obs, _ = envs.reset(seed=env_seed)
     envs.action_space.seed(env_seed)
@@ -371,7 +280,7 @@ if __name__ == "__main__":
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
 
         final = infos.get("final_info", {})
-        for i in log.record_episodes(writer, infos, global_step):
+        for i in run.log.record_episodes(writer, infos, global_step):
             if "is_success" in final:
                 writer.add_scalar("charts/success", float(final["is_success"][i]), global_step)
 
@@ -400,7 +309,7 @@ if __name__ == "__main__":
                 if iteration % 100 == 0:
                     writer.add_scalar("losses/td_loss", loss.item(), global_step)
                     writer.add_scalar("losses/q_values", old_val.mean().item(), global_step)
-                    sps = int((global_step - start_step) / (time.time() - start_time))
+                    sps = run.sps(global_step)
                     print("SPS:", sps)
                     writer.add_scalar("charts/SPS", sps, global_step)
 
@@ -424,22 +333,6 @@ if __name__ == "__main__":
         # Periodically (a step count crossed a multiple of --checkpoint-every) and at the end.
         crossed = args.checkpoint_every and global_step % args.checkpoint_every < args.num_envs
         if args.save_model and (crossed or iteration == num_iterations):
-            ckpt.save_checkpoint(
-                os.path.join(run_dir, ckpt.CHECKPOINT_NAME), args=asdict(args), run_name=run_name,
-                global_step=global_step, iteration=iteration, objects=stateful, rng=rng, log=log,
-            )  # fmt: skip
-    wall_time = time.time() - start_time
-    writer.add_scalar("charts/SPS", int((global_step - start_step) / wall_time), global_step)
+            run.save(global_step, iteration, stateful)
 
-    if args.save_model:
-        ckpt.save_model(run_dir, args.exp_name, q_network)
-    ckpt.write_summary(
-        args.summary_path or os.path.join(run_dir, "summary.json"), args=asdict(args), run_name=run_name,
-        global_step=global_step, start_step=start_step, wall_time=wall_time, final_eval=final_eval, log=log,
-        encoder=encoder_record, resumed_from=args.resume,
-    )  # fmt: skip
-
-    envs.close()
-    for e in eval_envs.values():
-        e.close()
-    writer.close()
+    run.finish(q_network, global_step, final_eval, [envs, *eval_envs.values()])

@@ -7,11 +7,13 @@ tasks are evaluated deterministically, with no training on them, every `--eval-e
 the end; a JSON summary is written beside the TensorBoard logs.
 
     python agents/ppo_continuous.py --env-id fe/TagPO-v0 --context fe
+
+The environments (wrapper stack, training tasks, evaluation splits) come from fe_envs.agent_tools, which
+reads them from the catalog (fe_envs.catalog): any catalog id with Box actions runs unchanged.
 """
 
 import os
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Literal
 
 import gymnasium as gym
@@ -20,46 +22,22 @@ import torch
 import torch.nn as nn
 import torch.optim as optim
 import tyro
-from gymnasium.vector import AutoresetMode
 from torch.distributions.normal import Normal
 
 import fe_envs
+from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
-from fe_envs.encoder import FunctionEncoder
-from fe_envs.wrappers import with_context
+from fe_envs.agent_tools import RunArgs
 
 gym.register_envs(fe_envs)
 
-# The tasks each training environment is evaluated on: split name -> (env id, kwargs). "train" draws
-# fresh tasks from the training distribution (other seeds than training); the others are held out.
-EVAL_SPLITS: dict[str, dict[str, tuple[str, dict]]] = {
-    "fe/HalfCheetahHiP-v0": {
-        "train": ("fe/HalfCheetahHiP-v0", {}),
-        "ood": ("fe/HalfCheetahHiP-OOD-v0", {}),
-    },
-    "fe/TagPO-v0": {
-        "train": ("fe/TagPO-v0", {"adversary_set": "train"}),
-        "test": ("fe/TagPO-v0", {"adversary_set": "test"}),
-    },
-}
-TRAIN_KWARGS: dict[str, dict] = {"fe/TagPO-v0": {"adversary_set": "train"}}
-EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse a training seed
-
 
 @dataclass
-class Args:
+class Args(RunArgs):
+    """PPO's arguments; those every agent takes (seed, context, encoder, logging) are in RunArgs."""
+
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment (torch, numpy, random, environments, action spaces)"""
-    torch_threads: int = 1
-    """torch CPU threads (1: the machine is shared, and small networks gain nothing from more)"""
-    cuda: bool = False
-    """use CUDA when it is available"""
-    runs_dir: str = "runs"
-    """TensorBoard logs go to `<runs-dir>/<run_name>`"""
-    summary_path: str | None = None
-    """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
     save_model: bool = False
     """checkpoint every `--checkpoint-every` updates and at the end; save the agent's state_dict at the end"""
     checkpoint_every: int = 25
@@ -68,17 +46,9 @@ class Args:
     """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run"""
 
     env_id: str = "fe/HalfCheetahHiP-v0"
-    """the environment id (Box actions): fe/HalfCheetahHiP-v0 or fe/TagPO-v0"""
-    context: Literal["none", "fe", "oracle"] = "fe"
-    """task information in the observation: none, function-encoder coefficients, or the true task"""
-    context_source: Literal["examples", "online"] = "examples"
-    """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
-    encoder_path: str | None = None
-    """fe only: a saved FunctionEncoder (default: the encoder shipped for --env-id)"""
+    """a catalog id with Box actions: fe/HalfCheetahHiP-v0, fe/TagPO-v0, fe/PendulumHiP-v0"""
     n_example_points: int | None = None
     """fe with examples: example points per reset (default: the environment's default)"""
-    max_episode_steps: int | None = None
-    """override the registered time limit (default: the registered one)"""
 
     total_timesteps: int = 1_000_000
     """total timesteps of the experiment"""
@@ -127,8 +97,6 @@ class Args:
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""
-    eval_episodes: int = 10
-    """episodes per split and evaluation (one per evaluation environment)"""
 
     # to be filled in runtime
     batch_size: int = 0
@@ -139,37 +107,11 @@ class Args:
     """the number of iterations (computed in runtime)"""
 
 
-def make_env(env_id: str, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
-    """A thunk making one environment with the whole wrapper stack, for SyncVectorEnv."""
-
-    def thunk():
-        kwargs = dict(env_kwargs)
-        if env_id.startswith("fe/"):
-            # Example data is only read by the encoder at reset; skip simulating it otherwise.
-            examples = args.context == "fe" and args.context_source == "examples"
-            if not examples:
-                kwargs["n_example_points"] = 0
-            elif args.n_example_points is not None:
-                kwargs["n_example_points"] = args.n_example_points
-        if args.max_episode_steps is not None:
-            kwargs["max_episode_steps"] = args.max_episode_steps
-        env = gym.make(env_id, **kwargs)
-        env = with_context(env, args.context, encoder=encoder, source=args.context_source)
-        env = gym.wrappers.RecordEpisodeStatistics(env)  # per env: robust to any vector autoreset mode
-        # The policy acts in [-1, 1] whatever the box (tag's is [0, 1]); float32 bounds keep Box quiet.
-        env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
-        env = gym.wrappers.ClipAction(env)
-        return env
-
-    return thunk
-
-
-def make_vec(env_id: str, n: int, args: Args, encoder: FunctionEncoder | None, **env_kwargs):
-    # SAME_STEP: a finished episode's last observation and info come in final_obs / final_info.
-    return gym.vector.SyncVectorEnv(
-        [make_env(env_id, args, encoder, **env_kwargs) for _ in range(n)],
-        autoreset_mode=AutoresetMode.SAME_STEP,
-    )
+def rescale_actions(env: gym.Env) -> gym.Env:
+    """The last wrappers of the stack (fe_envs.agent_tools.make_env has the rest): the policy acts in
+    [-1, 1] whatever the box (tag's is [0, 1], the pendulum's [-2, 2]); float32 bounds keep Box quiet."""
+    env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    return gym.wrappers.ClipAction(env)
 
 
 def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
@@ -246,47 +188,27 @@ class Agent(nn.Module):
 
 def evaluate(agent: Agent, envs: gym.vector.VectorEnv, seed: int, device: torch.device) -> dict:
     """One deterministic episode (the mean action) in every sub-environment; same seeds every time."""
-    obs, _ = envs.reset(seed=seed)
-    returns, lengths = np.full(envs.num_envs, np.nan), np.zeros(envs.num_envs)
-    while np.isnan(returns).any():
+
+    def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
-            action = agent.actor_mean(x).cpu().numpy()
-        obs, _, _, _, infos = envs.step(action)
-        final = infos.get("final_info", {})
-        for i in np.flatnonzero(final.get("_episode", [])):
-            if np.isnan(returns[i]):
-                returns[i], lengths[i] = final["episode"]["r"][i], final["episode"]["l"][i]
-    return {
-        "return": float(returns.mean()),
-        "return_std": float(returns.std()),
-        "length": float(lengths.mean()),
-    }
+            return agent.actor_mean(x).cpu().numpy()
+
+    return tools.evaluate(envs, seed, act)
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device) if args.resume else None
-    start_iteration = resumed["iteration"] if resumed else 0
+    device, resumed, start_iteration = tools.load_resumed(args)
     unit = f"update ({args.num_envs} envs x {args.num_steps} steps)"
     args.num_iterations = ckpt.plan_iterations(args.total_timesteps, args.batch_size, unit, start_iteration)
-    run_dir, run_name, writer = ckpt.open_run(args, resumed)  # TensorBoard: a new run, or the resumed one
+    run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
+    rng, writer = run.rng, run.writer  # rng: the minibatch order
 
-    rng = np.random.default_rng(args.seed)  # the minibatch order
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.torch_threads)
-
-    # One encoder instance, shared by every environment (training and evaluation).
-    encoder, encoder_record = ckpt.load_run_encoder(args)
-    envs = make_vec(args.env_id, args.num_envs, args, encoder, **TRAIN_KWARGS.get(args.env_id, {}))
+    envs, eval_envs = tools.make_run_envs(args, run.encoder, rescale_actions)
     assert isinstance(envs.single_action_space, gym.spaces.Box), "only continuous action space is supported"
-    splits = EVAL_SPLITS.get(args.env_id, {"train": (args.env_id, {})})
-    eval_envs = {
-        name: make_vec(i, args.eval_episodes, args, encoder, **kw) for name, (i, kw) in splits.items()
-    }
 
     obs_dim = int(np.prod(envs.single_observation_space.shape))
     ctx_dim = obs_dim - int(np.prod(envs.envs[0].unwrapped.observation_space.shape))
@@ -303,19 +225,9 @@ if __name__ == "__main__":
     dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
     values = torch.zeros((args.num_steps, args.num_envs)).to(device)
 
-    # A resumed run continues every state but the environments': they start new episodes, from a seed
-    # of their own (the interrupted episodes are lost; the discounted return restarts with them).
+    # A resumed run starts new episodes (the discounted return restarts with them).
     stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
-    log = ckpt.restore(resumed, stateful, rng) if resumed else ckpt.RunLog()
-    global_step = start_step = resumed["global_step"] if resumed else 0
-    env_seed = ckpt.resume_seed(args.seed, global_step) if resumed else args.seed
-    start_time = time.time()
-
-    def save() -> None:
-        ckpt.save_checkpoint(
-            os.path.join(run_dir, ckpt.CHECKPOINT_NAME), args=asdict(args), run_name=run_name,
-            global_step=global_step, iteration=iteration, objects=stateful, rng=rng, log=log,
-        )  # fmt: skip
+    global_step, env_seed = run.restore(stateful)
 
     def observe(raw: np.ndarray) -> torch.Tensor:
         """Updates the normalisation statistics with `raw`, then returns it normalised."""
@@ -325,8 +237,9 @@ if __name__ == "__main__":
         return agent.normalize(x)
 
     def run_evaluation() -> dict:
-        result = {n: evaluate(agent, e, args.seed + EVAL_SEED_OFFSET, device) for n, e in eval_envs.items()}
-        return log.record_eval(writer, result, global_step)
+        seed = args.seed + tools.EVAL_SEED_OFFSET
+        result = {name: evaluate(agent, e, seed, device) for name, e in eval_envs.items()}
+        return run.log.record_eval(writer, result, global_step)
 
     next_obs_raw, _ = envs.reset(seed=env_seed)
     envs.action_space.seed(env_seed)
@@ -359,7 +272,7 @@ if __name__ == "__main__":
                 discounted_return[episode_over] = 0.0
             reward = torch.as_tensor(reward, dtype=torch.float32, device=device)
 
-            log.record_episodes(writer, infos, global_step)
+            run.log.record_episodes(writer, infos, global_step)
             # Truncation is not termination: a time limit cuts an episode that would have gone on, so a
             # truncated step bootstraps with gamma * V(final observation). Under SAME_STEP autoreset
             # `next_obs_raw` already holds the next episode's first observation; the final one is in
@@ -464,7 +377,7 @@ if __name__ == "__main__":
         writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
         writer.add_scalar("losses/clipfrac", np.mean(clipfracs), global_step)
         writer.add_scalar("losses/explained_variance", explained_var, global_step)
-        sps = int((global_step - start_step) / (time.time() - start_time))
+        sps = run.sps(global_step)
         print("SPS:", sps)
         writer.add_scalar("charts/SPS", sps, global_step)
 
@@ -472,18 +385,6 @@ if __name__ == "__main__":
             final_eval = run_evaluation()
         last = iteration == args.num_iterations
         if args.save_model and (last or (args.checkpoint_every and iteration % args.checkpoint_every == 0)):
-            save()
+            run.save(global_step, iteration, stateful)
 
-    wall_time = time.time() - start_time
-    if args.save_model:
-        ckpt.save_model(run_dir, args.exp_name, agent)
-    ckpt.write_summary(
-        args.summary_path or os.path.join(run_dir, "summary.json"), args=asdict(args), run_name=run_name,
-        global_step=global_step, start_step=start_step, wall_time=wall_time, final_eval=final_eval, log=log,
-        encoder=encoder_record, resumed_from=args.resume,
-    )  # fmt: skip
-
-    envs.close()
-    for e in eval_envs.values():
-        e.close()
-    writer.close()
+    run.finish(agent, global_step, final_eval, [envs, *eval_envs.values()])

@@ -1,7 +1,8 @@
 """fe-envs: zero-shot reinforcement learning with function encoders.
 
-Importing this package registers the ``fe/`` environment ids with Gymnasium. It imports neither MuJoCo,
-ALE nor torch: each environment module, and the function encoder, is imported when first used.
+Importing this package registers the ``fe/`` environment ids listed in ``fe_envs.catalog`` with Gymnasium.
+It imports neither MuJoCo, ALE nor torch: each environment module, and the function encoder, is imported
+when first used.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 from gymnasium.envs.registration import register, registry
 
+from fe_envs.catalog import FAMILIES
+
 __version__ = "0.1.0"
 __all__ = ["FunctionEncoder", "__version__"]
 
@@ -17,33 +20,23 @@ if TYPE_CHECKING:
     from fe_envs.encoder import FunctionEncoder
 
 
-def _register(env_id: str, entry_point: str, **kwargs: Any) -> None:
-    # Re-importing (e.g. importlib.reload in a notebook) must not warn about re-registration.
-    if env_id not in registry:
-        register(id=env_id, entry_point=entry_point, **kwargs)
+def _register_catalog() -> None:
+    for family in FAMILIES:
+        for registration in family.registrations:
+            # Re-importing (e.g. importlib.reload in a notebook) must not warn about re-registration.
+            if registration.id in registry:
+                continue
+            extra = {"vector_entry_point": family.vector_entry_point} if family.vector_entry_point else {}
+            register(
+                id=registration.id,
+                entry_point=family.entry_point,
+                max_episode_steps=registration.max_episode_steps,
+                kwargs=dict(registration.kwargs),
+                **extra,
+            )
 
 
-_register(
-    "fe/HalfCheetahHiP-v0",
-    "fe_envs.envs.half_cheetah_hip:HalfCheetahHiPEnv",
-    max_episode_steps=1000,
-)
-_register(
-    "fe/HalfCheetahHiP-OOD-v0",
-    "fe_envs.envs.half_cheetah_hip:HalfCheetahHiPEnv",
-    max_episode_steps=1000,
-    kwargs={"ranges": "ood"},
-)
-_register(
-    "fe/TagPO-v0",
-    "fe_envs.envs.tag:TagPOEnv",
-    max_episode_steps=50,
-)
-_register(
-    "fe/MsPacmanGoal-v0",
-    "fe_envs.envs.ms_pacman_goal:MsPacmanGoalEnv",
-    max_episode_steps=50,
-)
+_register_catalog()
 
 
 def __getattr__(name: str) -> Any:

@@ -43,6 +43,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from fe_envs.atomic import atomic_path, output_lock
+from fe_envs.catalog import family_of
 
 FORMAT_VERSION = 1
 
@@ -73,7 +74,8 @@ def collect(
         n_points: D, inputs per function.
         path: the ``.npz`` file to write (None: only return the arrays).
         test_fraction: share of the functions marked ``is_test``.
-        n_ood_functions: functions from the env's ``-OOD`` variant (cheetah only), on the same inputs.
+        n_ood_functions: functions from the family's OOD id (``fe_envs.catalog``; cheetah only), on the
+            same inputs.
         seed: seeds the task stream and the inputs.
         progress: show a progress bar.
         env_kwargs: extra ``gym.make`` arguments.
@@ -148,6 +150,9 @@ def _collect(
     import fe_envs  # noqa: F401  (registers the ids)
 
     kwargs = dict(env_kwargs or {})
+    ood_id = family_of(env_id).ood_id if n_ood_functions else None
+    if n_ood_functions and ood_id is None:
+        raise ValueError(f"{env_id} has no OOD variant to collect from")
     env = gym.make(env_id, **{"n_example_points": 0, **kwargs}).unwrapped
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
     arrays: dict[str, Any] = {"env_id": np.array(env_id), "seed": np.array(seed)}
@@ -155,15 +160,12 @@ def _collect(
         x = env.example_transitions(n_points, rng)["x"]
         arrays["x"] = x
         arrays["y"], arrays["task"] = _shared_inputs(env, x, n_functions, seed, progress, "functions")
-        if n_ood_functions:
-            ood_id = env_id.replace("-v", "-OOD-v", 1)
+        if ood_id is not None:
             ood = gym.make(ood_id, **{"n_example_points": 0, **kwargs}).unwrapped
             arrays["y_ood"], arrays["task_ood"] = _shared_inputs(
                 ood, x, n_ood_functions, seed + 1, progress, "OOD functions"
             )
     else:
-        if n_ood_functions:
-            raise ValueError(f"{env_id} has no OOD variant to collect from")
         env = gym.make(env_id, n_example_points=n_points, **kwargs).unwrapped
         xs, ys, tasks = [], [], []
         for f in tqdm(range(n_functions), desc="functions", disable=not progress):

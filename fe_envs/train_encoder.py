@@ -1,10 +1,10 @@
 """``fe-envs train-encoder ENV_ID``: trains the function encoder shipped for an environment.
 
-Each recipe collects a multi-function dataset from the environment (``fe_envs.collect``), trains an encoder
-on its training functions, measures held-out MSE (normalised units) on functions it never saw and the
-basis's orthonormality gap, and writes ``<name>.pt`` with a ``<name>.json`` card beside it into the folder
-it is given (``./encoders`` from the command line). The shipped encoders in ``fe_envs/assets/encoders`` are
-replaced only when asked (``--replace-shipped``).
+Each recipe (one per family, in ``fe_envs.catalog``) collects a multi-function dataset from the environment
+(``fe_envs.collect``), trains an encoder on its training functions, measures held-out MSE (normalised
+units) on functions it never saw and the basis's orthonormality gap, and writes ``<name>.pt`` with a
+``<name>.json`` card beside it into the folder it is given (``./encoders`` from the command line). The
+shipped encoders in ``fe_envs/assets/encoders`` are replaced only when asked (``--replace-shipped``).
 
 Both files are locked and their folder checked before the work starts (a read-only folder, or another run
 writing the same encoder, fails in the first second); they are written to temporary files, the encoder is
@@ -21,82 +21,20 @@ import os
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 import torch
 
 from fe_envs.atomic import atomic_paths, output_lock
+from fe_envs.catalog import FAMILIES, Recipe
 from fe_envs.collect import collect
 from fe_envs.encoder import FunctionEncoder, persistence
 from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
 
-
-@dataclass
-class Recipe:
-    """How the shipped encoder of one environment is made."""
-
-    encoder: dict[str, Any]
-    n_functions: int
-    n_points: int
-    n_steps: int
-    functions_per_step: int = 10
-    n_examples: int | None = None
-    n_queries: int | None = None
-    lr: float = 1e-3
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
-    # Env arguments for the held-out functions (e.g. the league's test runners); empty: env_kwargs.
-    test_env_kwargs: dict[str, Any] = field(default_factory=dict)
-    n_test_functions: int = 50
-    ood: bool = False
-
-
-RECIPES: dict[str, Recipe] = {
-    # Shared layout, 64 coefficients: compact enough to append to a 17-dim observation. The residual
-    # variant (FE + MLP) was the paper's best system-identification model. A 128-wide trunk keeps the
-    # wrapper's online encoding (one forward pass per step's sample) cheap next to the physics.
-    "fe/HalfCheetahHiP-v0": Recipe(
-        encoder={
-            "input_dim": 23,
-            "output_dim": 17,
-            "n_basis": 64,
-            "residual": True,
-            "hidden_size": 128,
-            "n_layers": 4,
-        },
-        n_functions=150,
-        n_points=20000,
-        n_steps=1500,
-        n_examples=100,
-        n_queries=400,
-        ood=True,
-    ),
-    # The paper's tag encoder: one vector-valued basis, 20 coefficients shared by the 5 action dims.
-    # Trained on the league's training runners, measured on the held-out ones.
-    "fe/TagPO-v0": Recipe(
-        encoder={"input_dim": 2, "output_dim": 5, "n_basis": 20, "hidden_size": 256, "n_layers": 3},
-        n_functions=100,
-        n_points=2000,
-        n_steps=1000,
-        n_examples=200,
-        n_queries=800,
-        test_env_kwargs={"adversary_set": "test"},
-        n_test_functions=20,
-    ),
-    # Reward functions r(p) = -|p - goal|_1 on a 50 x 50 grid of positions; held-out goals for the test.
-    "fe/MsPacmanGoal-v0": Recipe(
-        encoder={"input_dim": 2, "output_dim": 1, "n_basis": 32, "hidden_size": 128, "n_layers": 3},
-        n_functions=200,
-        n_points=2500,
-        n_steps=1000,
-        n_examples=250,
-        n_queries=750,
-        test_env_kwargs={"goal_set": "test", "obs_type": "ram"},
-        n_test_functions=50,
-        env_kwargs={"obs_type": "ram"},
-    ),
-}
+# Main id of each family -> its recipe (the catalog's; tests may patch an entry).
+RECIPES: dict[str, Recipe] = {family.ids[0]: family.recipe for family in FAMILIES}
 
 
 def train(

@@ -236,7 +236,7 @@ class FunctionEncoder(nn.Module):
 
     def fit_normalization(self, xs: Any, ys: Any) -> None:
         """Sets the statistics from data: per-dimension mean/std of inputs, std of outputs."""
-        xs, ys, _ = self._data(xs, ys)
+        xs, ys, _ = self.check_data(xs, ys)
         flat_x, flat_y = xs.reshape(-1, self.input_dim), ys.reshape(-1, self.output_dim)
         # A constant dimension has std 0; leave it unscaled rather than divide by zero.
         x_std, y_std = flat_x.std(0, correction=0), flat_y.std(0, correction=0)
@@ -382,7 +382,7 @@ class FunctionEncoder(nn.Module):
         Without gradients (numpy input, or under ``torch.no_grad``) the points are processed in chunks
         (see ``encode``): a million points take memory near their own size, not the full basis output.
         """
-        xs_t, ys_t, unbatched = self._data(xs, ys)
+        xs_t, ys_t, unbatched = self.check_data(xs, ys)
         with torch.set_grad_enabled(torch.is_grad_enabled() and isinstance(xs, torch.Tensor)):
             coefficients, _ = self.encode(xs_t, ys_t, method)
         self._check_overflow(coefficients, "coefficients", xs_t, ys_t)
@@ -511,7 +511,20 @@ class FunctionEncoder(nn.Module):
     def _tensor(self, value: Any, name: str) -> torch.Tensor:
         return _checks.as_tensor(value, name, device=self.device, dtype=self.x_mean.dtype)
 
-    def _data(self, xs: Any, ys: Any) -> tuple[torch.Tensor, torch.Tensor, bool]:
+    def check_data(self, xs: Any, ys: Any) -> tuple[torch.Tensor, torch.Tensor, bool]:
+        """Checks a dataset against this encoder and returns it as tensors on its device and dtype.
+
+        Args:
+            xs: inputs, (d, n) for one function or (f, d, n) for several, numpy or torch.
+            ys: outputs at those inputs, (d, m) or (f, d, m).
+
+        Returns:
+            ``(xs, ys, unbatched)``: tensors of shape (f, d, n) and (f, d, m) (f = 1 added for a single
+            function), and whether the input was a single function.
+
+        Raises:
+            ValueError: on dims other than the encoder's n and m, mismatched shapes, or non-finite values.
+        """
         xs_t, ys_t = self._tensor(xs, "xs"), self._tensor(ys, "ys")
         _checks.check_points(xs_t, "xs", self.input_dim)
         _checks.check_points(ys_t, "ys", self.output_dim)

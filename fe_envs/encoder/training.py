@@ -136,7 +136,7 @@ def fit_batches(
         for step, (xs, ys) in enumerate(batches):
             if n_steps is not None and step >= n_steps:
                 break
-            xs_t, ys_t, _ = model._data(xs, ys)
+            xs_t, ys_t, _ = model.check_data(xs, ys)
             loss, parts = step_loss(model, xs_t, ys_t, n_examples, n_queries, generator)
             if not math.isfinite(loss.item()):
                 raise FloatingPointError(
@@ -206,7 +206,7 @@ def fit(
     """
     # Checked before the data, so that a bad step count fails before normalisation changes the model.
     check_steps(n_steps)
-    xs_t, ys_t, unbatched = model._data(xs, ys)
+    xs_t, ys_t, unbatched = model.check_data(xs, ys)
     if unbatched:
         raise ValueError(
             f"fit needs several functions, xs of shape (F, D, {model.input_dim}); got {tuple(xs_t.shape[1:])}"
@@ -249,7 +249,7 @@ def evaluate(
         ``mse``, in normalised output units (y/σ_y, comparable across output dimensions and with the
         paper's figures), and ``mse_raw``, in the data's own units.
     """
-    xs_t, ys_t, _ = model._data(xs, ys)
+    xs_t, ys_t, _ = model.check_data(xs, ys)
     d = xs_t.shape[1]
     n_examples, n_queries = _split(d, n_examples, None)
     order = torch.randperm(d, generator=torch.Generator().manual_seed(seed)).to(xs_t.device)

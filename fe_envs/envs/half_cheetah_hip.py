@@ -230,6 +230,36 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         """The current hidden-parameter ratios, float32 (14,) (a copy)."""
         return self._task.copy()
 
+    @property
+    def ranges(self) -> params.RatioRanges:
+        """The bands ``reset`` draws the ratios from (built from the ``ranges`` argument)."""
+        return self._ranges
+
+    @property
+    def n_threads(self) -> int:
+        """Threads simulating example transitions (the ``n_threads`` argument, resolved at construction)."""
+        return self._simulator.n_threads
+
+    def sample_hidden_params(self, rng: np.random.Generator) -> np.ndarray:
+        """One draw of the 14 ratios from ``ranges``, float64, using ``rng`` (the env's streams untouched)."""
+        return self._ranges.sample(rng)
+
+    def set_hidden_params(self, ratios: Any) -> None:
+        """Sets the dynamics now, as ``reset(options={"hidden_params": ...})`` does, without a reset.
+
+        The simulator state is kept; lengths rebuild the model (MjSpec), friction and gears are edited in
+        place. Tooling (benchmarks, system identification) uses this to change tasks between batches of
+        ``simulate_transitions`` without the cost or the random draws of a reset.
+
+        Args:
+            ratios: 14 ratios in the order of ``hidden_param_names``, or a name → ratio mapping (unnamed
+                parameters at 1).
+
+        Raises:
+            ValueError: on unknown names, a wrong shape, or a ratio outside its physical range.
+        """
+        self._set_dynamics(params.parse_hidden_params(ratios))
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:

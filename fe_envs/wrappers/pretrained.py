@@ -1,4 +1,4 @@
-"""The pretrained encoders shipped with the package, one per environment family.
+"""The pretrained encoders shipped with the package, one per environment family of ``fe_envs.catalog``.
 
 Each ``fe_envs/assets/encoders/<name>.pt`` has a ``<name>.json`` beside it recording the command that
 trained it, the data size, the held-out MSE and the training time (see ``fe-envs train-encoder``).
@@ -6,19 +6,16 @@ trained it, the data size, the held-out MSE and the training time (see ``fe-envs
 
 from __future__ import annotations
 
-import json
 import os
 from typing import Any
 
+from fe_envs.catalog import FAMILIES
+
 ENCODER_DIR = os.path.join(os.path.dirname(__file__), "..", "assets", "encoders")
 
-# Environment id (without version suffix variants) → shipped encoder name.
-PRETRAINED = {
-    "fe/HalfCheetahHiP-v0": "half_cheetah_hip",
-    "fe/HalfCheetahHiP-OOD-v0": "half_cheetah_hip",  # the same dynamics family, other ranges
-    "fe/TagPO-v0": "tag_po",
-    "fe/MsPacmanGoal-v0": "ms_pacman_goal",
-}
+# Environment id -> shipped encoder name: the family's name in the catalog (the -OOD id shares its
+# family's encoder: the same dynamics, other ranges).
+PRETRAINED: dict[str, str] = {env_id: family.name for family in FAMILIES for env_id in family.ids}
 
 
 def pretrained_path(env_id: str) -> str:
@@ -46,9 +43,3 @@ def load_pretrained(env_id: str) -> Any:
     from fe_envs.encoder import FunctionEncoder
 
     return FunctionEncoder.load(pretrained_path(env_id))
-
-
-def pretrained_card(env_id: str) -> dict[str, Any]:
-    """The record stored beside the shipped encoder: command, data size, held-out MSE, time."""
-    with open(pretrained_path(env_id)[: -len(".pt")] + ".json") as card:
-        return json.load(card)

@@ -14,11 +14,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from fe_envs.catalog import family_of
 from fe_envs.encoder import FunctionEncoder
 
 AGENTS = Path(__file__).resolve().parents[2] / "agents"
-ENCODER_DIMS = {"fe/HalfCheetahHiP-v0": (23, 17), "fe/TagPO-v0": (2, 5), "fe/MsPacmanGoal-v0": (2, 1)}
-SPLITS = {"fe/HalfCheetahHiP-v0": {"train", "ood"}, "fe/TagPO-v0": {"train", "test"}}
 # Two updates of 2 envs x 10 steps; 10-step episodes, so each update ends two of them.
 PPO_TINY = [
     "--num-envs", "2", "--num-steps", "10", "--total-timesteps", "40", "--max-episode-steps", "10",
@@ -35,7 +34,8 @@ DQN_TINY = [
 def tiny_encoder(tmp_path: Path, env_id: str) -> str:
     torch.manual_seed(0)
     path = tmp_path / "encoder.pt"
-    FunctionEncoder(*ENCODER_DIMS[env_id], n_basis=8, hidden_size=16, n_layers=1).save(path)
+    family = family_of(env_id)
+    FunctionEncoder(family.n, family.m, n_basis=8, hidden_size=16, n_layers=1).save(path)
     return str(path)
 
 
@@ -90,6 +90,7 @@ def check_run(summary: dict, scalars: dict, splits: set[str], steps: int) -> Non
         ("fe/HalfCheetahHiP-v0", "fe", ["--n-example-points", "20"]),
         ("fe/TagPO-v0", "oracle", ["--context-skip"]),
         ("fe/TagPO-v0", "fe", ["--n-example-points", "50", "--context-skip", "--no-norm-obs"]),
+        ("fe/PendulumHiP-v0", "fe", []),  # any catalog id with Box actions, through the catalog alone
     ],
 )
 def test_ppo_continuous(tmp_path, env_id, context, extra):
@@ -97,7 +98,7 @@ def test_ppo_continuous(tmp_path, env_id, context, extra):
     if context == "fe":
         flags += ["--encoder-path", tiny_encoder(tmp_path, env_id)]
     summary, scalars = run_agent("ppo_continuous.py", tmp_path, flags)
-    check_run(summary, scalars, SPLITS[env_id], steps=40)
+    check_run(summary, scalars, set(family_of(env_id).eval_splits), steps=40)
     assert summary["args"]["context"] == context
     assert {"losses/value_loss", "losses/policy_loss", "losses/approx_kl"} <= set(scalars)
     assert len(summary["eval_history"]) == 2  # --eval-every 1: after both updates
@@ -107,7 +108,7 @@ def test_ppo_online_fe_saves_normalisation_with_model(tmp_path):
     flags = ["--env-id", "fe/TagPO-v0", "--context", "fe", "--context-source", "online", "--save-model"]
     flags += ["--encoder-path", tiny_encoder(tmp_path, "fe/TagPO-v0"), *PPO_TINY]
     summary, scalars = run_agent("ppo_continuous.py", tmp_path, flags)
-    check_run(summary, scalars, SPLITS["fe/TagPO-v0"], steps=40)
+    check_run(summary, scalars, {"train", "test"}, steps=40)
     (model,) = (tmp_path / "runs").glob("*/*.cleanrl_model")
     state = torch.load(model)
     assert state["obs_rms.mean"].shape == (2 + 8,)  # position + 8 coefficients
@@ -117,7 +118,7 @@ def test_ppo_online_fe_saves_normalisation_with_model(tmp_path):
 def test_ppo_seeded_run_is_reproducible(tmp_path):
     flags = ["--env-id", "fe/TagPO-v0", "--context", "none", "--seed", "3", *PPO_TINY]
     first, scalars = run_agent("ppo_continuous.py", tmp_path / "a", flags)
-    check_run(first, scalars, SPLITS["fe/TagPO-v0"], steps=40)
+    check_run(first, scalars, {"train", "test"}, steps=40)
     second, _ = run_agent("ppo_continuous.py", tmp_path / "b", flags)
     assert second["episodes"] == first["episodes"]
     assert second["eval"] == first["eval"]

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from tests.agents.test_agents import SPLITS, check_run, run_agent, run_cli, tensorboard_scalars
+from tests.agents.test_agents import check_run, run_agent, run_cli, tensorboard_scalars
 
 PPO = [
     "--env-id", "fe/TagPO-v0", "--context", "none", "--num-envs", "2", "--num-steps", "10",
@@ -114,4 +114,4 @@ def test_ppo_budget_off_the_batch_rounds_down_and_says_so(tmp_path):
     (run_dir,) = (tmp_path / "runs").iterdir()
     scalars = {tag: [v for _, v in pairs] for tag, pairs in tensorboard_scalars(run_dir).items()}
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    check_run(summary, scalars, SPLITS["fe/TagPO-v0"], steps=20)  # the summary has the steps really run
+    check_run(summary, scalars, {"train", "test"}, steps=20)  # the summary has the steps really run

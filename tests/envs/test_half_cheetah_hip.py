@@ -163,7 +163,6 @@ def test_function_data_is_this_episodes_dynamics():
         # Replay the pair with the env's own step from a freshly reset state.
         mujoco.mj_resetData(env.model, env.data)
         env.set_state(np.concatenate([[0.0], x[:8]]), x[8:17])
-        env._obs = x[:17].copy()
         next_obs, *_ = env.step(x[17:])
         np.testing.assert_allclose(next_obs - x[:17], y, rtol=1e-4, atol=1e-4)
     # ...and not another episode's: the same states under other dynamics give other y.
@@ -307,3 +306,19 @@ def test_divergence_is_detected_under_a_user_warning_handler(tmp_path, monkeypat
         mujoco.set_mju_user_warning(None)
     assert truncated and info["unstable"] and any("QACC" in m for m in received)
     assert os.listdir(tmp_path) == []
+
+
+def test_public_task_controls_match_a_reset_with_the_same_ratios():
+    env = HalfCheetahHiPEnv(n_example_points=0, n_threads=1)
+    assert env.n_threads == 1
+    ratios = env.sample_hidden_params(np.random.default_rng(0))
+    assert np.all((env.ranges.low <= ratios) & (ratios <= env.ranges.high))
+    env.reset(seed=0)
+    env.set_hidden_params(ratios)
+    np.testing.assert_array_equal(env.task, ratios.astype(np.float32))
+    x = env.example_transitions(8, np.random.default_rng(1))["x"]
+    reference = HalfCheetahHiPEnv(n_example_points=0, n_threads=1)
+    reference.reset(seed=5, options={"hidden_params": ratios})
+    np.testing.assert_array_equal(env.simulate_transitions(x), reference.simulate_transitions(x))
+    with pytest.raises(ValueError, match="unknown hidden parameter"):
+        env.set_hidden_params({"wing_length": 1.0})

@@ -1,4 +1,4 @@
-"""The contract every registered fe/ environment keeps, parametrised over the registry."""
+"""The contract every registered fe/ environment keeps, parametrised over the catalog's ids."""
 
 import pickle
 import subprocess
@@ -10,20 +10,25 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import fe_envs  # noqa: F401
+from fe_envs.catalog import all_ids, family_of
 
-FE_IDS = sorted(env_id for env_id in gym.registry if env_id.startswith("fe/"))
+FE_IDS = all_ids()
 SMALL = {"n_example_points": 16}
-EXTRA = {"fe/MsPacmanGoal-v0": {"obs_type": "ram", "function_data": "random"}}
 
 
 def make(env_id, **kwargs):
-    return gym.make(env_id, **SMALL, **EXTRA.get(env_id, {}), **kwargs)
+    return gym.make(env_id, **SMALL, **family_of(env_id).fast_kwargs, **kwargs)
 
 
-def test_every_issue_environment_is_registered():
-    assert {"fe/HalfCheetahHiP-v0", "fe/HalfCheetahHiP-OOD-v0", "fe/TagPO-v0", "fe/MsPacmanGoal-v0"} <= set(
-        FE_IDS
-    )
+def test_the_registry_holds_exactly_the_catalog():
+    registered = sorted(env_id for env_id in gym.registry if env_id.startswith("fe/"))
+    assert registered == sorted(FE_IDS)
+    assert {"fe/HalfCheetahHiP-v0", "fe/TagPO-v0", "fe/MsPacmanGoal-v0", "fe/PendulumHiP-v0"} <= set(FE_IDS)
+    for env_id in FE_IDS:
+        family = family_of(env_id)
+        assert gym.spec(env_id).entry_point == family.entry_point
+        for split_id, _ in family.eval_splits.values():
+            assert split_id in FE_IDS
 
 
 def test_import_is_cheap():
@@ -40,7 +45,9 @@ def test_info_contract(env_id):
     task_space = env.unwrapped.task_space
     data = info["function_data"]
     assert data["x"].dtype == np.float32 and data["y"].dtype == np.float32
-    assert data["x"].shape[0] == data["y"].shape[0] == 16
+    family = family_of(env_id)
+    assert data["x"].shape == (16, family.n) and data["y"].shape == (16, family.m)
+    assert task_space.shape == (family.task_dim,)
     assert info["task"].dtype == np.float32 and task_space.contains(info["task"])
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     sample = info["function_sample"]
@@ -73,7 +80,8 @@ def test_check_env_seeded_rollouts_and_pickling(env_id):
 @pytest.mark.parametrize("env_id", FE_IDS)
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_vector_envs(env_id, mode):
-    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, **SMALL, **EXTRA.get(env_id, {}))
+    kwargs = {**SMALL, **family_of(env_id).fast_kwargs}
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, **kwargs)
     try:
         obs, info = envs.reset(seed=0)
         assert info["task"].shape[0] == 2 and info["function_data"]["x"].shape[:2] == (2, 16)

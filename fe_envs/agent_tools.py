@@ -1,0 +1,251 @@
+"""Plumbing the agents in ``agents/`` share: their common arguments, env construction, evaluation, the run.
+
+The algorithms stay in the agents (cleanrl-style single files). Their environments are built from the
+catalog (``fe_envs.catalog``): the kwargs an id trains with, its evaluation splits, and which of the
+agent's arguments the env takes, so no agent branches on an env id. Checkpoints, the budget and the
+summary are ``fe_envs.checkpoint``'s; ``Run`` ties them together for one process's run.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+
+from fe_envs import checkpoint as ckpt
+from fe_envs.catalog import family_of
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers import with_context
+
+EVAL_SEED_OFFSET = 1_000_003
+"""Evaluation episodes are reset with ``seed + EVAL_SEED_OFFSET``: they never reuse a training seed."""
+
+
+@dataclass
+class RunArgs:
+    """The arguments every agent takes (its ``Args`` subclasses this and adds the algorithm's)."""
+
+    seed: int = 1
+    """seed of the experiment (torch, numpy, random, environments, action spaces)"""
+    torch_threads: int = 1
+    """torch CPU threads (1: the machine is shared, and small networks gain nothing from more)"""
+    cuda: bool = False
+    """use CUDA when it is available"""
+    runs_dir: str = "runs"
+    """TensorBoard logs go to `<runs-dir>/<run_name>`"""
+    summary_path: str | None = None
+    """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
+    context: Literal["none", "fe", "oracle"] = "fe"
+    """task information in the observation: none, function-encoder coefficients, or the true task"""
+    context_source: Literal["examples", "online"] = "examples"
+    """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
+    encoder_path: str | None = None
+    """fe only: a saved FunctionEncoder (default: the encoder shipped for --env-id)"""
+    max_episode_steps: int | None = None
+    """override the registered time limit (default: the registered one)"""
+    eval_episodes: int = 10
+    """episodes per split and evaluation (one per evaluation environment)"""
+
+
+def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``gym.make`` arguments of one of the agent's envs: ``kwargs``, then what ``args`` sets.
+
+    Example data is only read by the encoder at reset, so it is turned off (``n_example_points=0``)
+    unless the context is ``fe`` from examples; ``--n-example-points`` and ``--max-episode-steps`` apply
+    where given, and the family's ``agent_options`` (e.g. ``obs_type``) are taken from ``args``.
+    """
+    family = family_of(env_id)
+    out = dict(kwargs)
+    out.update({name: getattr(args, name) for name in family.agent_options if hasattr(args, name)})
+    if not (args.context == "fe" and args.context_source == "examples"):
+        out["n_example_points"] = 0
+    elif args.n_example_points is not None:
+        out["n_example_points"] = args.n_example_points
+    if args.max_episode_steps is not None:
+        out["max_episode_steps"] = args.max_episode_steps
+    return out
+
+
+def make_env(
+    env_id: str,
+    args: Any,
+    encoder: Any,
+    kwargs: Mapping[str, Any],
+    action_wrappers: Callable[[gym.Env], gym.Env] | None = None,
+) -> Callable[[], gym.Env]:
+    """A thunk making one environment with the whole wrapper stack, for ``SyncVectorEnv``.
+
+    The stack: ``gym.make`` (with ``env_kwargs``), the context wrapper for ``args.context`` (appended to
+    vector observations; beside image ones, which cannot take a vector appended, in a Dict),
+    ``RecordEpisodeStatistics`` per env (robust to any vector autoreset mode), then ``action_wrappers``
+    (PPO rescales its actions).
+
+    Args:
+        env_id: a catalog id.
+        args: the agent's ``Args`` (``context``, ``context_source``, ``n_example_points``,
+            ``max_episode_steps`` and the family's ``agent_options`` are read).
+        encoder: the ``FunctionEncoder`` shared by every env (``--context fe``), else None.
+        kwargs: ``gym.make`` arguments of this env (the training kwargs or a split's).
+        action_wrappers: applied last, to the finished stack.
+    """
+
+    def thunk() -> gym.Env:
+        env = gym.make(env_id, **env_kwargs(args, env_id, kwargs))
+        fe_kwargs = {"encoder": encoder, "source": args.context_source} if args.context == "fe" else {}
+        env = with_context(env, args.context, **fe_kwargs)
+        env = gym.wrappers.RecordEpisodeStatistics(env)
+        return action_wrappers(env) if action_wrappers is not None else env
+
+    return thunk
+
+
+def make_vec(
+    env_id: str,
+    n: int,
+    args: Any,
+    encoder: Any,
+    kwargs: Mapping[str, Any],
+    action_wrappers: Callable[[gym.Env], gym.Env] | None = None,
+) -> gym.vector.SyncVectorEnv:
+    """``n`` copies of ``make_env``'s env in a SyncVectorEnv with SAME_STEP autoreset: a finished
+    episode's last observation and info come in ``final_obs`` / ``final_info``."""
+    return gym.vector.SyncVectorEnv(
+        [make_env(env_id, args, encoder, kwargs, action_wrappers) for _ in range(n)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+
+
+def make_run_envs(
+    args: Any, encoder: Any, action_wrappers: Callable[[gym.Env], gym.Env] | None = None
+) -> tuple[gym.vector.SyncVectorEnv, dict[str, gym.vector.SyncVectorEnv]]:
+    """The training envs (``args.num_envs``, the family's ``train_kwargs``) and one vector env of
+    ``args.eval_episodes`` envs per evaluation split of ``args.env_id`` (split name -> envs)."""
+    family = family_of(args.env_id)
+    envs = make_vec(args.env_id, args.num_envs, args, encoder, family.train_kwargs, action_wrappers)
+    splits = family.eval_splits or {"train": (args.env_id, {})}
+    eval_envs = {
+        name: make_vec(split_id, args.eval_episodes, args, encoder, kwargs, action_wrappers)
+        for name, (split_id, kwargs) in splits.items()
+    }
+    return envs, eval_envs
+
+
+def evaluate(envs: gym.vector.VectorEnv, seed: int, act: Callable[[Any], np.ndarray]) -> dict[str, float]:
+    """One episode in every sub-env, reset with ``seed`` (the same tasks every time), acting with
+    ``act(observations)``: mean and std of the returns, mean length, and, where the env reports
+    ``is_success`` and ``distance``, the success rate and mean final distance."""
+    obs, _ = envs.reset(seed=seed)
+    n = envs.num_envs
+    returns, lengths = np.full(n, np.nan), np.zeros(n)
+    success, distance = np.full(n, np.nan), np.full(n, np.nan)
+    while np.isnan(returns).any():
+        obs, _, _, _, infos = envs.step(act(obs))
+        final = infos.get("final_info", {})
+        for i in np.flatnonzero(final.get("_episode", [])):
+            if np.isnan(returns[i]):
+                returns[i], lengths[i] = final["episode"]["r"][i], final["episode"]["l"][i]
+                if "is_success" in final:
+                    success[i], distance[i] = final["is_success"][i], final["distance"][i]
+    result = {
+        "return": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "length": float(lengths.mean()),
+    }
+    if not np.isnan(success).any():
+        result.update(success_rate=float(success.mean()), final_distance=float(distance.mean()))
+    return result
+
+
+def load_resumed(args: Any) -> tuple[torch.device, dict | None, int]:
+    """``(device, checkpoint, iterations done)``: the checkpoint of ``--resume`` (checked against
+    ``args``), or None and 0 for a fresh run."""
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device) if args.resume else None
+    return device, resumed, resumed["iteration"] if resumed else 0
+
+
+@dataclass
+class Run:
+    """One process's part of a run: its TensorBoard run, random streams, encoder, log and clock.
+
+    ``start`` opens it (a new TensorBoard run, or the resumed checkpoint's), ``restore`` continues the
+    checkpoint's state, ``save`` writes a checkpoint, ``finish`` the model and the JSON summary.
+    """
+
+    args: Any
+    device: torch.device
+    resumed: dict | None
+    run_dir: str
+    run_name: str
+    writer: Any
+    rng: np.random.Generator
+    encoder: FunctionEncoder | None
+    encoder_record: dict | None
+    log: ckpt.RunLog = field(default_factory=ckpt.RunLog)
+    start_step: int = 0
+    start_time: float = 0.0
+
+    @classmethod
+    def start(cls, args: Any, device: torch.device, resumed: dict | None) -> Run:
+        """Opens the TensorBoard run, seeds numpy (``rng``) and torch, sets torch's threads and loads
+        the encoder (one instance, shared by every env, training and evaluation)."""
+        run_dir, run_name, writer = ckpt.open_run(args, resumed)
+        rng = np.random.default_rng(args.seed)
+        torch.manual_seed(args.seed)
+        torch.set_num_threads(args.torch_threads)
+        encoder, record = ckpt.load_run_encoder(args)
+        return cls(args, device, resumed, run_dir, run_name, writer, rng, encoder, record)
+
+    def restore(self, objects: dict[str, ckpt.Stateful]) -> tuple[int, int]:
+        """Continues the checkpoint's objects, random streams and log (if resuming) and starts the clock.
+
+        Returns:
+            ``(global_step, env_seed)``: the steps already taken, and the seed to reset the envs with.
+            A resumed run continues every state but the environments': they start new episodes from a
+            seed of their own (the interrupted episodes are lost).
+        """
+        if self.resumed is not None:
+            self.log = ckpt.restore(self.resumed, objects, self.rng)
+            self.start_step = self.resumed["global_step"]
+        self.start_time = time.time()
+        seed = self.args.seed
+        return self.start_step, ckpt.resume_seed(seed, self.start_step) if self.resumed else seed
+
+    def sps(self, global_step: int) -> int:
+        """Env steps per second this process has run."""
+        return int((global_step - self.start_step) / (time.time() - self.start_time))
+
+    def save(self, global_step: int, iteration: int, objects: dict[str, ckpt.Stateful]) -> None:
+        """Writes ``<run_dir>/checkpoint.pt`` (see ``fe_envs.checkpoint.save_checkpoint``)."""
+        ckpt.save_checkpoint(
+            os.path.join(self.run_dir, ckpt.CHECKPOINT_NAME), args=asdict(self.args), run_name=self.run_name,
+            global_step=global_step, iteration=iteration, objects=objects, rng=self.rng, log=self.log,
+        )  # fmt: skip
+
+    def finish(
+        self,
+        model: torch.nn.Module,
+        global_step: int,
+        final_eval: dict | None,
+        envs: Iterable[gym.vector.VectorEnv],
+    ) -> None:
+        """Saves the model (``--save-model``), writes the JSON summary and closes ``envs`` and the logs."""
+        wall_time = time.time() - self.start_time
+        self.writer.add_scalar("charts/SPS", int((global_step - self.start_step) / wall_time), global_step)
+        if self.args.save_model:
+            ckpt.save_model(self.run_dir, self.args.exp_name, model)
+        ckpt.write_summary(
+            self.args.summary_path or os.path.join(self.run_dir, "summary.json"), args=asdict(self.args),
+            run_name=self.run_name, global_step=global_step, start_step=self.start_step, wall_time=wall_time,
+            final_eval=final_eval, log=self.log, encoder=self.encoder_record, resumed_from=self.args.resume,
+        )  # fmt: skip
+        for vector_env in envs:
+            vector_env.close()
+        self.writer.close()

@@ -1,0 +1,228 @@
+"""The environment families of fe_envs, as plain data: the one place that knows each family.
+
+Registration (``fe_envs/__init__.py``), the shipped encoders (``fe_envs.wrappers.pretrained``), the
+encoder recipes (``fe-envs train-encoder``), the dataset tool (``fe-envs collect``), the agents' training
+tasks and evaluation splits (``fe_envs.agent_tools``) and the registry-wide tests all read ``FAMILIES``.
+Adding a family means one ``Family`` entry here, its env module in ``fe_envs/envs/``, its assets (the
+shipped encoder ``fe_envs/assets/encoders/<name>.pt`` and its card) and its tests.
+
+This module imports nothing heavy (no gymnasium, MuJoCo, ALE or torch): ``import fe_envs`` reads it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class Recipe:
+    """How the shipped encoder of one family is made (``fe-envs train-encoder ENV_ID``).
+
+    Attributes:
+        encoder: ``FunctionEncoder`` keyword arguments.
+        n_functions: training functions (episodes with new tasks) collected.
+        n_points: inputs per function.
+        n_steps: gradient steps.
+        functions_per_step: functions per gradient step.
+        n_examples: example points per function and step (None: half of ``n_points``).
+        n_queries: query points per function and step (None: the rest).
+        lr: Adam's learning rate.
+        env_kwargs: ``gym.make`` arguments of the training functions.
+        test_env_kwargs: ``gym.make`` arguments of the held-out functions (empty: ``env_kwargs``).
+        n_test_functions: held-out functions.
+        ood: also measure the MSE on the family's OOD variant (``Family.ood_id``).
+    """
+
+    encoder: dict[str, Any]
+    n_functions: int
+    n_points: int
+    n_steps: int
+    functions_per_step: int = 10
+    n_examples: int | None = None
+    n_queries: int | None = None
+    lr: float = 1e-3
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    test_env_kwargs: dict[str, Any] = field(default_factory=dict)
+    n_test_functions: int = 50
+    ood: bool = False
+
+
+@dataclass(frozen=True)
+class Registration:
+    """One registered id of a family: its ``gym.register`` arguments beyond the family's entry point."""
+
+    id: str
+    max_episode_steps: int
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Family:
+    """One environment family: what every part of fe_envs needs to know about it.
+
+    Attributes:
+        name: the family's short name; also the shipped encoder's file name (``assets/encoders/<name>.pt``).
+        entry_point: ``"module:Class"`` of the environment (imported only when an env is made).
+        registrations: the ids registered for the family; the first is its main id.
+        n, m: the info contract's dims: ``function_data`` inputs x (n,) and outputs y (m,).
+        task_dim: the size of ``info["task"]`` (and of ``env.unwrapped.task_space``).
+        recipe: how its shipped encoder is trained.
+        train_kwargs: ``gym.make`` arguments the agents train with (e.g. the training runners only).
+        eval_splits: split name -> (env id, ``gym.make`` arguments) the agents evaluate on, zero-shot.
+            ``"train"`` draws tasks from the training distribution with other seeds; the others are
+            held out (tasks never trained on).
+        ood_id: the id drawing out-of-distribution tasks on the same inputs, for ``collect``'s OOD
+            functions and the recipe's OOD MSE; None when the family has none.
+        fast_kwargs: ``gym.make`` arguments that give a cheap instance of every id for tests and tutorials
+            (e.g. RAM observations instead of frames).
+        agent_options: ``Args`` fields of the agents forwarded as ``gym.make`` arguments of the same
+            name (e.g. DQN's ``obs_type`` for Ms. Pac-Man).
+        vector_entry_point: ``"module:Class"`` of a batched vector env for ``gym.make_vec``, or None.
+    """
+
+    name: str
+    entry_point: str
+    registrations: tuple[Registration, ...]
+    n: int
+    m: int
+    task_dim: int
+    recipe: Recipe
+    train_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    eval_splits: Mapping[str, tuple[str, Mapping[str, Any]]] = field(default_factory=dict)
+    ood_id: str | None = None
+    fast_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    agent_options: tuple[str, ...] = ()
+    vector_entry_point: str | None = None
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        """Every registered id of the family, the main one first."""
+        return tuple(r.id for r in self.registrations)
+
+
+FAMILIES: tuple[Family, ...] = (
+    Family(
+        name="half_cheetah_hip",
+        entry_point="fe_envs.envs.half_cheetah_hip:HalfCheetahHiPEnv",
+        registrations=(
+            Registration("fe/HalfCheetahHiP-v0", 1000),
+            Registration("fe/HalfCheetahHiP-OOD-v0", 1000, {"ranges": "ood"}),
+        ),
+        n=23,
+        m=17,
+        task_dim=14,
+        # Shared layout, 64 coefficients: compact enough to append to a 17-dim observation. The residual
+        # variant (FE + MLP) was the paper's best system-identification model. A 128-wide trunk keeps
+        # the wrapper's online encoding (one forward pass per step's sample) cheap next to the physics.
+        recipe=Recipe(
+            encoder={
+                "input_dim": 23,
+                "output_dim": 17,
+                "n_basis": 64,
+                "residual": True,
+                "hidden_size": 128,
+                "n_layers": 4,
+            },
+            n_functions=150,
+            n_points=20000,
+            n_steps=1500,
+            n_examples=100,
+            n_queries=400,
+            ood=True,
+        ),
+        eval_splits={"train": ("fe/HalfCheetahHiP-v0", {}), "ood": ("fe/HalfCheetahHiP-OOD-v0", {})},
+        ood_id="fe/HalfCheetahHiP-OOD-v0",
+    ),
+    Family(
+        name="tag_po",
+        entry_point="fe_envs.envs.tag:TagPOEnv",
+        registrations=(Registration("fe/TagPO-v0", 50),),
+        n=2,
+        m=5,
+        task_dim=16,
+        # The paper's tag encoder: one vector-valued basis, 20 coefficients shared by the 5 action dims.
+        # Trained on the league's training runners, measured on the held-out ones.
+        recipe=Recipe(
+            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 20, "hidden_size": 256, "n_layers": 3},
+            n_functions=100,
+            n_points=2000,
+            n_steps=1000,
+            n_examples=200,
+            n_queries=800,
+            test_env_kwargs={"adversary_set": "test"},
+            n_test_functions=20,
+        ),
+        train_kwargs={"adversary_set": "train"},
+        eval_splits={
+            "train": ("fe/TagPO-v0", {"adversary_set": "train"}),
+            "test": ("fe/TagPO-v0", {"adversary_set": "test"}),
+        },
+    ),
+    Family(
+        name="ms_pacman_goal",
+        entry_point="fe_envs.envs.ms_pacman_goal:MsPacmanGoalEnv",
+        registrations=(Registration("fe/MsPacmanGoal-v0", 50),),
+        n=2,
+        m=1,
+        task_dim=2,
+        # Reward functions r(p) = -|p - goal|_1 on a 50 x 50 grid of positions; held-out goals for the test.
+        recipe=Recipe(
+            encoder={"input_dim": 2, "output_dim": 1, "n_basis": 32, "hidden_size": 128, "n_layers": 3},
+            n_functions=200,
+            n_points=2500,
+            n_steps=1000,
+            n_examples=250,
+            n_queries=750,
+            test_env_kwargs={"goal_set": "test", "obs_type": "ram"},
+            n_test_functions=50,
+            env_kwargs={"obs_type": "ram"},
+        ),
+        train_kwargs={"goal_set": "train"},
+        eval_splits={
+            "train": ("fe/MsPacmanGoal-v0", {"goal_set": "train"}),
+            "test": ("fe/MsPacmanGoal-v0", {"goal_set": "test"}),
+        },
+        fast_kwargs={"obs_type": "ram", "function_data": "random"},
+        agent_options=("obs_type",),
+    ),
+    Family(
+        name="pendulum_hip",
+        entry_point="fe_envs.envs.pendulum_hip:PendulumHiPEnv",
+        registrations=(Registration("fe/PendulumHiP-v0", 200),),
+        n=4,
+        m=3,
+        task_dim=4,
+        # Transitions of a 3-dim observation: a small basis that trains in well under a minute on one core.
+        recipe=Recipe(
+            encoder={"input_dim": 4, "output_dim": 3, "n_basis": 16, "hidden_size": 64, "n_layers": 2},
+            n_functions=200,
+            n_points=1000,
+            n_steps=2000,
+            n_examples=100,
+            n_queries=400,
+            n_test_functions=50,
+        ),
+        eval_splits={"train": ("fe/PendulumHiP-v0", {})},
+    ),
+)
+
+_BY_ID: dict[str, Family] = {env_id: family for family in FAMILIES for env_id in family.ids}
+
+
+def family_of(env_id: str) -> Family:
+    """The family ``env_id`` is registered in.
+
+    Raises:
+        ValueError: when no family registers ``env_id``.
+    """
+    try:
+        return _BY_ID[env_id]
+    except KeyError:
+        raise ValueError(f"expected an fe_envs id, one of {sorted(_BY_ID)}; received {env_id!r}") from None
+
+
+def all_ids() -> tuple[str, ...]:
+    """Every id the catalog registers, in catalog order."""
+    return tuple(_BY_ID)
