@@ -32,17 +32,13 @@ gym.register_envs(fe_envs)
 
 @dataclass
 class Args(RunArgs):
-    """DQN's arguments; those every agent takes (seed, context, encoder, logging) are in RunArgs."""
+    """DQN for Discrete actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), then DQN's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    save_model: bool = False
-    """checkpoint every `--checkpoint-every` steps and at the end; save the Q-network's state_dict too"""
     checkpoint_every: int = 10_000
-    """with --save-model: write `<run_dir>/checkpoint.pt` every this many timesteps (0: only at the end)"""
-    resume: str | None = None
-    """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run;
-    the replay buffer is not saved: it refills for `learning-starts` steps before learning goes on"""
+    """with --save-model: write `<run_dir>/checkpoint.pt` every this many timesteps (0: only at the end);
+    the replay buffer is not saved: a resumed run refills it for `learning-starts` steps before learning"""
 
     env_id: str = "fe/MsPacmanGoal-v0"
     """a catalog id with Discrete actions"""

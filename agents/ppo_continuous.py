@@ -2,11 +2,11 @@
 
 `--context none|fe|oracle` chooses what the agent is told about the episode's task: nothing, the
 function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper),
-or the true task (TaskContextWrapper; for fe/TagPO-v0 the paper's one-hot "OHE" baseline). Held-out
+or the true task (TaskContextWrapper; for tag the paper's one-hot "OHE" baseline). Held-out
 tasks are evaluated deterministically, with no training on them, every `--eval-every` updates and at
 the end; a JSON summary is written beside the TensorBoard logs.
 
-    python agents/ppo_continuous.py --env-id fe/TagPO-v0 --context fe
+    python agents/ppo_continuous.py --env-id fe/PendulumHiP-v0 --context fe
 
 The environments (wrapper stack, training tasks, evaluation splits) come from fe_envs.agent_tools, which
 reads them from the catalog (fe_envs.catalog): any catalog id with Box actions runs unchanged.
@@ -34,19 +34,15 @@ gym.register_envs(fe_envs)
 
 @dataclass
 class Args(RunArgs):
-    """PPO's arguments; those every agent takes (seed, context, encoder, logging) are in RunArgs."""
+    """PPO for Box actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), then PPO's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    save_model: bool = False
-    """checkpoint every `--checkpoint-every` updates and at the end; save the agent's state_dict at the end"""
     checkpoint_every: int = 25
     """with --save-model: write `<run_dir>/checkpoint.pt` every this many updates (0: only at the end)"""
-    resume: str | None = None
-    """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run"""
 
     env_id: str = "fe/HalfCheetahHiP-v0"
-    """a catalog id with Box actions: fe/HalfCheetahHiP-v0, fe/TagPO-v0, fe/PendulumHiP-v0"""
+    """any id of fe_envs.catalog with Box actions (cheetah, tag, pendulum)"""
     n_example_points: int | None = None
     """fe with examples: example points per reset (default: the environment's default)"""
 

@@ -42,6 +42,10 @@ class RunArgs:
     """TensorBoard logs go to `<runs-dir>/<run_name>`"""
     summary_path: str | None = None
     """where the JSON summary is written (default `<runs-dir>/<run_name>/summary.json`)"""
+    save_model: bool = False
+    """checkpoint every `--checkpoint-every` and at the end; save the final network's state_dict too"""
+    resume: str | None = None
+    """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run"""
     context: Literal["none", "fe", "oracle"] = "fe"
     """task information in the observation: none, function-encoder coefficients, or the true task"""
     context_source: Literal["examples", "online"] = "examples"
