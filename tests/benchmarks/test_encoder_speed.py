@@ -30,6 +30,7 @@ def quick_run(tmp_path_factory):
     return json.loads(out.read_text()), completed.stdout
 
 
+@pytest.mark.slow
 def test_meta_records_the_machine_and_the_settings(quick_run):
     meta = quick_run[0]["meta"]
     assert meta["quick"] is True and meta["torch_threads"] == 1
@@ -38,6 +39,7 @@ def test_meta_records_the_machine_and_the_settings(quick_run):
     assert positive(meta["wall_s"])
 
 
+@pytest.mark.slow
 def test_training_step_has_every_variant_and_ratio(quick_run):
     configs = quick_run[0]["training_step"]
     assert configs
@@ -52,6 +54,7 @@ def test_training_step_has_every_variant_and_ratio(quick_run):
         assert config["macs_per_point"]["fe_inner_product"] > config["macs_per_point"]["mlp"]
 
 
+@pytest.mark.slow
 def test_coefficients_cover_both_methods_layouts_and_sizes(quick_run):
     rows = quick_run[0]["coefficients"]["results"]
     assert {(r["layout"], r["method"], r["n_points"]) for r in rows} == {
@@ -63,6 +66,7 @@ def test_coefficients_cover_both_methods_layouts_and_sizes(quick_run):
     assert all(positive(r["seconds"]) and positive(r["cpu_seconds"]) for r in rows)
 
 
+@pytest.mark.slow
 def test_authors_comparison_is_measured_or_says_why_not(quick_run):
     authors = quick_run[0]["authors_library"]
     if "skipped" in authors:
@@ -74,6 +78,7 @@ def test_authors_comparison_is_measured_or_says_why_not(quick_run):
         assert numbers and all(positive(v) for v in numbers.values()), numbers
 
 
+@pytest.mark.slow
 def test_summary_is_printed(quick_run):
     assert "training step" in quick_run[1] and "compute_coefficients" in quick_run[1]
 

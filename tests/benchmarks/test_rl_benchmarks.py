@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 SPLITS = ("train", "test")
 
@@ -56,6 +58,7 @@ def check_outputs(out_dir: Path, stem: str, variants: set[str], metrics: tuple[s
     return payload
 
 
+@pytest.mark.slow
 def test_tag_tiny_and_resume(tmp_path):
     """Writes its outputs; a second run with the same --work-dir reads the summaries instead of training."""
     work = tmp_path / "work"
@@ -70,6 +73,7 @@ def test_tag_tiny_and_resume(tmp_path):
     assert second["variants"] == first["variants"]
 
 
+@pytest.mark.slow
 def test_pacman_tiny(tmp_path):
     run("pacman", tmp_path)
     variants = {"none", "oracle", "fe_plain", "fe_psi"}

@@ -63,6 +63,7 @@ def cosine_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
     result = json.loads((sysid_dir / "sysid_tiny.json").read_text())
     assert {"meta", "scale", "data", "seeds", "models", "ratios", "paper"} <= set(result)
@@ -95,6 +96,7 @@ def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
     assert result["data"]["train_functions"] > 0 and len(result["data"]["y_std"]) == 17
 
 
+@pytest.mark.slow
 def test_sysid_writes_the_figure_and_the_table(sysid_dir):
     assert (sysid_dir / "sysid_tiny.png").stat().st_size > 0
     table = (sysid_dir / "sysid_tiny.md").read_text()
@@ -102,6 +104,7 @@ def test_sysid_writes_the_figure_and_the_table(sysid_dir):
         assert f"| {label} |" in table, label
 
 
+@pytest.mark.slow
 def test_ablation_json_has_a_value_per_setting_and_seed(ablation):
     axis, out = ablation
     result = json.loads((out / f"ablation_{axis}_tiny.json").read_text())
@@ -119,6 +122,7 @@ def test_ablation_json_has_a_value_per_setting_and_seed(ablation):
     assert (out / f"ablation_{axis}_tiny.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
     from fe_envs.envs._cheetah_params import NAMES
 
