@@ -15,6 +15,7 @@ fe/TagPO-v0 and fe/MsPacmanGoal-v0 are measured by ``benchmarks.env_speed_tag`` 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import time
 import warnings
@@ -78,15 +79,21 @@ def cheetah(quick: bool) -> dict:
     reset_in_place_ms = 1e3 / _timing.median([_timing.rate(fixed.reset, n_resets) for _ in range(repeats)])
 
     examples = {}
+    single = HalfCheetahHiPEnv(n_example_points=0, n_threads=1)
     for n in (1000,) if quick else (1000, 5000):
         env.reset(seed=1)
-        rng = np.random.default_rng(0)
+        single.reset(seed=1)  # the same dynamics
+        rng, single_rng = np.random.default_rng(0), np.random.default_rng(0)
         floor = _physics_floor(env, n)
         timings = _timing.interleaved(
             {
-                "ours": lambda n=n, rng=rng: _timing.seconds(lambda: env.example_transitions(n, rng)),
+                "ours": functools.partial(
+                    _timing.seconds, functools.partial(env.example_transitions, n, rng)
+                ),
                 "floor": floor,
-                "ours_1_thread": lambda n=n, rng=rng: _timing.seconds(lambda: _one_thread(env, n, rng)),
+                "ours_1_thread": functools.partial(
+                    _timing.seconds, functools.partial(single.example_transitions, n, single_rng)
+                ),
             },
             repeats,
         )
@@ -99,7 +106,7 @@ def cheetah(quick: bool) -> dict:
             "one_thread_ratio_to_floor": _timing.median(
                 [o / f for o, f in zip(timings["ours_1_thread"], timings["floor"], strict=True)]
             ),
-            "threads": env._simulator.n_threads,
+            "threads": env.n_threads,
         }
     return {
         "steps_per_second": {
@@ -115,15 +122,6 @@ def cheetah(quick: bool) -> dict:
         "example_transitions": examples,
         "example_transitions_goal_ratio": 1.3,
     }
-
-
-def _one_thread(env: HalfCheetahHiPEnv, n: int, rng: np.random.Generator) -> None:
-    threads = env._simulator.n_threads
-    env._simulator.n_threads = 1
-    try:
-        env.example_transitions(n, rng)
-    finally:
-        env._simulator.n_threads = threads
 
 
 def _physics_floor(env: HalfCheetahHiPEnv, n: int):

@@ -157,7 +157,7 @@ def main() -> None:
         data, seconds = _timing.timed(lambda: env.example_transitions(DEFAULT_N, rng))
         simulate.append(seconds)
         encode.append(_timing.seconds(functools.partial(encoder.compute_coefficients, data["x"], data["y"])))
-        bare_reset.append(_timing.seconds(lambda: env._set_dynamics(env._ranges.sample(rng))))
+        bare_reset.append(_timing.seconds(lambda: env.set_hidden_params(env.sample_hidden_params(rng))))
 
     # Held-out MSE of the coefficients against the number of examples.
     import tempfile
