@@ -53,3 +53,13 @@ def test_env_kwargs_turn_off_unread_examples_and_forward_the_familys_options():
         assert kwargs == {"n_example_points": 0}
     kwargs = agent_tools.env_kwargs(args(n_example_points=7, max_episode_steps=9), "fe/TagPO-v0", {})
     assert kwargs == {"n_example_points": 7, "max_episode_steps": 9}
+
+
+def test_a_new_family_trains_its_encoder_through_the_catalog_alone(tmp_path):
+    from fe_envs.train_encoder import train
+
+    card = train("fe/PendulumHiP-v0", tmp_path, scale=0.01, progress=False)
+    encoder = FunctionEncoder.load(tmp_path / "pendulum_hip.pt")
+    assert (encoder.input_dim, encoder.output_dim) == (4, 3)
+    assert card["data"]["train_functions"] == 4 and card["n_steps"] == 20
+    assert 0.0 < card["held_out_mse"] < float("inf")

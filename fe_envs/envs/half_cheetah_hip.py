@@ -133,7 +133,9 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
       ``hidden_param_names``.
 
     ``reset(options={{"hidden_params": ...}})`` sets an exact task: 14 ratios, or a name → ratio mapping
-    (unnamed parameters at 1).
+    (unnamed parameters at 1). Tooling changes tasks without a reset through ``set_hidden_params`` (same
+    values), draws them with ``sample_hidden_params(rng)`` from ``ranges``, and simulates transitions of
+    the current task with ``simulate_transitions(x)``.
 
     ## Arguments
     | parameter | type | default | description |

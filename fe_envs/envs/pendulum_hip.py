@@ -121,7 +121,9 @@ class PendulumHiPEnv(gym.Env, EzPickle):
       ``hidden_param_names``.
 
     ``reset(options={{"hidden_params": ...}})`` sets an exact task: 4 values, or a name → value mapping
-    (unnamed parameters at their defaults).
+    (unnamed parameters at their defaults). As with fe/HalfCheetahHiP, tooling changes tasks without a
+    reset through ``set_hidden_params`` (same values), draws them with ``sample_hidden_params(rng)``, and
+    simulates transitions of the current task with ``simulate_transitions(x)``.
 
     ## Arguments
     | parameter | type | default | description |
