@@ -1,7 +1,7 @@
 """Speed of the MuJoCo Warp vector env of fe/HalfCheetahHiP against the number of worlds.
 
 Usage:
-    python benchmarks/env_speed_warp.py [--quick] [--device cpu]
+    python -m benchmarks.env_speed_warp [--quick] [--device cpu]
         [--out benchmarks/results/env_speed_warp.json]
 
 Measured, in env-steps/s (one env step = frame_skip = 5 physics steps of one world):
@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import sys
 import time
 from collections.abc import Callable
 
@@ -30,12 +29,10 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _timing  # noqa: E402
-
-import fe_envs  # noqa: E402, F401
-from fe_envs.envs._cheetah_model import CheetahModelBuilder  # noqa: E402
-from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv  # noqa: E402
+import fe_envs  # noqa: F401
+from benchmarks import _output, _timing
+from fe_envs.envs._cheetah_model import CheetahModelBuilder
+from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv
 
 EPISODE_STEPS = 1000
 FRAME_SKIP = 5
@@ -162,9 +159,7 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="a few seconds per size, for a smoke run")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu, cuda, cuda:0, ...")
-    parser.add_argument(
-        "--out", default=os.path.join(os.path.dirname(__file__), "results", "env_speed_warp.json")
-    )
+    parser.add_argument("--out", default=str(_output.RESULTS / "env_speed_warp.json"))
     args = parser.parse_args()
     import mujoco_warp
     import warp as wp
@@ -177,7 +172,7 @@ def main() -> None:
         sizes += [16_384, 65_536]
     result = {
         "machine": {
-            **_timing.machine(),
+            **_output.machine(),
             "warp": wp.__version__,
             "mujoco_warp": mujoco_warp.__version__,
             "load_1min_before": _load(),
@@ -209,7 +204,7 @@ def main() -> None:
         sizes[: sizes.index(4_096) + 1] if 4_096 in sizes else sizes, args.quick, repeats
     )
     result["machine"]["load_1min_after"] = _load()
-    _timing.write_json(args.out, result)
+    _output.write_json(args.out, result)
     print(f"wrote {args.out}")
 
 
