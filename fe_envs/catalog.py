@@ -163,7 +163,11 @@ FAMILIES: tuple[Family, ...] = (
     Family(
         name="ms_pacman_goal",
         entry_point="fe_envs.envs.ms_pacman_goal:MsPacmanGoalEnv",
-        registrations=(Registration("fe/MsPacmanGoal-v0", 50),),
+        # v1 charges a capture so that it never pays better than trying; v0 (capture_steps=0) is kept.
+        registrations=(
+            Registration("fe/MsPacmanGoal-v1", 50),
+            Registration("fe/MsPacmanGoal-v0", 50, {"capture_steps": 0}),
+        ),
         n=2,
         m=1,
         task_dim=2,
@@ -181,8 +185,8 @@ FAMILIES: tuple[Family, ...] = (
         ),
         train_kwargs={"goal_set": "train"},
         eval_splits={
-            "train": ("fe/MsPacmanGoal-v0", {"goal_set": "train"}),
-            "test": ("fe/MsPacmanGoal-v0", {"goal_set": "test"}),
+            "train": ("fe/MsPacmanGoal-v1", {"goal_set": "train"}),
+            "test": ("fe/MsPacmanGoal-v1", {"goal_set": "test"}),
         },
         fast_kwargs={"obs_type": "ram", "function_data": "random"},
         agent_options=("obs_type",),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from numbers import Real
+from numbers import Integral, Real
 from typing import Any, Literal
 
 import cv2
@@ -33,6 +33,8 @@ FRAME_SIZE = 84
 FRAME_STACK = 4
 CROP_ROWS = 170  # the maze; below it are the score and the lives
 DEATH_PENALTY = -1.0
+#: v1: a capture also costs the capture point's dense reward this many more times (see Rewards).
+CAPTURE_STEPS = 20
 GOAL_BONUS = 1.0
 GOAL_RGB = (255, 0, 255)  # a colour the game never draws
 RESET_OPTIONS = ("goal",)
@@ -71,10 +73,17 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     screen pixel; the sprite's centre is drawn at about (x - 8.5, y + 5.5), one frame late. With p
     the position after the step and g the goal, both divided by 170,
 
-        r = -|p - g|_1 + 1[success] - 1[caught],
+        r = -|p - g|_1 + 1[success] - 1[caught] (1 + capture_steps |p - g|_1),
 
     where success means a Chebyshev distance of at most 6 px to the goal without being caught.
-    Being caught wins when both happen on the same step. The dense term is the function of the
+    Being caught wins when both happen on the same step. With the default `capture_steps=20` a
+    capture costs the dense reward of the capture point 20 more times: as if she stood there
+    through the ~20 frozen steps the game takes before it takes the life (the paper's code played
+    them out). It is charged undiscounted on the capture step, so for any discount it weighs at
+    least as much as those steps would; with `capture_steps=0` (v0), being caught early was worth
+    more than a long way to a far goal. `scripts/make_pacman_captures.py` searches the game for the
+    best capture of every goal, and the tests replay it against the best path found to the goal:
+    with gamma = 0.9 the path's return is the higher for every shipped goal. The dense term is the function of the
     Perturbing Function section (the reward holds exactly the float32 value of
     `info["function_sample"]["y"]` plus the terminal terms); the +1 and -1 are not part of it.
 
@@ -128,6 +137,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     | `n_example_points` | `int` | `10_000` | N (a square for `"grid"`); 0 = no data |
     | `repeat_action_probability` | `float` | `0.0` | sticky actions (ALE v5 rule), [0, 1) |
     | `render_mode` | `"rgb_array"`, `"human"`, `None` | `None` | `render()` gives the RGB screen with the goal drawn; `"human"` shows it in a pygame window |
+    | `capture_steps` | `int` | `20` | how many more times a capture costs the capture point's dense reward (v0: 0) |
 
     Sticky actions are off by default, as in the paper's code (a no-frameskip v4 base); 0.25 gives
     v5 behaviour, with the per-frame draws from a generator spawned from the reset seed.
@@ -138,11 +148,14 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
     ## Registered Configurations
 
-    - `fe/MsPacmanGoal-v0`: the defaults, `max_episode_steps=50`. `import fe_envs` then
-      `gym.make("fe/MsPacmanGoal-v0")`, or `gym.make("fe_envs:fe/MsPacmanGoal-v0")`.
+    - `fe/MsPacmanGoal-v1`: the defaults, `max_episode_steps=50`. `import fe_envs` then
+      `gym.make("fe/MsPacmanGoal-v1")`, or `gym.make("fe_envs:fe/MsPacmanGoal-v1")`.
+    - `fe/MsPacmanGoal-v0`: `capture_steps=0`, kept so that earlier results can be reproduced.
 
     ## Version History
 
+    - v1: a capture costs `1 + 20 |p - g|_1` instead of 1 (`capture_steps=20`), so that being
+      caught is never better than trying; v0 is kept unchanged beside it.
     - v0: initial version. Later, without changing any rollout of valid inputs: the goal drawn on
       the rendered screen, `render_mode="human"`, `step` before `reset` (or on a pickled copy)
       raises, `n_example_points` accepts numpy integers.
@@ -158,6 +171,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         n_example_points: int = 10_000,
         repeat_action_probability: float = 0.0,
         render_mode: Literal["rgb_array"] | None = None,
+        capture_steps: int = CAPTURE_STEPS,
     ) -> None:
         """Creates the environment; see the class docstring for the arguments.
 
@@ -169,6 +183,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         _check_choice("function_data", function_data, ("grid", "random"))
         _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         n_example_points = check_n_example_points(n_example_points)
+        if isinstance(capture_steps, bool) or not isinstance(capture_steps, Integral) or capture_steps < 0:
+            raise ValueError(f"expected capture_steps to be an int >= 0, received {capture_steps!r}")
         if function_data == "grid" and math.isqrt(n_example_points) ** 2 != n_example_points:
             raise ValueError(
                 f"function_data='grid' needs a square n_example_points (100 x 100 = 10000), "
@@ -182,7 +198,9 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             n_example_points=n_example_points,
             repeat_action_probability=repeat_action_probability,
             render_mode=render_mode,
+            capture_steps=capture_steps,
         )
+        self.capture_steps = int(capture_steps)
         self.obs_type = obs_type
         self.goal_set = goal_set
         self.function_data = function_data
@@ -218,9 +236,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         self._task = np.zeros(2, np.float32)
         self._task_xy = (0.0, 0.0)
         self._has_episode = False
-        self._window = HumanWindow(
-            "fe/MsPacmanGoal-v0", self.metadata["render_fps"], scale=3
-        )  # opens on the first "human" frame
+        # Opens on the first "human" frame.
+        self._window = HumanWindow("fe/MsPacmanGoal-v0", self.metadata["render_fps"], scale=3)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -299,7 +316,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         if success:
             reward += GOAL_BONUS
         if caught:
-            reward += DEATH_PENALTY
+            # The dense term is -|p - g|_1; each of the capture's extra steps costs it again.
+            reward += DEATH_PENALTY + self.capture_steps * float(info["function_sample"]["y"][0])
         if self.render_mode == "human":
             self.render()
         return self._observation(), reward, bool(success or caught), False, info

@@ -1,9 +1,10 @@
-"""Tests of fe/MsPacmanGoal-v0, its emulator core and its shipped goal set."""
+"""Tests of fe/MsPacmanGoal-v1 (and v0), its emulator core, its shipped goal set and capture search."""
 
 from __future__ import annotations
 
 import pickle
 import warnings
+from pathlib import Path
 
 import ale_py
 import cv2
@@ -30,7 +31,8 @@ from fe_envs.envs.ms_pacman_goal import MsPacmanGoalEnv
 
 gym.register_envs(fe_envs)
 
-ENV_ID = "fe/MsPacmanGoal-v0"
+ENV_ID = "fe/MsPacmanGoal-v1"
+GAMMA = 0.9  # the paper's discount, the one the capture search compares returns at
 NOOP, UP, RIGHT, LEFT, DOWN = range(5)
 START = (88, 98)
 
@@ -272,7 +274,8 @@ def test_being_caught_ends_the_episode_before_the_life_is_taken() -> None:
         if terminated:
             break
     assert terminated and not info["is_success"]
-    assert reward == pytest.approx(info["function_sample"]["y"][0] - 1.0, abs=1e-6)
+    dense = info["function_sample"]["y"][0]
+    assert reward == pytest.approx(dense - 1.0 + 20 * dense, abs=1e-5)  # v1: capture_steps = 20
     ale = env._emulator.ale
     assert DEATH_TIMER_RANGE[0] <= ale.getRAM()[RAM_TIMER] <= DEATH_TIMER_RANGE[1]
     assert ale.lives() == 3
@@ -394,3 +397,49 @@ def test_bad_actions_raise(action: object) -> None:
 def test_bad_constructor_arguments_raise(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         MsPacmanGoalEnv(**kwargs)
+
+
+def _discounted_return(env: gym.Env, goal: np.ndarray, actions: np.ndarray) -> tuple[float, bool]:
+    """The gamma = 0.9 return of ``actions`` (padded with -1) for ``goal``, and whether she was caught."""
+    env.reset(options={"goal": tuple(float(v) for v in goal)})
+    total, discount = 0.0, 1.0
+    for action in actions[actions >= 0]:
+        _, reward, terminated, truncated, info = env.step(int(action))
+        total += discount * reward
+        discount *= GAMMA
+        if terminated or truncated:
+            return total, terminated and not info["is_success"]
+    return total, False
+
+
+@pytest.fixture(scope="module")
+def captures() -> dict[str, np.ndarray]:
+    path = Path(fe_envs.__file__).parent / "assets" / "ms_pacman" / "captures.npz"
+    with np.load(path) as data:
+        return dict(data)
+
+
+@pytest.mark.parametrize("version", ["v1", "v0"])
+def test_the_searched_captures_and_paths_are_real_and_their_returns_as_stored(captures, version) -> None:
+    tag = "" if version == "v1" else "_v0"
+    env = gym.make(f"fe/MsPacmanGoal-{version}", obs_type="ram", n_example_points=0)
+    for g, goal in enumerate(captures["goals_xy"]):
+        capture, caught = _discounted_return(env, goal, captures[f"capture_actions{tag}"][g])
+        assert caught and capture == pytest.approx(captures[f"capture_return{tag}"][g], abs=1e-6)
+        trying, caught = _discounted_return(env, goal, captures[f"trying_actions{tag}"][g])
+        assert not caught and trying == pytest.approx(captures[f"trying_return{tag}"][g], abs=1e-6)
+
+
+def test_being_caught_never_pays_better_than_trying(captures) -> None:
+    # For every shipped goal, the best capture the search found (scripts/make_pacman_captures.py) is worth
+    # less than the best way to the goal it found, at gamma = 0.9: in v1. In v0, for some goals it was not.
+    np.testing.assert_array_equal(captures["goals_xy"], load_goal_set().goals)
+    margin = captures["trying_return"] - captures["capture_return"]
+    assert margin.min() > 0, f"a capture pays more than trying for goals {captures['goals_xy'][margin <= 0]}"
+    assert (captures["trying_return_v0"] <= captures["capture_return_v0"]).any()
+
+
+def test_capture_steps_is_checked() -> None:
+    for bad in (-1, 2.0, True, "20"):
+        with pytest.raises(ValueError, match="expected capture_steps to be an int >= 0"):
+            MsPacmanGoalEnv(obs_type="ram", capture_steps=bad)

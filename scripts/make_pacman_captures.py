@@ -1,0 +1,271 @@
+"""Search Ms. Pac-Man for the best capture of every goal and the best path to it, for the capture test.
+
+Being caught must never pay better than trying to reach the goal. To test that on the real game, this
+script searches it: a layered search over emulator snapshots, one layer per agent step (4 frames), in
+which each layer keeps one snapshot per position (the first found) and tries UP, RIGHT, LEFT and DOWN
+from each. Every step is recorded, the ones on which she is caught included, which gives a graph of
+50 layers (about 30,000 nodes and 110,000 steps from the start state). Dynamic programming on it gives,
+for each shipped goal and the fe/MsPacmanGoal reward of ``--capture-steps``, the action sequence with
+the highest return (discount ``--gamma``) that ends in a capture, and the one with the highest return
+that never gets caught (it reaches the goal, or runs out the 50 steps).
+
+The graph is an approximation (another path to the same position may meet the ghosts elsewhere), so
+both sequences are then replayed through the environment itself and their real returns recorded;
+``tests/envs/test_ms_pacman_goal.py`` replays them again and compares. The capture sequences of v0's
+reward (``--capture-steps 0``) are stored too, to show what v1 changed.
+
+Usage (about a minute on one core)::
+
+    nice python scripts/make_pacman_captures.py   # writes fe_envs/assets/ms_pacman/captures.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from fe_envs.atomic import atomic_path
+from fe_envs.envs._pacman_emulator import PacmanEmulator
+from fe_envs.envs._pacman_goals import POSITION_SCALE, load_goal_set
+from fe_envs.envs.ms_pacman_goal import CAPTURE_STEPS, GOAL_BONUS, SUCCESS_RADIUS, MsPacmanGoalEnv
+
+DEFAULT_OUT = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman" / "captures.npz"
+MOVES = (1, 2, 3, 4)  # UP, RIGHT, LEFT, DOWN
+HORIZON = 50  # the registered time limit
+NEG = -1e9
+
+
+def search(horizon: int = HORIZON) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """The layered graph.
+
+    Returns:
+        ``(positions, steps, creators)``: ``positions[l]`` (n_l, 2), the node positions after l steps;
+        ``steps[l]`` (e_l, 6) int rows (parent node in layer l, move, child node in layer l + 1 or -1
+        when caught, caught, x, y) of every step tried from layer l; ``creators[l]`` (n_l, 2), the
+        (parent, move) whose snapshot a node of layer l keeps, so that following creators back to the
+        start gives a real action sequence to the node.
+    """
+    emulator = PacmanEmulator()
+    emulator.reset()
+    layer = [(emulator.position(), emulator.clone())]
+    positions, steps, creators = [np.array([layer[0][0]], float)], [], [np.array([[-1, -1]])]
+    for _ in range(horizon):
+        index: dict[tuple[int, int], int] = {}
+        following, rows, created = [], [], []
+        for parent, (_, state) in enumerate(layer):
+            for move in MOVES:
+                emulator.restore(state)
+                caught = emulator.step(move)
+                xy = emulator.position()
+                if caught:
+                    rows.append((parent, move, -1, 1, *xy))
+                    continue
+                if xy not in index:
+                    index[xy] = len(following)
+                    following.append((xy, emulator.clone()))
+                    created.append((parent, move))
+                rows.append((parent, move, index[xy], 0, *xy))
+        steps.append(np.array(rows, dtype=np.int64))
+        creators.append(np.array(created, dtype=np.int64).reshape(-1, 2))
+        layer = following
+        positions.append(np.array([xy for xy, _ in layer], float).reshape(-1, 2))
+    return positions, steps, creators
+
+
+def real_captures(
+    positions: list[np.ndarray], steps: list[np.ndarray], creators: list[np.ndarray]
+) -> list[tuple[list[int], np.ndarray]]:
+    """Every capture in the graph as a real game: (actions, positions after each step)."""
+    captures = []
+    for layer, rows in enumerate(steps):
+        for parent, move, _, caught, x, y in rows:
+            if not caught:
+                continue
+            actions, xy, node = [int(move)], [(x, y)], int(parent)
+            for back in range(layer, 0, -1):
+                xy.append(tuple(positions[back][node]))
+                node, previous = creators[back][node]
+                actions.append(int(previous))
+            captures.append((actions[::-1], np.array(xy[::-1], float)))
+    return captures
+
+
+def capture_returns(
+    captures: list[tuple[list[int], np.ndarray]], goals: np.ndarray, capture_steps: int, gamma: float
+) -> np.ndarray:
+    """(C, G) returns of each capture for each goal; NEG where the path reaches the goal first."""
+    table = np.full((len(captures), len(goals)), NEG)
+    for c, (_, xy) in enumerate(captures):
+        offsets = np.abs(xy[:, None, :] - goals[None])  # (T, G, 2)
+        dense = -offsets.sum(-1) * POSITION_SCALE
+        reached_first = (offsets[:-1].max(-1) <= SUCCESS_RADIUS).any(0)
+        rewards = dense.copy()
+        rewards[-1] += -1.0 + capture_steps * dense[-1]
+        total = (gamma ** np.arange(len(xy)))[:, None] * rewards
+        table[c] = np.where(reached_first, NEG, total.sum(0))
+    return table
+
+
+def best_trying(
+    positions: list[np.ndarray], steps: list[np.ndarray], goals: np.ndarray, gamma: float
+) -> np.ndarray:
+    """For every goal, the never-caught action sequence of highest return in the graph, (G, horizon)."""
+    n_goals, horizon = len(goals), len(steps)
+    value = np.zeros((len(positions[-1]), n_goals))  # after the time limit
+    choices = []
+    for layer in range(horizon - 1, -1, -1):
+        rows = steps[layer]
+        offsets = np.abs(rows[:, None, 4:6].astype(float) - goals[None])
+        dense = -offsets.sum(-1) * POSITION_SCALE
+        success = offsets.max(-1) <= SUCCESS_RADIUS
+        step_value = np.where(success, dense + GOAL_BONUS, dense + gamma * value[np.maximum(rows[:, 2], 0)])
+        step_value[rows[:, 3].astype(bool)] = NEG
+        layer_value = np.full((len(positions[layer]), n_goals), NEG)
+        choice = np.full((len(positions[layer]), n_goals), -1)
+        for e, parent in enumerate(rows[:, 0]):
+            better = step_value[e] > layer_value[parent]
+            layer_value[parent, better], choice[parent, better] = step_value[e, better], e
+        value = layer_value
+        choices.append(choice)
+    choices = choices[::-1]
+    actions = np.full((n_goals, horizon), -1, np.int8)
+    for goal in range(n_goals):
+        node = 0
+        for layer in range(horizon):
+            e = choices[layer][node, goal]
+            if e < 0:
+                break
+            _, move, child, _, x, y = steps[layer][e]
+            actions[goal, layer] = move
+            if np.abs(np.array((x, y), float) - goals[goal]).max() <= SUCCESS_RADIUS:
+                break
+            node = child
+    return actions
+
+
+def dodge(goal: np.ndarray, prefix: list[int], horizon: int = HORIZON, back: int = 10) -> list[list[int]]:
+    """Never-caught ways to the goal that follow ``prefix`` (a capture's actions) and then turn off.
+
+    For each cut k of the last ``back`` steps before the capture, a breadth-first search over real
+    snapshots from the state after ``prefix[:k]`` for the goal (first arrival per position).
+    """
+    emulator = PacmanEmulator()
+    found = []
+    for k in range(max(len(prefix) - back, 0), len(prefix)):
+        emulator.reset()
+        if any(emulator.step(move) for move in prefix[:k]):
+            continue
+        frontier, seen = [(emulator.clone(), list(prefix[:k]))], {emulator.position()}
+        while frontier and len(frontier[0][1]) < horizon:
+            following = []
+            for state, actions in frontier:
+                for move in MOVES:
+                    emulator.restore(state)
+                    if emulator.step(move):
+                        continue
+                    xy = emulator.position()
+                    if np.abs(np.array(xy, float) - goal).max() <= SUCCESS_RADIUS:
+                        found.append([*actions, move])
+                        following = []
+                        break
+                    if xy not in seen:
+                        seen.add(xy)
+                        following.append((emulator.clone(), [*actions, move]))
+                else:
+                    continue
+                break
+            frontier = following
+    return found
+
+
+def replay(env: gym.Env, goal: np.ndarray, actions: np.ndarray, gamma: float) -> tuple[float, bool, bool]:
+    """The discounted return of ``actions`` (padded with -1) in ``env`` for ``goal``, and how it ended.
+
+    Returns:
+        ``(return, caught, success)``; the episode stops at termination or at the first padding.
+    """
+    env.reset(options={"goal": tuple(float(v) for v in goal)})
+    total, discount = 0.0, 1.0
+    for action in actions:
+        if action < 0:
+            break
+        _, reward, terminated, truncated, info = env.step(int(action))
+        total += discount * reward
+        discount *= gamma
+        if terminated or truncated:
+            return total, terminated and not info["is_success"], bool(info["is_success"])
+    return total, False, False
+
+
+def main() -> None:
+    """Parse arguments, search, pick the sequences, replay them and write the ``.npz`` file."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output .npz path")
+    parser.add_argument("--gamma", type=float, default=0.9, help="discount of the returns compared")
+    parser.add_argument("--capture-steps", type=int, default=CAPTURE_STEPS, help="the reward's setting")
+    args = parser.parse_args()
+
+    start = time.perf_counter()
+    positions, steps, creators = search()
+    searched = time.perf_counter() - start
+    goal_set = load_goal_set()
+    goals = goal_set.goals.astype(float)
+    captures = real_captures(positions, steps, creators)
+    graph_trying = best_trying(positions, steps, goals, args.gamma)
+    arrays: dict[str, np.ndarray] = {}
+    for tag, capture_steps in (("", args.capture_steps), ("_v0", 0)):
+        env = gym.wrappers.TimeLimit(
+            MsPacmanGoalEnv(obs_type="ram", n_example_points=0, capture_steps=capture_steps), HORIZON
+        )
+        best = capture_returns(captures, goals, capture_steps, args.gamma).argmax(0)
+        capture_actions = np.full((len(goals), HORIZON), -1, np.int8)
+        trying_actions = np.full((len(goals), HORIZON), -1, np.int8)
+        capture, trying = [], []
+        for g, goal in enumerate(goals):
+            sequence = captures[best[g]][0]
+            capture_actions[g, : len(sequence)] = sequence
+            capture.append(replay(env, goal, capture_actions[g], args.gamma))
+            # The graph's best path, unless the real game catches her on it: then the goal set's own
+            # path, which the goal search found without a capture.
+            candidates = [graph_trying[g], goal_set.goal_actions[g]]
+            replays = [replay(env, goal, c, args.gamma) for c in candidates]
+            if max(r[0] for r in replays if not r[1]) <= capture[-1][0]:
+                # Where the capture's route is the better one, try it without the capture.
+                for way in dodge(goal, sequence):
+                    candidates.append(np.array(way + [-1] * (HORIZON - len(way)), np.int8))
+                    replays.append(replay(env, goal, candidates[-1], args.gamma))
+            pick = max((r[0], i) for i, r in enumerate(replays) if not r[1])[1]
+            trying_actions[g] = candidates[pick]
+            trying.append(replays[pick])
+        capture, trying = np.array(capture), np.array(trying)
+        arrays |= {
+            f"capture_actions{tag}": capture_actions,
+            f"capture_return{tag}": capture[:, 0],
+            f"trying_actions{tag}": trying_actions,
+            f"trying_return{tag}": trying[:, 0],
+        }
+        margin = trying[:, 0] - capture[:, 0]
+        print(
+            f"capture_steps={capture_steps}: {len(captures)} captures, replayed as captures "
+            f"{int(capture[:, 1].sum())}/{len(goals)}; trying - best capture: min {margin.min():.3f}, "
+            f"goals where the capture pays more: {int((margin <= 0).sum())}"
+        )
+    with atomic_path(args.out, suffix=".npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            **arrays,
+            goals_xy=goals.astype(np.int16),
+            gamma=np.float64(args.gamma),
+            capture_steps=np.int16(args.capture_steps),
+            graph_nodes=np.int64(sum(len(p) for p in positions)),
+            graph_steps=np.int64(sum(len(s) for s in steps)),
+        )
+    print(f"search {searched:.1f} s, total {time.perf_counter() - start:.1f} s; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
