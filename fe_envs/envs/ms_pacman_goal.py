@@ -117,7 +117,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     - `"task"`: float32 (2,), the goal scaled by 1/170; `"goal"`: float32 (2,), the goal in
       pixels; `"position"`: float32 (2,), Ms. Pac-Man's position in pixels.
     - `"distance"`: float, the Chebyshev distance to the goal in pixels; `"is_success"`: bool,
-      distance <= 6 (on a step, and not caught).
+      distance <= 6 (on a step, and not caught); `"caught"`: bool, whether she was caught.
     - `"function_sample"`: `{"x": float32 (2,), "y": float32 (1,)}`, her scaled position and the
       dense reward there.
 
@@ -322,6 +322,34 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             self.render()
         return self._observation(), reward, bool(success or caught), False, info
 
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+        """The step reward for other goals, vectorised, as goal-relabelling (e.g. HER) needs it.
+
+        Args:
+            achieved_goal: scaled positions after the steps, (..., 2) (``info["function_sample"]["x"]``).
+            desired_goal: scaled goals, (..., 2) (``info["task"]``).
+            info: the steps' info dicts (one, or an array of them), for ``"caught"``.
+
+        Raises:
+            ValueError: if an info lacks ``"caught"`` (SB3's HER buffer drops infos unless asked).
+
+        Returns:
+            The rewards ``step`` would have given, float64 of the leading shape.
+        """
+        achieved, desired = np.asarray(achieved_goal, np.float64), np.asarray(desired_goal, np.float64)
+        infos = [info] if isinstance(info, dict) else list(np.ravel(info))
+        if not all(isinstance(i, dict) and "caught" in i for i in infos):
+            raise ValueError(
+                "compute_reward needs each step's info['caught'] for the capture term; with "
+                "Stable-Baselines3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}"
+            )
+        caught = np.array([bool(i["caught"]) for i in infos]).reshape(achieved.shape[:-1])
+        offsets = np.abs(achieved - desired)
+        dense = -offsets.sum(-1)
+        # Chebyshev in pixels, from float32 scaled positions: 1e-3 px of slack for their rounding.
+        success = (offsets.max(-1) / POSITION_SCALE <= SUCCESS_RADIUS + 1e-3) & ~caught
+        return dense + GOAL_BONUS * success + caught * (DEATH_PENALTY + self.capture_steps * dense)
+
     def render(self) -> np.ndarray | None:
         """The (210, 160, 3) RGB screen with the goal drawn, for ``render_mode="rgb_array"``.
 
@@ -365,6 +393,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         x, y = px * POSITION_SCALE, py * POSITION_SCALE
         return {
             "is_success": distance <= SUCCESS_RADIUS and not caught,
+            "caught": caught,
             "distance": distance,
             "function_sample": {
                 "x": np.array((x, y), dtype=np.float32),
