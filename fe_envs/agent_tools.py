@@ -133,9 +133,9 @@ def make_run_envs(
     ``args.eval_episodes`` envs per evaluation split of ``args.env_id`` (split name -> envs)."""
     family = family_of(args.env_id)
     envs = make_vec(args.env_id, args.num_envs, args, encoder, family.train_kwargs, action_wrappers)
-    splits = family.eval_splits or {"train": (args.env_id, {})}
+    splits = family.eval_splits or {"train": (None, {})}
     eval_envs = {
-        name: make_vec(split_id, args.eval_episodes, args, encoder, kwargs, action_wrappers)
+        name: make_vec(split_id or args.env_id, args.eval_episodes, args, encoder, kwargs, action_wrappers)
         for name, (split_id, kwargs) in splits.items()
     }
     return envs, eval_envs

@@ -70,9 +70,10 @@ class Family:
         task_dim: the size of ``info["task"]`` (and of ``env.unwrapped.task_space``).
         recipe: how its shipped encoder is trained.
         train_kwargs: ``gym.make`` arguments the agents train with (e.g. the training runners only).
-        eval_splits: split name -> (env id, ``gym.make`` arguments) the agents evaluate on, zero-shot.
-            ``"train"`` draws tasks from the training distribution with other seeds; the others are
-            held out (tasks never trained on).
+        eval_splits: split name -> (env id, ``gym.make`` arguments) the agents evaluate on, zero-shot;
+            an id of None is the id the agent trains on (any of the family's). ``"train"`` draws tasks
+            from the training distribution with other seeds; the others are held out (tasks never
+            trained on).
         ood_id: the id drawing out-of-distribution tasks on the same inputs, for ``collect``'s OOD
             functions and the recipe's OOD MSE; None when the family has none.
         fast_kwargs: ``gym.make`` arguments that give a cheap instance of every id for tests and tutorials
@@ -90,7 +91,7 @@ class Family:
     task_dim: int
     recipe: Recipe
     train_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    eval_splits: Mapping[str, tuple[str, Mapping[str, Any]]] = field(default_factory=dict)
+    eval_splits: Mapping[str, tuple[str | None, Mapping[str, Any]]] = field(default_factory=dict)
     ood_id: str | None = None
     fast_kwargs: Mapping[str, Any] = field(default_factory=dict)
     agent_options: tuple[str, ...] = ()
@@ -132,7 +133,7 @@ FAMILIES: tuple[Family, ...] = (
             n_queries=400,
             ood=True,
         ),
-        eval_splits={"train": ("fe/HalfCheetahHiP-v0", {}), "ood": ("fe/HalfCheetahHiP-OOD-v0", {})},
+        eval_splits={"train": (None, {}), "ood": ("fe/HalfCheetahHiP-OOD-v0", {})},
         ood_id="fe/HalfCheetahHiP-OOD-v0",
     ),
     Family(
@@ -156,8 +157,8 @@ FAMILIES: tuple[Family, ...] = (
         ),
         train_kwargs={"adversary_set": "train"},
         eval_splits={
-            "train": ("fe/TagPO-v0", {"adversary_set": "train"}),
-            "test": ("fe/TagPO-v0", {"adversary_set": "test"}),
+            "train": (None, {"adversary_set": "train"}),
+            "test": (None, {"adversary_set": "test"}),
         },
     ),
     Family(
@@ -185,8 +186,8 @@ FAMILIES: tuple[Family, ...] = (
         ),
         train_kwargs={"goal_set": "train"},
         eval_splits={
-            "train": ("fe/MsPacmanGoal-v1", {"goal_set": "train"}),
-            "test": ("fe/MsPacmanGoal-v1", {"goal_set": "test"}),
+            "train": (None, {"goal_set": "train"}),
+            "test": (None, {"goal_set": "test"}),
         },
         fast_kwargs={"obs_type": "ram", "function_data": "random"},
         agent_options=("obs_type",),
@@ -208,7 +209,7 @@ FAMILIES: tuple[Family, ...] = (
             n_queries=400,
             n_test_functions=50,
         ),
-        eval_splits={"train": ("fe/PendulumHiP-v0", {})},
+        eval_splits={"train": (None, {})},
     ),
 )
 

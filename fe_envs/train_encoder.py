@@ -33,8 +33,11 @@ from fe_envs.collect import collect
 from fe_envs.encoder import FunctionEncoder, persistence
 from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
 
-# Main id of each family -> its recipe (the catalog's; tests may patch an entry).
-RECIPES: dict[str, Recipe] = {family.ids[0]: family.recipe for family in FAMILIES}
+# Id -> its family's recipe (the catalog's; tests may patch an entry). Not for a family's OOD id: its
+# encoder is the family's, trained on the training tasks.
+RECIPES: dict[str, Recipe] = {
+    env_id: family.recipe for family in FAMILIES for env_id in family.ids if env_id != family.ood_id
+}
 
 
 def train(

@@ -23,7 +23,7 @@ def test_recipe_and_shipped_encoder_fit_the_info_contract(family):
     assert (encoder.input_dim, encoder.output_dim) == (family.n, family.m)
     with open(path[: -len(".pt")] + ".json") as f:
         card = json.load(f)
-    assert card["env_id"] == family.ids[0]
+    assert card["env_id"] in family.ids
     if "encoder_sha256" in card:
         with open(path, "rb") as f:
             assert hashlib.sha256(f.read()).hexdigest() == card["encoder_sha256"]

@@ -28,7 +28,7 @@ def test_the_registry_holds_exactly_the_catalog():
         family = family_of(env_id)
         assert gym.spec(env_id).entry_point == family.entry_point
         for split_id, _ in family.eval_splits.values():
-            assert split_id in FE_IDS
+            assert split_id is None or split_id in family.ids
 
 
 def test_import_is_cheap():
