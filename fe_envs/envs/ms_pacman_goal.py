@@ -322,8 +322,11 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             self.render()
         return self._observation(), reward, bool(success or caught), False, info
 
-    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
+    def relabelled_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
         """The step reward for other goals, vectorised, as goal-relabelling (e.g. HER) needs it.
+
+        Not named ``compute_reward``: checkers take an env with that method for a goal env with Dict
+        observations; ``GoalObservationWrapper`` is that view, and its ``compute_reward`` calls this.
 
         Args:
             achieved_goal: scaled positions after the steps, (..., 2) (``info["function_sample"]["x"]``).
@@ -340,7 +343,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         infos = [info] if isinstance(info, dict) else list(np.ravel(info))
         if not all(isinstance(i, dict) and "caught" in i for i in infos):
             raise ValueError(
-                "compute_reward needs each step's info['caught'] for the capture term; with "
+                "relabelled_reward needs each step's info['caught'] for the capture term; with "
                 "Stable-Baselines3's HerReplayBuffer pass replay_buffer_kwargs={'copy_info_dict': True}"
             )
         caught = np.array([bool(i["caught"]) for i in infos]).reshape(achieved.shape[:-1])

@@ -13,20 +13,20 @@ class GoalObservationWrapper(gym.ObservationWrapper, gym.utils.RecordConstructor
     """Shows the agent its goal: ``{"observation", "achieved_goal", "desired_goal"}`` observations.
 
     The layout Stable-Baselines3's ``HerReplayBuffer`` (and gymnasium-robotics' ``GoalEnv``) expect,
-    with ``compute_reward`` forwarded to the environment's own. A baseline that sees the goal is not
-    zero-shot: it is the upper-information reference beside the function encoder, which only sees
-    example rewards. For fe/MsPacmanGoal the achieved goal is her scaled position
+    with ``compute_reward`` computed by the environment's ``relabelled_reward``. A baseline that sees
+    the goal is not zero-shot: it is the upper-information reference beside the function encoder,
+    which only sees example rewards. For fe/MsPacmanGoal the achieved goal is her scaled position
     (``info["function_sample"]["x"]``) and the desired goal the scaled goal (``info["task"]``).
 
     Relabelling recomputes rewards only: an episode that ended on a capture or on success for its
     own goal stays ended in the replay buffer, whatever goal it is relabelled with.
 
     Args:
-        env: an environment with ``compute_reward(achieved_goal, desired_goal, info)`` on its unwrapped
-            env and ``info["function_sample"]["x"]`` and ``info["task"]`` of the same shape.
+        env: an environment with ``relabelled_reward(achieved_goal, desired_goal, info)`` on its
+            unwrapped env and ``info["function_sample"]["x"]`` and ``info["task"]`` of the same shape.
 
     Raises:
-        ValueError: if the environment has no ``compute_reward`` or no 1-D ``task_space``.
+        ValueError: if the environment has no ``relabelled_reward`` or no 1-D ``task_space``.
 
     Example:
         >>> import gymnasium as gym
@@ -44,10 +44,10 @@ class GoalObservationWrapper(gym.ObservationWrapper, gym.utils.RecordConstructor
     def __init__(self, env: gym.Env) -> None:
         gym.utils.RecordConstructorArgs.__init__(self)
         gym.ObservationWrapper.__init__(self, env)
-        if not callable(getattr(env.unwrapped, "compute_reward", None)):
+        if not callable(getattr(env.unwrapped, "relabelled_reward", None)):
             raise ValueError(
-                f"GoalObservationWrapper needs compute_reward(achieved_goal, desired_goal, info) on the "
-                f"environment; {env.unwrapped} has none"
+                f"GoalObservationWrapper needs relabelled_reward(achieved_goal, desired_goal, info) on "
+                f"the environment; {env.unwrapped} has none"
             )
         task_space = getattr(env.unwrapped, "task_space", None)
         if not isinstance(task_space, spaces.Box) or len(task_space.shape) != 1:
@@ -75,5 +75,5 @@ class GoalObservationWrapper(gym.ObservationWrapper, gym.utils.RecordConstructor
         }
 
     def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
-        """The environment's reward for (achieved, desired) goal pairs; see its ``compute_reward``."""
-        return self.env.unwrapped.compute_reward(achieved_goal, desired_goal, info)
+        """The environment's reward for (achieved, desired) goal pairs; see its ``relabelled_reward``."""
+        return self.env.unwrapped.relabelled_reward(achieved_goal, desired_goal, info)

@@ -62,7 +62,7 @@ def test_the_goal_view_passes_the_checkers() -> None:
     env = make()
     check_env(env, skip_render_check=True)
     sb3_check_env(env, warn=True)
-    with pytest.raises(ValueError, match="needs compute_reward"):
+    with pytest.raises(ValueError, match="needs relabelled_reward"):
         GoalObservationWrapper(gym.make("CartPole-v1"))
 
 
