@@ -26,7 +26,8 @@ def _register_catalog() -> None:
             # Re-importing (e.g. importlib.reload in a notebook) must not warn about re-registration.
             if registration.id in registry:
                 continue
-            extra = {"vector_entry_point": family.vector_entry_point} if family.vector_entry_point else {}
+            vector_entry_point = registration.vector_entry_point or family.vector_entry_point
+            extra = {"vector_entry_point": vector_entry_point} if vector_entry_point else {}
             register(
                 id=registration.id,
                 entry_point=family.entry_point,

@@ -51,11 +51,15 @@ class Recipe:
 
 @dataclass(frozen=True)
 class Registration:
-    """One registered id of a family: its ``gym.register`` arguments beyond the family's entry point."""
+    """One registered id of a family: its ``gym.register`` arguments beyond the family's entry point.
+
+    ``vector_entry_point`` (``"module:function"``) overrides the family's for this id only.
+    """
 
     id: str
     max_episode_steps: int
     kwargs: Mapping[str, Any] = field(default_factory=dict)
+    vector_entry_point: str | None = None
 
 
 @dataclass(frozen=True)
@@ -110,6 +114,14 @@ FAMILIES: tuple[Family, ...] = (
         registrations=(
             Registration("fe/HalfCheetahHiP-v0", 1000),
             Registration("fe/HalfCheetahHiP-OOD-v0", 1000, {"ranges": "ood"}),
+            # gym.make_vec of this id batches every world on MuJoCo Warp (gym.make gives the CPU env,
+            # its reference). A separate id: a vector entry point on the ids above would make it
+            # make_vec's default, which refuses wrappers=.
+            Registration(
+                "fe/HalfCheetahHiP-Warp-v0",
+                1000,
+                vector_entry_point="fe_envs.envs.half_cheetah_hip_warp:make_warp_vector_env",
+            ),
         ),
         n=23,
         m=17,

@@ -23,28 +23,21 @@ from fe_envs.envs._contract import (
     check_reset_options,
     spawn_generators,
 )
-from fe_envs.envs.half_cheetah_hip import RESET_OPTIONS, HalfCheetahHiPEnv, load_state_pool
+from fe_envs.envs.half_cheetah_hip import RESET_OPTIONS, load_state_pool
 
 # A world whose velocities pass this is treated as diverged, as MuJoCo C treats |qacc| > mjMAXVAL.
 DIVERGED = 1e10
 
 
-def make_vector_env(num_envs: int, device: str | None = None, **kwargs: Any) -> gym.vector.VectorEnv:
-    """The ``vector_entry_point`` of fe/HalfCheetahHiP: the Warp vector env, or the reference CPU envs.
+def make_warp_vector_env(num_envs: int, device: str = "auto", **kwargs: Any) -> HalfCheetahHiPWarpVectorEnv:
+    """The ``vector_entry_point`` of fe/HalfCheetahHiP-Warp-v0: every world on MuJoCo Warp.
 
-    ``gym.make_vec`` picks a registered ``vector_entry_point`` whenever no ``vectorization_mode`` is given,
-    so without ``device`` this returns what ``make_vec`` returned before there was one: the CPU
-    environment in a ``SyncVectorEnv`` (with the registered time limit). With ``device="cpu"`` or
-    ``"cuda"`` it returns :class:`HalfCheetahHiPWarpVectorEnv`.
+    ``device="auto"`` takes Warp's CUDA device when there is one, else its CPU device.
     """
-    if device is None:
-        steps = kwargs.pop("max_episode_steps", None)
+    if device == "auto":
+        import warp as wp
 
-        def make_one() -> gym.Env:
-            env = HalfCheetahHiPEnv(**kwargs)
-            return gym.wrappers.TimeLimit(env, steps) if steps else env
-
-        return gym.vector.SyncVectorEnv([make_one] * num_envs)
+        device = "cuda" if wp.is_cuda_available() else "cpu"
     return HalfCheetahHiPWarpVectorEnv(num_envs, device=device, **kwargs)
 
 
@@ -94,10 +87,11 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     (bool, default False; see above). Rendering is not supported.
 
     ## Registered Configurations
-    ``make_vector_env`` is the ``vector_entry_point`` for fe/HalfCheetahHiP-v0 and -OOD-v0:
-    ``gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=N, vectorization_mode="vector_entry_point",
-    device="cpu")`` once the ids register it; until then pass the spec with it set
-    (``dataclasses.replace(gym.spec(id), vector_entry_point=...)``) or call ``make_vector_env`` directly.
+    ``gym.make_vec("fe/HalfCheetahHiP-Warp-v0", num_envs=N, device="cuda")`` (``device="auto"``, the
+    default, takes CUDA when Warp sees it, else Warp's CPU device); ``ranges="ood"`` for the OOD
+    dynamics. A separate id, because a vector entry point on fe/HalfCheetahHiP-v0 would become
+    ``make_vec``'s default there, and Gymnasium refuses ``wrappers=`` with it. ``gym.make`` of the id
+    gives the CPU env, the reference.
 
     ## Version History
     - v0: initial release.

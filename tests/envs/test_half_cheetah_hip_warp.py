@@ -6,8 +6,6 @@ module shares one small env where it can and keeps worlds and steps few.
 
 from __future__ import annotations
 
-import dataclasses
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -17,10 +15,10 @@ pytest.importorskip("mujoco_warp", reason="the Warp vector env needs the fe-envs
 
 import fe_envs  # noqa: E402,F401  (registers the ids)
 from fe_envs.envs import _cheetah_params as params  # noqa: E402
+from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv  # noqa: E402
 from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv  # noqa: E402
 
 N = 3
-ENTRY_POINT = "fe_envs.envs.half_cheetah_hip_warp:make_vector_env"
 # Float32 Warp against float64 MuJoCo C, same tasks, same gait, reset_noise_scale=0. Contacts make the
 # trajectory chaotic: MuJoCo C itself, with its start velocities moved by 1e-6 (float32 rounding), ends
 # 100 steps of this gait up to 0.06 apart in positions and 1.4 in velocities. Measured Warp-vs-C
@@ -30,10 +28,10 @@ POS_TOL, VEL_TOL = 0.5, 10.0  # over all 100 steps: the same motion, not a diffe
 
 
 def make_vec(env_id: str, num_envs: int, **kwargs) -> gym.vector.VectorEnv:
-    # The registered ids do not name the Warp entry point yet (it would make make_vec's default mode
-    # refuse vector_kwargs and wrappers); the spec gets it here, so the path is the one users will take.
-    spec = dataclasses.replace(gym.spec(env_id), vector_entry_point=ENTRY_POINT)
-    return gym.make_vec(spec, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    """The Warp twin of ``env_id`` through its registered id, as users make it."""
+    if env_id == "fe/HalfCheetahHiP-OOD-v0":
+        kwargs = {"ranges": "ood", **kwargs}
+    return gym.make_vec("fe/HalfCheetahHiP-Warp-v0", num_envs=num_envs, **kwargs)
 
 
 def gait(step: int, n: int = N) -> np.ndarray:
@@ -187,13 +185,14 @@ def test_ood_id_draws_outside_the_training_ranges():
         assert ((column <= low + 1e-6) | (column >= high - 1e-6)).all(), param.name
 
 
-def test_the_entry_point_without_a_device_is_the_cpu_reference():
-    envs = make_vec("fe/HalfCheetahHiP-v0", 2, n_example_points=0)
-    assert isinstance(envs, gym.vector.SyncVectorEnv)
-    envs.reset(seed=0)
-    for _ in range(3):
-        *_, truncated, _ = envs.step(envs.action_space.sample())
-    assert not truncated.any() and envs.envs[0]._max_episode_steps == 1000  # the registered TimeLimit
+def test_only_the_warp_id_makes_the_warp_env_and_the_cpu_ids_keep_wrappers():
+    envs = make_vec("fe/HalfCheetahHiP-v0", 2, device="cpu", n_example_points=0)
+    assert isinstance(envs, HalfCheetahHiPWarpVectorEnv)
+    envs.close()
+    assert isinstance(gym.make("fe/HalfCheetahHiP-Warp-v0").unwrapped, HalfCheetahHiPEnv)
+    cpu = gym.make_vec("fe/HalfCheetahHiP-v0", num_envs=2, wrappers=[gym.wrappers.RecordEpisodeStatistics])
+    assert isinstance(cpu, gym.vector.SyncVectorEnv)
+    cpu.close()
 
 
 def test_a_diverging_world_is_truncated_and_reset_alone():
