@@ -14,7 +14,8 @@ Measures, in one run and on one local Ray:
   checked to be equal.
 
 Rounds are interleaved so the machine's drift hits every candidate alike; medians are reported, with the
-1-minute load average before the run (other work on a 2-core machine shows up directly in the ratios).
+1-minute load average before and after the run (other work on a 2-core machine shows up directly in the
+ratios).
 """
 
 from __future__ import annotations
@@ -179,6 +180,8 @@ def main() -> None:
             "quick": args.quick,
             "rounds": rounds,
             "load_average_1min_before": load_before,
+            # Includes this run's own 2 busy processes: well above 2 means other work shared the cores.
+            "load_average_1min_after": os.getloadavg()[0],
             "wall_s": time.perf_counter() - wall,
         },
         "sampling": {
