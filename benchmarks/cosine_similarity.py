@@ -187,6 +187,144 @@ def sweep(
     return out
 
 
+def untrained_like(encoder: FunctionEncoder, seed: int) -> FunctionEncoder:
+    """A randomly initialised encoder of ``encoder``'s architecture and normalisation: what training buys."""
+    torch.manual_seed(seed)
+    untrained = FunctionEncoder(**encoder.config)
+    untrained.set_normalization(encoder.x_mean, encoder.x_std, encoder.y_scale)
+    return untrained.eval()
+
+
+def analyse(
+    encoder: FunctionEncoder, n_points: int, n_values: int, n_reference: int, seed: int
+) -> dict[str, Any]:
+    """The sweeps of one encoder, the parameters' rankings and their agreement with the dynamics'."""
+    parameters = sweep(encoder, n_points, n_values, n_reference, seed)
+
+    def by(key: str) -> list[str]:
+        return sorted(parameters, key=lambda n: -parameters[n][key])
+
+    pooled_encoding = np.concatenate([p["encoding_distance"] for p in parameters.values()])
+    pooled_dynamics = np.concatenate([p["dynamics_distance"] for p in parameters.values()])
+    return {
+        "parameters": parameters,
+        "ranking": {
+            f"by_{key}": by(key)
+            for key in ("encoding_per_ratio", "encoding_range", "dynamics_per_ratio", "dynamics_range")
+        },
+        "spearman_encoding_vs_dynamics": spearman(pooled_encoding, pooled_dynamics),
+        # Does the encoder rank the parameters as the dynamics do? Spearman's ρ over the 14 parameters.
+        "ranking_agreement": {
+            key: spearman(
+                *(
+                    np.array([p[f"{side}_{key}"] for p in parameters.values()])
+                    for side in ("encoding", "dynamics")
+                )
+            )
+            for key in ("per_ratio", "range")
+        },
+    }
+
+
+# Ridge penalties the probe chooses from, by 5-fold cross-validation on its training functions.
+PROBE_ALPHAS = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
+
+
+def _ridge(features: np.ndarray, targets: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weights and intercept of ridge regression, (p, t) and (t,), on standardised features."""
+    mean = targets.mean(0)
+    gram = features.T @ features + alpha * np.eye(features.shape[1])
+    return np.linalg.solve(gram, features.T @ (targets - mean)), mean
+
+
+def probe_r2(
+    train_x: np.ndarray, train_y: np.ndarray, test_x: np.ndarray, test_y: np.ndarray
+) -> dict[str, Any]:
+    """R² per target of a ridge probe fitted on the training functions, scored on the test functions."""
+    mu, sd = train_x.mean(0), np.maximum(train_x.std(0), 1e-8)
+    train_x, test_x = (train_x - mu) / sd, (test_x - mu) / sd
+    folds = np.arange(len(train_x)) % 5
+
+    def cv_error(alpha: float) -> float:
+        error = 0.0
+        for k in range(5):
+            w, b = _ridge(train_x[folds != k], train_y[folds != k], alpha)
+            error += float(np.sum((train_x[folds == k] @ w + b - train_y[folds == k]) ** 2))
+        return error
+
+    alpha = min(PROBE_ALPHAS, key=cv_error)
+    w, b = _ridge(train_x, train_y, alpha)
+    residual = np.sum((test_x @ w + b - test_y) ** 2, axis=0)
+    total = np.sum((test_y - test_y.mean(0)) ** 2, axis=0)
+    r2 = 1.0 - residual / np.maximum(total, 1e-12)
+    return {
+        "alpha": alpha,
+        "r2": dict(zip(params.NAMES, r2.tolist(), strict=True)),
+        "r2_median": float(np.median(r2)),
+    }
+
+
+def linear_probe(
+    encoders: dict[str, FunctionEncoder], n_points: int, n_train: int, n_test: int, seed: int
+) -> dict[str, Any]:
+    """How linearly the 14 hidden ratios can be read off each representation of held-out dynamics.
+
+    Random training-range dynamics (drawn afresh, so unseen by any encoder) are simulated on one fixed
+    set of inputs; a ridge probe maps each representation to the ratios on ``n_train`` of them and is
+    scored by R² on the other ``n_test``. Representations: each encoder's coefficients, and raw example
+    statistics (the per-dimension mean and standard deviation of Δobs over the examples).
+    """
+    env = gym.make(ENV_ID, n_example_points=0).unwrapped
+    env.reset(seed=seed + 1)  # other dynamics than the sweeps' reference set
+    x = env.example_transitions(n_points, np.random.default_rng(seed + 1))["x"]
+    features: dict[str, list[np.ndarray]] = {name: [] for name in (*encoders, "example_statistics")}
+    tasks = []
+    for _ in range(n_train + n_test):
+        env.reset()
+        y = env.simulate_transitions(x).astype(np.float32)
+        tasks.append(env.task.copy())
+        for name, encoder in encoders.items():
+            features[name].append(encoder.compute_coefficients(x, y).reshape(-1))
+        features["example_statistics"].append(np.concatenate([y.mean(0), y.std(0)]))
+    env.close()
+    targets = np.log(np.stack(tasks))  # ratios act multiplicatively; their logs are the natural scale
+    return {
+        "train_functions": n_train,
+        "test_functions": n_test,
+        "points": n_points,
+        "target": "log of each hidden ratio",
+        "features": {
+            name: {
+                "dim": int(f[0].shape[0]),
+                **probe_r2(
+                    np.stack(f[:n_train]), targets[:n_train], np.stack(f[n_train:]), targets[n_train:]
+                ),
+            }
+            for name, f in features.items()
+        },
+    }
+
+
+def plot_probe(probe: dict[str, Any], path: str, title: str) -> None:
+    plt = _output.pyplot()
+    fig, ax = plt.subplots(figsize=(10, 4.2))
+    names = list(params.NAMES)
+    width = 0.8 / len(probe["features"])
+    for i, (label, f) in enumerate(probe["features"].items()):
+        r2 = [max(f["r2"][n], -0.5) for n in names]  # very negative R² are drawn at -0.5
+        ax.bar(
+            np.arange(len(names)) + (i - 1) * width, r2, width, label=f"{label} (median {f['r2_median']:.2f})"
+        )
+    ax.set_xticks(np.arange(len(names)), names, rotation=45, ha="right", fontsize=8)
+    ax.set_ylabel("held-out R²")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    _output.save_figure(fig, path, dpi=100)
+    plt.close(fig)
+
+
 def plot(parameters: dict[str, Any], ranking: dict[str, list[str]], path: str, title: str) -> None:
     plt = _output.pyplot()
     names = list(parameters)
@@ -240,17 +378,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         encoder, source = FunctionEncoder.load(path), "file"
     encoder.eval()
     n_reference = 5 if args.tiny else 50
-    parameters = sweep(encoder, n_points, n_values, n_reference, args.seed)
-
-    def by(key: str) -> list[str]:
-        return sorted(parameters, key=lambda n: -parameters[n][key])
-
-    ranking = {
-        f"by_{key}": by(key)
-        for key in ("encoding_per_ratio", "encoding_range", "dynamics_per_ratio", "dynamics_range")
-    }
-    pooled_encoding = np.concatenate([p["encoding_distance"] for p in parameters.values()])
-    pooled_dynamics = np.concatenate([p["dynamics_distance"] for p in parameters.values()])
+    untrained = untrained_like(encoder, args.seed)
+    trained_analysis = analyse(encoder, n_points, n_values, n_reference, args.seed)
+    untrained_analysis = analyse(untrained, n_points, n_values, n_reference, args.seed)
+    n_train, n_test = (12, 8) if args.tiny else (300, 100)
+    probe = linear_probe({"trained": encoder, "untrained": untrained}, n_points, n_train, n_test, args.seed)
     payload = {
         "meta": {
             **_output.machine(),
@@ -271,19 +403,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "reference_functions": n_reference,
             "seed": args.seed,
         },
-        "parameters": parameters,
-        "ranking": ranking,
-        "spearman_encoding_vs_dynamics": spearman(pooled_encoding, pooled_dynamics),
-        # Does the encoder rank the parameters as the dynamics do? Spearman's ρ over the 14 parameters.
-        "ranking_agreement": {
-            key: spearman(
-                *(
-                    np.array([p[f"{side}_{key}"] for p in parameters.values()])
-                    for side in ("encoding", "dynamics")
-                )
-            )
-            for key in ("per_ratio", "range")
+        **trained_analysis,
+        "untrained": {
+            "encoder": {
+                "source": f"random initialisation (torch seed {args.seed}), the trained encoder's "
+                "architecture and normalisation statistics",
+                "config": untrained.config,
+            },
+            **untrained_analysis,
         },
+        "linear_probe": probe,
     }
     stem = os.path.join(args.out_dir, "cosine_similarity" + ("_tiny" if args.tiny else ""))
     _output.write_json(stem + ".json", payload)
@@ -291,15 +420,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"{ENV_ID}: cosine similarity of encodings along each hidden parameter (others at 1), "
         f"{n_points} inputs; encoder: {os.path.basename(path) if path else source}"
     )
-    plot(parameters, ranking, stem + ".png", title)
-    print(
-        "parameters by encoding change per unit ratio: "
-        + ", ".join(
-            f"{n} {parameters[n]['encoding_per_ratio']:.3f} (ρ {parameters[n]['spearman']:.2f})"
-            for n in ranking["by_encoding_per_ratio"]
+    for analysis, suffix, name in (
+        (payload, "", "trained"),
+        (payload["untrained"], "_untrained", "untrained"),
+    ):
+        plot(analysis["parameters"], analysis["ranking"], stem + suffix + ".png", f"{title} ({name})")
+        print(
+            f"{name}: parameters by encoding change per unit ratio: "
+            + ", ".join(
+                f"{n} {analysis['parameters'][n]['encoding_per_ratio']:.3f} "
+                f"(ρ {analysis['parameters'][n]['spearman']:.2f})"
+                for n in analysis["ranking"]["by_encoding_per_ratio"]
+            )
         )
+    plot_probe(
+        probe, stem + "_probe.png", f"{ENV_ID}: linear probe of the 14 hidden ratios, held-out dynamics"
     )
-    print(f"by the dynamics' own change: {', '.join(ranking['by_dynamics_per_ratio'])}")
+    print(
+        "linear probe R² (median over parameters): "
+        + ", ".join(f"{k} {v['r2_median']:.3f}" for k, v in probe["features"].items())
+    )
+    print(f"by the dynamics' own change: {', '.join(payload['ranking']['by_dynamics_per_ratio'])}")
     print(f"wrote {stem}.json ({payload['meta']['wall_s']:.0f} s)")
     return payload
 

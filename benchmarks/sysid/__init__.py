@@ -4,6 +4,7 @@ Usage:
     python -m benchmarks.sysid [--scale cpu|paper|tiny] [--device cpu|cuda] [--seeds 3] [--steps N]
                                  [--ablation basis|examples] [--models mlp,transformer,...]
                                  [--out-dir benchmarks/results] [--threads 1] [--replot RESULT.json]
+                                 [--cache-dir runs/sysid_cache] [--train-seeds 0,1]
 
 Predict a transition Δobs = f(obs, action) of dynamics the model has not seen, given example transitions
 of those dynamics. Every model gets the same data (one dataset from ``fe_envs.collect``: all functions
@@ -16,6 +17,9 @@ the same seeds (initialisation and batch order; the dataset is fixed):
   the decoder side, a linear head (no positional encodings, as in the paper); limited to ``tf_examples``
   example pairs, as the paper's was by memory.
 - ``fe_inner_product``: the paper's FE, c = ⟨f, g⟩ (Eq. 4), ``per_output`` layout.
+- ``fe_inner_product_ortho``: the same, its basis made near-orthonormal under the training inputs before
+  training (``FunctionEncoder.orthonormalize_``): without it the inner-product loss plateaus while the
+  basis learns its own scale.
 - ``fe_least_squares``: c = (G + λI)⁻¹⟨f, g⟩ (the authors' later method).
 - ``fe_mlp``: FE + MLP (residual): an average-function MLP plus a least-squares FE on the rest.
 - ``oracle``: an MLP given the 14 true hidden ratios as extra inputs.
@@ -30,6 +34,15 @@ fe/HalfCheetahHiP-OOD-v0 functions (every ratio outside its training range): the
 scored on the same ``eval_queries`` other points. Time per step is measured in lockstep, each step's
 models in a shuffled order, so a busy machine slows all of them alike; ratios are the median over steps
 of time(model) / time(mlp) at the same step.
+
+Learning curves (held-out MSE on ``curve_functions`` functions at steps 1, 2, 5, 10, 15 and every
+``eval_every``) say whether a model has converged: ``converged`` compares the median curve at 80% of the
+steps with its end (under 5% gain: converged). The rollout (``benchmarks.sysid.rollout``) steps every
+trained model forward ``rollout_horizon`` steps from held-out states with the true actions.
+
+Trained models are cached per (scale, model, seed, steps) in ``--cache-dir`` and loaded instead of
+retrained, so an interrupted run resumes and the seeds can train in parallel processes:
+``--train-seeds 0``, ``--train-seeds 1``, ... fill the cache, then one run without it collects them.
 
 ``--ablation basis`` trains FE variants for several numbers of basis functions, ``--ablation examples``
 for several numbers of example points (used for training and evaluation alike), each beside the
@@ -51,9 +64,15 @@ JSON keys (sysid.json):
         test_mse, ood_mse (lists over seeds), test_mse_summary,
         ood_mse_summary ({median, min, max}), seconds_per_step, cpu_seconds_per_step (median over
         steps, per seed), time_ratio_to_mlp, cpu_time_ratio_to_mlp ({median, min, max} over seeds),
-        curve: {steps, test_mse, ood_mse (seeds × steps, on the curve subset)}}}
-    ratios: {fe_inner_product_to_transformer, fe_least_squares_to_transformer, fe_mlp_to_transformer}
-        (median test MSE over median test MSE, and the same for OOD under ``ood``)
+        curve: {steps, test_mse, ood_mse (seeds × steps, on the curve subset)},
+        converged: {last_fifth_gain, converged}, steps_to_mse_0.5 (first curve step of the median at or
+        below 0.5, None if never), orthonormality_gap (FE only, per seed: the Gram matrix's mean squared
+        distance from I on the training inputs)}}
+    ratios: {<fe model>_to_transformer for every FE model (median test MSE over median test MSE, and the
+        same for OOD under ``ood``), rollout_<horizon>_to_mlp: {model: median error at the horizon over
+        the MLP's}}
+    rollout: {horizon, functions, starts, unit, models: {name: {label, error (seeds × horizon),
+        error_at_horizon_summary}}, error_at_horizon_to_mlp}
     paper: the paper's figures at 1000 steps, for comparison
 ablation_<axis>.json: meta, scale, data, seeds, ablation_steps, axis, values, models: {name: {label,
     configs (per value), test_mse (values × seeds), summary (per value: {median, min, max})}},

@@ -14,9 +14,10 @@ import torch
 import benchmarks.sysid
 from benchmarks import _output
 from benchmarks._output import RESULTS
+from benchmarks.sysid.cache import RunCache
 from benchmarks.sysid.config import LABELS, SCALES, load_data
 from benchmarks.sysid.report import write_figures
-from benchmarks.sysid.training import ABLATIONS, run_ablation, run_main
+from benchmarks.sysid.training import ABLATIONS, run_ablation, run_main, train_seed
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -40,6 +41,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--out-dir", default=str(RESULTS))
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy CPU)")
     parser.add_argument(
+        "--cache-dir",
+        default=str(_output.ROOT / "runs" / "sysid_cache"),
+        help="trained models of finished (scale, model, seed, steps) runs, loaded instead of retrained; "
+        "'' keeps none",
+    )
+    parser.add_argument(
+        "--train-seeds",
+        default=None,
+        metavar="0,2",
+        help="only train these seeds into the cache and write no result (run several in parallel, then "
+        "once without this to collect them)",
+    )
+    parser.add_argument(
         "--replot",
         metavar="JSON",
         default=None,
@@ -61,10 +75,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     seeds = list(range(args.seeds))
     data, collect_s = load_data(scale, args.device)
     n_steps = args.steps or (scale.ablation_steps if args.ablation else scale.n_steps)
+    cache = RunCache(args.cache_dir or None, args.scale)
+    if args.train_seeds is not None:
+        if args.ablation:
+            parser.error("--train-seeds trains the comparison's models, not an ablation")
+        for seed in (int(s) for s in args.train_seeds.split(",")):
+            train_seed(data, scale, seed, args.device, n_steps, names, cache)
+        print(f"trained seeds {args.train_seeds} into {args.cache_dir}")
+        return {}
     if args.ablation:
         result = run_ablation(args.ablation, data, scale, seeds, args.device, n_steps)
     else:
-        result = run_main(data, scale, seeds, args.device, n_steps, names)
+        result = run_main(data, scale, seeds, args.device, n_steps, names, cache)
     # Only the default run of a scale writes the canonical file names; variants say what they changed.
     suffix = ("" if args.scale == "cpu" else f"_{args.scale}") + (f"_{n_steps}steps" if args.steps else "")
     suffix += "" if args.ablation or names == list(LABELS) else "_" + "-".join(names)

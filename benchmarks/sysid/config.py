@@ -17,6 +17,7 @@ LABELS = {
     "mlp": "MLP",
     "transformer": "Transformer",
     "fe_inner_product": "FE (inner product)",
+    "fe_inner_product_ortho": "FE (inner product, orthonormal init)",
     "fe_least_squares": "FE (least squares)",
     "fe_mlp": "FE + MLP",
     "oracle": "Oracle",
@@ -68,6 +69,9 @@ class Scale:
     ablation_steps: int
     ablation_basis: tuple[int, ...]
     ablation_examples: tuple[int, ...]
+    rollout_horizon: int
+    rollout_functions: int  # test functions rolled out
+    rollout_starts: int  # start states per function
 
 
 SCALES = {
@@ -98,6 +102,9 @@ SCALES = {
         ablation_steps=3,
         ablation_basis=(2, 4),
         ablation_examples=(20, 40),
+        rollout_horizon=5,
+        rollout_functions=2,
+        rollout_starts=2,
     ),
     # Sized for two shared CPU cores (about 15 minutes on an idle machine).
     "cpu": Scale(
@@ -112,7 +119,7 @@ SCALES = {
         tf_d_model=96,
         tf_heads=4,
         tf_layers=2,
-        n_steps=200,
+        n_steps=1000,
         functions_per_step=10,
         n_examples=200,
         n_queries=200,
@@ -127,6 +134,9 @@ SCALES = {
         ablation_steps=100,
         ablation_basis=(5, 10, 50, 100),
         ablation_examples=(50, 100, 200, 500),
+        rollout_horizon=100,
+        rollout_functions=20,
+        rollout_starts=10,
     ),
     # The paper's sizes: 100 + 100 functions, 5,000 example + 45,000 query points,
     # k = 100 per output, FE 700×4, MLP 1000×4, transformer d_model 200, 4 heads, 4 + 4 layers limited to
@@ -158,6 +168,9 @@ SCALES = {
         ablation_steps=500,
         ablation_basis=(5, 10, 50, 100, 200),
         ablation_examples=(50, 100, 500, 1000, 5000),
+        rollout_horizon=100,
+        rollout_functions=50,
+        rollout_starts=10,
     ),
 }
 

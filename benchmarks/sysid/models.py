@@ -127,9 +127,12 @@ def build_model(
         module = encoder(
             n_basis or scale.n_basis,
             residual=name == "fe_mlp",
-            method="inner_product" if name == "fe_inner_product" else "least_squares",
+            method="inner_product" if name.startswith("fe_inner_product") else "least_squares",
         )
         module.set_normalization(data.x_mean, data.x_std, data.y_std)
+        if name == "fe_inner_product_ortho":
+            # Orthonormal under the sampling measure of training: the shared inputs the batches draw from.
+            module.orthonormalize_(data.x[:5000])
         kind = "fe"
         eval_examples = n_examples or scale.eval_examples
         n_examples = n_examples or scale.n_examples

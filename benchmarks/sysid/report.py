@@ -13,6 +13,7 @@ COLOURS = {
     "mlp": "tab:gray",
     "transformer": "tab:red",
     "fe_inner_product": "tab:blue",
+    "fe_inner_product_ortho": "tab:purple",
     "fe_least_squares": "tab:cyan",
     "fe_mlp": "tab:green",
     "oracle": "black",
@@ -35,6 +36,28 @@ def plot_curves(result: dict[str, Any], path: str, title: str) -> None:
         ax.grid(alpha=0.3, which="both")
     axes[1].legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def plot_rollout(result: dict[str, Any], path: str, title: str) -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    rollout = result["rollout"]
+    horizons = np.arange(1, rollout["horizon"] + 1)
+    for model, r in rollout["models"].items():
+        values = np.asarray(r["error"])
+        ax.plot(horizons, np.median(values, 0), label=r["label"], color=COLOURS[model])
+        ax.fill_between(horizons, values.min(0), values.max(0), color=COLOURS[model], alpha=0.2, lw=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("rollout step (true actions)")
+    ax.set_ylabel("state error ((ŝ − s) / std(s))², median")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(
+        title + f"; {rollout['functions']} held-out functions × {rollout['starts']} starts", fontsize=8
+    )
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
@@ -76,6 +99,7 @@ def markdown(payload: dict[str, Any]) -> str:
         return f"{s['median']:.4f} [{s['min']:.4f}, {s['max']:.4f}]"
 
     meta, scale, m = payload["meta"], payload["scale"], payload["models"]
+    rollout = payload["rollout"]
     lines = [
         f"System identification on {ENV_ID}, `--scale {meta['scale']}`: {payload['data']['train_functions']} "
         f"training functions, {payload['data']['test_functions']} held-out and "
@@ -86,11 +110,11 @@ def markdown(payload: dict[str, Any]) -> str:
         f"examples (transformer {scale['tf_examples']}) and {scale['eval_queries']} queries per function; "
         f"seeds {payload['seeds']}. MSE in Δobs / std units, median [min, max] over seeds.",
         "",
-        "| model | parameters | held-out MSE | OOD MSE | MSE / transformer | time per step / MLP (wall) "
-        "| (CPU time) |",
-        "|---|---|---|---|---|---|---|",
+        "| model | parameters | held-out MSE | OOD MSE | MSE / transformer | converged? (last-fifth gain) "
+        f"| {rollout['horizon']}-step rollout error / MLP | time per step / MLP (wall) | (CPU time) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in m.values():
+    for name, r in m.items():
         to_tf = (
             f"{r['test_mse_summary']['median'] / m['transformer']['test_mse_summary']['median']:.3f}"
             if "transformer" in m
@@ -98,7 +122,9 @@ def markdown(payload: dict[str, Any]) -> str:
         )
         lines.append(
             f"| {r['label']} | {r['parameters']:,} | {cell(r['test_mse_summary'])} | "
-            f"{cell(r['ood_mse_summary'])} | {to_tf} | {r['time_ratio_to_mlp']['median']:.2f} | "
+            f"{cell(r['ood_mse_summary'])} | {to_tf} | {'yes' if r['converged']['converged'] else 'no'} "
+            f"({r['converged']['last_fifth_gain']:.1%}) | {rollout['error_at_horizon_to_mlp'][name]:.3f} | "
+            f"{r['time_ratio_to_mlp']['median']:.2f} | "
             f"{r['cpu_time_ratio_to_mlp']['median']:.2f} |"
         )
     lines += [
@@ -118,4 +144,5 @@ def write_figures(payload: dict[str, Any], stem: str) -> None:
         plot_ablation(payload, stem + ".png", title)
         return
     plot_curves(payload, stem + ".png", title)
+    plot_rollout(payload, stem + "_rollout.png", title)
     write_text(stem + ".md", markdown(payload))

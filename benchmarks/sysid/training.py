@@ -11,8 +11,13 @@ import torch
 
 from benchmarks import _timing
 from benchmarks._sizing import n_parameters
+from benchmarks.sysid.cache import RunCache
 from benchmarks.sysid.config import CLIP, LABELS, PAPER, Data, Scale
 from benchmarks.sysid.models import Model, build_model
+from benchmarks.sysid.rollout import rollout_errors
+
+# Learning curves are also measured at these first steps, where the inner-product FE's plateau sits.
+EARLY_STEPS = (1, 2, 5, 10, 15)
 
 
 @torch.no_grad()
@@ -78,7 +83,7 @@ def train_lockstep(
             wall, cpu = _timing.clocks(functools.partial(_step, model, x, y, task, n_slots, where, sync))
             record[model.name]["wall"].append(wall)
             record[model.name]["cpu"].append(cpu)
-        if curves and (step % scale.eval_every == 0 or step == n_steps or step == 1):
+        if curves and (step % scale.eval_every == 0 or step == n_steps or step in EARLY_STEPS):
             for model in models:
                 r = record[model.name]
                 r["steps"].append(step)
@@ -100,26 +105,91 @@ def paired_ratio(times: list[float], reference: list[float]) -> float:
     return float(np.median(np.asarray(times) / np.asarray(reference)))
 
 
+# A learning curve counts as converged when its last fifth improved the median MSE by under this fraction.
+CONVERGED_GAIN = 0.05
+
+
+def converged(steps: list[int], curves: list[list[float]]) -> dict[str, Any]:
+    """Whether the median curve (over seeds) has flattened: its relative gain over the last fifth of steps."""
+    median = np.median(np.asarray(curves), axis=0)
+    start = median[int(np.searchsorted(steps, 0.8 * steps[-1]))]
+    gain = float((start - median[-1]) / start)
+    return {"last_fifth_gain": gain, "converged": bool(gain < CONVERGED_GAIN)}
+
+
+# The plateau of the inner-product FE: how many steps the median held-out curve takes to reach this MSE.
+PLATEAU_MSE = 0.5
+
+
+def steps_to(steps: list[int], curves: list[list[float]], level: float = PLATEAU_MSE) -> int | None:
+    """The first curve step at which the median held-out MSE over seeds is at most ``level`` (None: never)."""
+    median = np.median(np.asarray(curves), axis=0)
+    below = np.flatnonzero(median <= level)
+    return int(steps[below[0]]) if len(below) else None
+
+
 # -- the two experiments ---------------------------------------------------------------------------------
 
 
+def _finish(model: Model, record: dict[str, Any], scale: Scale) -> None:
+    """Adds the final held-out MSE (and an FE's orthonormality gap) to a freshly trained model's record."""
+    record["final"] = {split: evaluate(model, split, scale) for split in ("test", "ood")}
+    if model.kind == "fe":
+        # The Gram matrix's distance from I under the training inputs: 0 makes inner product = least squares.
+        record["orthonormality_gap"] = model.module.orthonormality_gap(model.data.x[: scale.eval_examples])
+
+
+def train_seed(
+    data: Data, scale: Scale, seed: int, device: str, n_steps: int, names: list[str], cache: RunCache
+) -> tuple[list[Model], dict[str, dict[str, Any]]]:
+    """The models of one seed, trained (in lockstep) or loaded from ``cache``, and their records."""
+    models = [build_model(name, data, scale, seed, device) for name in names]
+    records: dict[str, dict[str, Any]] = {}
+    for model in models:
+        record = cache.load(model.name, seed, n_steps, model.module)
+        if record is not None:
+            model.module.eval()
+            if model.kind == "fe":
+                model.module.trained_method = model.module.method
+            records[model.name] = record
+            print(f"  seed {seed}: {model.name} loaded from the cache", flush=True)
+    todo = [m for m in models if m.name not in records]
+    if todo:
+        trained = train_lockstep(todo, scale, n_steps, seed, curves=True, log=f"seed {seed}")
+        for model in todo:
+            _finish(model, trained[model.name], scale)
+            cache.save(model.name, seed, n_steps, model.module, trained[model.name])
+            records[model.name] = trained[model.name]
+    return models, records
+
+
 def run_main(
-    data: Data, scale: Scale, seeds: list[int], device: str, n_steps: int, names: list[str]
+    data: Data,
+    scale: Scale,
+    seeds: list[int],
+    device: str,
+    n_steps: int,
+    names: list[str],
+    cache: RunCache,
 ) -> dict[str, Any]:
-    """The comparison: every model in ``names`` (the MLP first, the reference of the time ratios)."""
+    """The comparison: every model in ``names`` (the MLP first, the reference of the time ratios).
+
+    Models found in ``cache`` are loaded instead of trained; their step times were then measured in an
+    earlier lockstep run (paired with that run's MLP steps only if it trained the MLP too).
+    """
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
     parameters: dict[str, int] = {}
     configs: dict[str, dict[str, Any]] = {}
+    trained: list[list[Model]] = []
     for seed in seeds:
-        models = [build_model(name, data, scale, seed, device) for name in names]
+        models, records = train_seed(data, scale, seed, device, n_steps, names, cache)
+        trained.append(models)
         parameters = {m.name: n_parameters(m.module) for m in models}
         configs = {m.name: m.config for m in models}
-        record = train_lockstep(models, scale, n_steps, seed, curves=True, log=f"seed {seed}")
         for model in models:
-            r = record[model.name]
-            r["final"] = {split: evaluate(model, split, scale) for split in ("test", "ood")}
-            r["ratio_wall"] = paired_ratio(r["wall"], record["mlp"]["wall"])
-            r["ratio_cpu"] = paired_ratio(r["cpu"], record["mlp"]["cpu"])
+            r = records[model.name]
+            r["ratio_wall"] = paired_ratio(r["wall"], records["mlp"]["wall"])
+            r["ratio_cpu"] = paired_ratio(r["cpu"], records["mlp"]["cpu"])
             runs[model.name].append(r)
         print(
             f"seed {seed} final test MSE: "
@@ -147,18 +217,24 @@ def run_main(
                 "test_mse": [r["test"] for r in seed_runs],
                 "ood_mse": [r["ood"] for r in seed_runs],
             },
+            "converged": converged(seed_runs[0]["steps"], [r["test"] for r in seed_runs]),
+            f"steps_to_mse_{PLATEAU_MSE}": steps_to(seed_runs[0]["steps"], [r["test"] for r in seed_runs]),
         }
+        if "orthonormality_gap" in seed_runs[0]:
+            models_out[name]["orthonormality_gap"] = [r["orthonormality_gap"] for r in seed_runs]
 
     def ratio(name: str, split: str) -> float:
         key = f"{split}_mse_summary"
         return models_out[name][key]["median"] / models_out["transformer"][key]["median"]
 
-    fe_names = [n for n in ("fe_inner_product", "fe_least_squares", "fe_mlp") if n in runs]
+    fe_names = [n for n in runs if n.startswith("fe_")]
     ratios: dict[str, Any] = {}
     if "transformer" in runs:
         ratios = {f"{n}_to_transformer": ratio(n, "test") for n in fe_names}
         ratios["ood"] = {f"{n}_to_transformer": ratio(n, "ood") for n in fe_names}
-    return {"models": models_out, "ratios": ratios, "paper": PAPER}
+    rollout = rollout_errors(trained, data, scale)
+    ratios[f"rollout_{scale.rollout_horizon}_to_mlp"] = rollout["error_at_horizon_to_mlp"]
+    return {"models": models_out, "ratios": ratios, "rollout": rollout, "paper": PAPER}
 
 
 # The models each ablation trains. The paper ablated its FE (inner product) and FE + MLP after half its

@@ -13,7 +13,15 @@ import torch
 from fe_envs.encoder.baselines import ExampleTransformer
 
 ROOT = Path(__file__).resolve().parents[2]
-MODELS = {"mlp", "transformer", "fe_inner_product", "fe_least_squares", "fe_mlp", "oracle"}
+MODELS = {
+    "mlp",
+    "transformer",
+    "fe_inner_product",
+    "fe_inner_product_ortho",
+    "fe_least_squares",
+    "fe_mlp",
+    "oracle",
+}
 N_SEEDS = 3
 
 
@@ -45,14 +53,14 @@ def check_summary(summary: dict) -> None:
 @pytest.fixture(scope="module")
 def sysid_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("sysid")
-    run("sysid", out, "--scale", "tiny")
+    run("sysid", out, "--scale", "tiny", "--cache-dir", str(out / "cache"))
     return out
 
 
 @pytest.fixture(scope="module", params=["basis", "examples"])
 def ablation(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(f"ablation_{request.param}")
-    run("sysid", out, "--scale", "tiny", "--ablation", request.param)
+    run("sysid", out, "--scale", "tiny", "--ablation", request.param, "--cache-dir", "")
     return request.param, out
 
 
@@ -94,6 +102,42 @@ def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
         key = f"{name}_to_transformer"
         assert positive(ratios[key]) and positive(ratios["ood"][key]), key
     assert result["data"]["train_functions"] > 0 and len(result["data"]["y_std"]) == 17
+    for name, r in result["models"].items():
+        assert isinstance(r["converged"]["converged"], bool) and finite(r["converged"]["last_fifth_gain"])
+        assert r["steps_to_mse_0.5"] is None or r["steps_to_mse_0.5"] in r["curve"]["steps"], name
+        if name.startswith("fe_"):
+            assert len(r["orthonormality_gap"]) == N_SEEDS and all(
+                positive(v) for v in r["orthonormality_gap"]
+            )
+
+
+@pytest.mark.slow
+def test_sysid_rollout_has_a_curve_per_model_and_seed_and_the_ratio_to_the_mlp(sysid_dir):
+    result = json.loads((sysid_dir / "sysid_tiny.json").read_text())
+    rollout = result["rollout"]
+    horizon = result["scale"]["rollout_horizon"]
+    assert rollout["horizon"] == horizon and set(rollout["models"]) == MODELS
+    for name, r in rollout["models"].items():
+        curves = np.asarray(r["error"])
+        assert curves.shape == (N_SEEDS, horizon) and np.isfinite(curves).all() and (curves > 0).all(), name
+        check_summary(r["error_at_horizon_summary"])
+    to_mlp = result["ratios"][f"rollout_{horizon}_to_mlp"]
+    assert to_mlp == rollout["error_at_horizon_to_mlp"] and to_mlp["mlp"] == 1.0
+    assert all(positive(v) for v in to_mlp.values())
+    assert (sysid_dir / "sysid_tiny_rollout.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_sysid_resumes_from_its_cache_with_the_same_figures(sysid_dir, tmp_path):
+    first = json.loads((sysid_dir / "sysid_tiny.json").read_text())
+    cache = sysid_dir / "cache"
+    assert len(list(cache.glob("tiny_*_seed*_4steps.pt"))) == len(MODELS) * N_SEEDS
+    # Trained seeds are loaded, not retrained: the same held-out MSE and the same step times.
+    run("sysid", tmp_path, "--scale", "tiny", "--cache-dir", str(cache))
+    again = json.loads((tmp_path / "sysid_tiny.json").read_text())
+    for name in MODELS:
+        assert again["models"][name]["test_mse"] == first["models"][name]["test_mse"], name
+        assert again["models"][name]["seconds_per_step"] == first["models"][name]["seconds_per_step"], name
 
 
 @pytest.mark.slow
@@ -145,6 +189,27 @@ def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
     assert all(-1.0 <= v <= 1.0 for v in result["ranking_agreement"].values())
     assert result["encoder"]["source"].startswith("trained here")
     assert (cosine_dir / "cosine_similarity_tiny.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_cosine_has_the_untrained_encoder_and_the_linear_probe(cosine_dir):
+    from fe_envs.envs._cheetah_params import NAMES
+
+    result = json.loads((cosine_dir / "cosine_similarity_tiny.json").read_text())
+    untrained = result["untrained"]
+    assert untrained["encoder"]["config"] == result["encoder"]["config"]
+    assert set(untrained["parameters"]) == set(NAMES) and finite(untrained["spearman_encoding_vs_dynamics"])
+    # Same sweeps, different weights: the encodings differ.
+    some = NAMES[0]
+    assert untrained["parameters"][some]["cosine"] != result["parameters"][some]["cosine"]
+    probe = result["linear_probe"]
+    assert set(probe["features"]) == {"trained", "untrained", "example_statistics"}
+    for name, f in probe["features"].items():
+        assert set(f["r2"]) == set(NAMES) and all(finite(v) and v <= 1.0 for v in f["r2"].values()), name
+        assert f["r2_median"] == pytest.approx(float(np.median(list(f["r2"].values())))), name
+    assert probe["features"]["example_statistics"]["dim"] == 34
+    for suffix in ("_untrained", "_probe"):
+        assert (cosine_dir / f"cosine_similarity_tiny{suffix}.png").stat().st_size > 0
 
 
 def test_spearman_handles_ties_and_direction():

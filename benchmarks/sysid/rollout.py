@@ -1,0 +1,116 @@
+"""Multi-step rollout error: each learned model stepped forward from held-out states with the true actions.
+
+For held-out (test) functions, trajectories start from states of the shipped state pool that are not
+among the dataset's inputs, and follow uniformly random actions (the training distribution of actions)
+for ``rollout_horizon`` steps under the true dynamics. Each model then predicts the same trajectory,
+ŝ_{t+1} = ŝ_t + Δ̂(ŝ_t, a_t), from the same start, conditioning on the function's example data as in the
+held-out evaluation (the FE on ``eval_examples`` points, the transformer on its ``tf_examples``, the oracle
+on the true ratios). The error at horizon t is the mean over state dimensions of ((ŝ_t − s_t) / σ_s)²,
+σ_s the per-dimension std of the dataset's states, and its median over functions × starts: a model
+whose rollout diverges stays in the median's tail instead of turning a mean into infinity.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from benchmarks import _timing
+from benchmarks.sysid.config import ENV_ID, LABELS, N_OUT, Data, Scale
+from benchmarks.sysid.models import Model
+
+# Predicted states are clipped here so that a diverging rollout stays finite (its error is then huge).
+STATE_LIMIT = 1e6
+
+
+def true_trajectories(data: Data, scale: Scale, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """States (F, R, T + 1, 17) and actions (F, R, T, 6) of the first ``rollout_functions`` test functions."""
+    import fe_envs  # noqa: F401  (registers the environments)
+    from fe_envs.envs.half_cheetah_hip import load_state_pool
+
+    rng = np.random.default_rng(seed)
+    pool_qpos, pool_qvel = load_state_pool()
+    pool = np.concatenate([pool_qpos[:, 1:], pool_qvel], axis=1).astype(np.float32)
+    seen = {row.tobytes() for row in data.x[:, :N_OUT].cpu().numpy()}
+    held_out = np.array([i for i, row in enumerate(pool) if row.tobytes() not in seen])
+    tasks = data.task["test"][: scale.rollout_functions].cpu().numpy().astype(np.float64)
+    f, r, t = len(tasks), scale.rollout_starts, scale.rollout_horizon
+    env = gym.make(ENV_ID, n_example_points=0).unwrapped
+    states = np.empty((f, r, t + 1, N_OUT))
+    actions = rng.uniform(-1.0, 1.0, size=(f, r, t, 6))
+    for i, task in enumerate(tasks):
+        env.set_hidden_params(task)
+        states[i, :, 0] = pool[rng.choice(held_out, size=r, replace=False)]
+        for step in range(t):
+            x = np.concatenate([states[i, :, step], actions[i, :, step]], axis=1)
+            states[i, :, step + 1] = states[i, :, step] + env.simulate_transitions(x)
+    env.close()
+    return states, actions
+
+
+@torch.no_grad()
+def model_rollout(
+    model: Model, data: Data, scale: Scale, start: torch.Tensor, actions: torch.Tensor
+) -> torch.Tensor:
+    """Predicted states (F, R, T + 1, 17) from ``start`` (F, R, 17) under ``actions`` (F, R, T, 6)."""
+    order = torch.randperm(data.x.shape[0], generator=torch.Generator().manual_seed(12345)).to(data.x.device)
+    ex = order[: model.eval_examples]
+    f = start.shape[0]
+    ex_x, ex_y = data.x[ex].expand(f, -1, -1), data.y["test"][:f, ex]
+    task = data.task["test"][:f]
+    states = [start]
+    for step in range(actions.shape[2]):
+        x = torch.cat([states[-1], actions[:, :, step]], dim=-1)
+        delta = torch.cat(
+            [
+                model.predict(
+                    ex_x[c : c + scale.eval_chunk],
+                    ex_y[c : c + scale.eval_chunk],
+                    x[c : c + scale.eval_chunk],
+                    task[c : c + scale.eval_chunk],
+                )
+                for c in range(0, f, scale.eval_chunk)
+            ]
+        )
+        states.append(torch.nan_to_num(states[-1] + delta, nan=STATE_LIMIT).clamp(-STATE_LIMIT, STATE_LIMIT))
+    return torch.stack(states, dim=2)
+
+
+def rollout_errors(trained: list[list[Model]], data: Data, scale: Scale) -> dict[str, Any]:
+    """Rollout error curves of every model of every seed (``trained``: per seed, its models)."""
+    states, actions = true_trajectories(data, scale)
+    truth = torch.as_tensor(states, dtype=torch.float32, device=data.x.device)
+    acts = torch.as_tensor(actions, dtype=torch.float32, device=data.x.device)
+    state_std = data.x[:, :N_OUT].std(0, correction=0)
+    errors: dict[str, list[list[float]]] = {}
+    for models in trained:
+        for model in models:
+            was_training = model.module.training
+            model.module.eval()
+            predicted = model_rollout(model, data, scale, truth[:, :, 0], acts)
+            model.module.train(was_training)
+            error = (((predicted - truth) / state_std) ** 2).mean(-1)  # (F, R, T + 1)
+            median = error[:, :, 1:].flatten(0, 1).median(0).values
+            errors.setdefault(model.name, []).append([float(v) for v in median])
+    at_horizon = {name: [curve[-1] for curve in curves] for name, curves in errors.items()}
+    return {
+        "horizon": scale.rollout_horizon,
+        "functions": int(states.shape[0]),
+        "starts": int(states.shape[1]),
+        "unit": "mean over the 17 state dims of ((predicted - true state) / state std)^2, median over "
+        "functions x starts",
+        "models": {
+            name: {
+                "label": LABELS[name],
+                "error": curves,
+                "error_at_horizon_summary": _timing.summary(at_horizon[name]),
+            }
+            for name, curves in errors.items()
+        },
+        "error_at_horizon_to_mlp": {
+            name: float(np.median(v) / np.median(at_horizon["mlp"])) for name, v in at_horizon.items()
+        },
+    }

@@ -1,0 +1,70 @@
+"""The pieces behind benchmarks.sysid's new figures: orthonormal initialisation, convergence, the probe."""
+
+import numpy as np
+import pytest
+import torch
+
+from benchmarks import cosine_similarity as cosine
+from benchmarks.sysid.training import converged, steps_to
+from fe_envs.encoder import FunctionEncoder
+
+
+@pytest.mark.parametrize("layout", ["shared", "per_output"])
+def test_orthonormalize_gives_the_identity_gram_matrix_without_a_ridge(layout):
+    torch.manual_seed(0)
+    encoder = FunctionEncoder(3, 2, 6, layout=layout, hidden_size=32, n_layers=2)
+    xs = torch.randn(400, 3)
+    assert encoder.orthonormality_gap(xs) > 1e-3
+    encoder.orthonormalize_(xs, ridge=0.0)
+    assert encoder.orthonormality_gap(xs) < 1e-8
+
+
+def test_orthonormalize_with_a_ridge_shrinks_only_weak_directions():
+    torch.manual_seed(0)
+    encoder = FunctionEncoder(3, 1, 6, layout="per_output", hidden_size=32, n_layers=2)
+    xs = torch.randn(400, 3)
+    encoder.orthonormalize_(xs, ridge=0.01)
+    with torch.no_grad():
+        g = encoder.basis(encoder.normalize_x(xs))[:, 0]
+        eigenvalues = torch.linalg.eigvalsh(g.T @ g / len(xs))
+    # G (G + ρ λ_max I)⁻¹ has eigenvalues λ / (λ + ρ λ_max) < 1, the strongest at 1 / (1 + ρ).
+    assert float(eigenvalues.max()) == pytest.approx(1 / 1.01, rel=1e-4)
+    assert float(eigenvalues.min()) > 0
+
+
+def test_orthonormalize_on_an_orthonormal_basis_under_inner_product_matches_least_squares():
+    torch.manual_seed(0)
+    encoder = FunctionEncoder(2, 1, 5, method="inner_product", hidden_size=32, n_layers=2)
+    xs = torch.randn(300, 2)
+    ys = torch.sin(xs[:, :1]) + xs[:, 1:] ** 2
+    encoder.orthonormalize_(xs, ridge=0.0)
+    inner = encoder.compute_coefficients(xs, ys, method="inner_product")
+    least = encoder.compute_coefficients(xs, ys, method="least_squares")
+    assert torch.allclose(inner, least, atol=1e-3)
+
+
+def test_orthonormalize_needs_as_many_points_as_basis_functions():
+    encoder = FunctionEncoder(2, 1, 8, hidden_size=16, n_layers=1)
+    with pytest.raises(ValueError, match="at least 8 points"):
+        encoder.orthonormalize_(torch.randn(5, 2))
+    with pytest.raises(ValueError, match="ridge"):
+        encoder.orthonormalize_(torch.randn(20, 2), ridge=-1.0)
+
+
+def test_converged_reads_the_last_fifth_of_the_median_curve():
+    steps = [1, 20, 40, 60, 80, 100]
+    flat = [[1.0, 0.5, 0.3, 0.2, 0.2, 0.199]] * 3
+    falling = [[1.0, 0.8, 0.6, 0.4, 0.3, 0.2]] * 3
+    assert converged(steps, flat)["converged"] is True
+    assert converged(steps, falling) == {"last_fifth_gain": pytest.approx(1 / 3), "converged": False}
+    assert steps_to(steps, falling, 0.5) == 60 and steps_to(steps, falling, 0.1) is None
+
+
+def test_linear_probe_r2_is_one_for_a_linear_target_and_near_zero_for_noise():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(120, 5))
+    targets = np.stack([x @ rng.normal(size=5) for _ in range(14)], axis=1)
+    exact = cosine.probe_r2(x[:80], targets[:80], x[80:], targets[80:])
+    assert min(exact["r2"].values()) > 0.99
+    noise = rng.normal(size=(120, 14))
+    assert cosine.probe_r2(x[:80], noise[:80], x[80:], noise[80:])["r2_median"] < 0.2
