@@ -24,11 +24,20 @@ Parameters are ranked by ``encoding_per_ratio`` (and by ``encoding_range``; the 
 the reference; ``ranking_agreement`` is the rank correlation of the two). ``spearman_encoding_vs_dynamics``
 pools every sweep point: does the encoding move as far as the dynamics do?
 
+What training buys: the same analysis for an untrained encoder (random initialisation, the same
+architecture and normalisation statistics) under ``untrained``, and ``linear_probe``: a ridge probe
+predicting the 14 hidden ratios (their logs) from each representation of held-out dynamics (random
+training-range dynamics drawn afresh: 300 probe-training and 100 test functions), R² per parameter, for
+the trained encoder's coefficients, the untrained encoder's, and raw example statistics (the mean and
+std of Δobs per dimension); with it each encoder's reconstruction MSE of the test functions.
+
 The encoder is ``--encoder PATH``, else the shipped fe_envs/assets/encoders/half_cheetah_hip.pt, else
 (or with ``--train``) a quick one trained here with the shipped recipe's architecture.
 
-Outputs: cosine_similarity.json and cosine_similarity.png (one heatmap per parameter on a shared colour
-scale, and the per-parameter effects) in ``--out-dir``, with suffix ``_tiny`` under ``--tiny``.
+Outputs: cosine_similarity.json, cosine_similarity.png (one heatmap per parameter on a shared colour
+scale, and the per-parameter effects), cosine_similarity_untrained.png (the same for the untrained
+encoder) and cosine_similarity_probe.png (R² per parameter) in ``--out-dir``, with suffix ``_tiny``
+under ``--tiny``.
 
 JSON keys:
     meta: date, python, platform, cpu, torch, torch_threads, command, wall_s
@@ -42,6 +51,11 @@ JSON keys:
     spearman_encoding_vs_dynamics: float
     ranking_agreement: {per_ratio, range}: Spearman's ρ over the parameters between the encoding's and
         the dynamics' effect sizes
+    untrained: {encoder: {source, config}, parameters, ranking, spearman_encoding_vs_dynamics,
+        ranking_agreement} (as above, for the untrained encoder)
+    linear_probe: {train_functions, test_functions, points, target, features: {trained | untrained |
+        example_statistics: {dim, alpha (ridge penalty chosen by 5-fold CV), r2 {name: R²}, r2_median,
+        small_probe {train_functions, alpha, r2, r2_median}, reconstruction_mse (encoders only)}}}
 """
 
 from __future__ import annotations
@@ -264,44 +278,62 @@ def probe_r2(
     }
 
 
+# Probe training functions of the small-sample probe: what a representation gives from few labels.
+SMALL_PROBE = 30
+
+
 def linear_probe(
     encoders: dict[str, FunctionEncoder], n_points: int, n_train: int, n_test: int, seed: int
 ) -> dict[str, Any]:
     """How linearly the 14 hidden ratios can be read off each representation of held-out dynamics.
 
     Random training-range dynamics (drawn afresh, so unseen by any encoder) are simulated on one fixed
-    set of inputs; a ridge probe maps each representation to the ratios on ``n_train`` of them and is
-    scored by R² on the other ``n_test``. Representations: each encoder's coefficients, and raw example
-    statistics (the per-dimension mean and standard deviation of Δobs over the examples).
+    set of inputs; a ridge probe maps each representation to the log ratios on ``n_train`` of them (and
+    on their first ``SMALL_PROBE``) and is scored by R² on the other ``n_test``. Representations: each
+    encoder's coefficients, and raw example statistics (the per-dimension mean and standard deviation of
+    Δobs over the examples). Each encoder's reconstruction error is measured on the same test functions:
+    coefficients from the first half of the inputs, MSE (y / y_scale units) on the second half.
     """
     env = gym.make(ENV_ID, n_example_points=0).unwrapped
     env.reset(seed=seed + 1)  # other dynamics than the sweeps' reference set
     x = env.example_transitions(n_points, np.random.default_rng(seed + 1))["x"]
+    half = n_points // 2
     features: dict[str, list[np.ndarray]] = {name: [] for name in (*encoders, "example_statistics")}
+    reconstruction: dict[str, list[float]] = {name: [] for name in encoders}
     tasks = []
-    for _ in range(n_train + n_test):
+    for i in range(n_train + n_test):
         env.reset()
         y = env.simulate_transitions(x).astype(np.float32)
         tasks.append(env.task.copy())
         for name, encoder in encoders.items():
             features[name].append(encoder.compute_coefficients(x, y).reshape(-1))
+            if i >= n_train:
+                predicted = encoder.predict(x[half:], encoder.compute_coefficients(x[:half], y[:half]))
+                scale = encoder.y_scale.cpu().numpy()
+                reconstruction[name].append(float(np.mean(((predicted - y[half:]) / scale) ** 2)))
         features["example_statistics"].append(np.concatenate([y.mean(0), y.std(0)]))
     env.close()
     targets = np.log(np.stack(tasks))  # ratios act multiplicatively; their logs are the natural scale
+
+    def probe(f: list[np.ndarray], n: int) -> dict[str, Any]:
+        return probe_r2(np.stack(f[:n]), targets[:n], np.stack(f[n_train:]), targets[n_train:])
+
+    out: dict[str, Any] = {}
+    for name, f in features.items():
+        small = probe(f, min(SMALL_PROBE, n_train))
+        out[name] = {
+            "dim": int(f[0].shape[0]),
+            **probe(f, n_train),
+            "small_probe": {"train_functions": min(SMALL_PROBE, n_train), **small},
+        }
+        if name in reconstruction:
+            out[name]["reconstruction_mse"] = float(np.median(reconstruction[name]))
     return {
         "train_functions": n_train,
         "test_functions": n_test,
         "points": n_points,
         "target": "log of each hidden ratio",
-        "features": {
-            name: {
-                "dim": int(f[0].shape[0]),
-                **probe_r2(
-                    np.stack(f[:n_train]), targets[:n_train], np.stack(f[n_train:]), targets[n_train:]
-                ),
-            }
-            for name, f in features.items()
-        },
+        "features": out,
     }
 
 
@@ -437,8 +469,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         probe, stem + "_probe.png", f"{ENV_ID}: linear probe of the 14 hidden ratios, held-out dynamics"
     )
     print(
-        "linear probe R² (median over parameters): "
-        + ", ".join(f"{k} {v['r2_median']:.3f}" for k, v in probe["features"].items())
+        "linear probe R² (median over parameters; with 30 probe functions): "
+        + ", ".join(
+            f"{k} {v['r2_median']:.3f} ({v['small_probe']['r2_median']:.3f})"
+            for k, v in probe["features"].items()
+        )
+    )
+    print(
+        "reconstruction MSE of held-out dynamics: "
+        + ", ".join(f"{k} {probe['features'][k]['reconstruction_mse']:.4f}" for k in ("trained", "untrained"))
     )
     print(f"by the dynamics' own change: {', '.join(payload['ranking']['by_dynamics_per_ratio'])}")
     print(f"wrote {stem}.json ({payload['meta']['wall_s']:.0f} s)")

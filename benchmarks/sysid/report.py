@@ -127,6 +127,19 @@ def markdown(payload: dict[str, Any]) -> str:
             f"{r['time_ratio_to_mlp']['median']:.2f} | "
             f"{r['cpu_time_ratio_to_mlp']['median']:.2f} |"
         )
+    transfer = payload["transfer"]["models"]
+    lines += [
+        "",
+        "Transfer types (held-out MSE, median [min, max] over seeds): held-out functions, linear "
+        "combinations a·f_i + b·f_j of two held-out functions (a, b uniform in "
+        f"{payload['transfer']['coefficient_range']}), out of distribution.",
+        "",
+        "| model | held out | linear combinations | OOD |",
+        "|---|---|---|---|",
+    ]
+    for r in transfer.values():
+        combination = cell(r["linear_combination"]) if "linear_combination" in r else "–"
+        lines.append(f"| {r['label']} | {cell(r['held_out'])} | {combination} | {cell(r['ood'])} |")
     lines += [
         "",
         f"Machine: {meta.get('cpu', '?')}, {meta['torch_threads']} torch thread(s), device "

@@ -15,6 +15,7 @@ from benchmarks.sysid.cache import RunCache
 from benchmarks.sysid.config import CLIP, LABELS, PAPER, Data, Scale
 from benchmarks.sysid.models import Model, build_model
 from benchmarks.sysid.rollout import rollout_errors
+from benchmarks.sysid.transfer import add_linear_combinations, transfer_table
 
 # Learning curves are also measured at these first steps, where the inner-product FE's plateau sits.
 EARLY_STEPS = (1, 2, 5, 10, 15)
@@ -232,9 +233,11 @@ def run_main(
     if "transformer" in runs:
         ratios = {f"{n}_to_transformer": ratio(n, "test") for n in fe_names}
         ratios["ood"] = {f"{n}_to_transformer": ratio(n, "ood") for n in fe_names}
+    add_linear_combinations(data, data.y["test"].shape[0])
+    transfer = transfer_table(trained, runs, evaluate, scale)
     rollout = rollout_errors(trained, data, scale)
     ratios[f"rollout_{scale.rollout_horizon}_to_mlp"] = rollout["error_at_horizon_to_mlp"]
-    return {"models": models_out, "ratios": ratios, "rollout": rollout, "paper": PAPER}
+    return {"models": models_out, "ratios": ratios, "transfer": transfer, "rollout": rollout, "paper": PAPER}
 
 
 # The models each ablation trains. The paper ablated its FE (inner product) and FE + MLP after half its

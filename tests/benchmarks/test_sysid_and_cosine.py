@@ -128,6 +128,22 @@ def test_sysid_rollout_has_a_curve_per_model_and_seed_and_the_ratio_to_the_mlp(s
 
 
 @pytest.mark.slow
+def test_sysid_transfer_table_has_the_three_types(sysid_dir):
+    result = json.loads((sysid_dir / "sysid_tiny.json").read_text())
+    transfer = result["transfer"]
+    assert set(transfer["models"]) == MODELS
+    for name, row in transfer["models"].items():
+        # Held out and OOD are the comparison's own figures; the oracle has no ratios for a combination.
+        assert row["held_out"] == result["models"][name]["test_mse_summary"], name
+        assert row["ood"] == result["models"][name]["ood_mse_summary"], name
+        assert ("linear_combination" in row) == (name != "oracle"), name
+        if name != "oracle":
+            check_summary(row["linear_combination"])
+    assert all(positive(v) for v in transfer["least_squares_to_inner_product"].values())
+    assert "| linear combinations |" in (sysid_dir / "sysid_tiny.md").read_text()
+
+
+@pytest.mark.slow
 def test_sysid_resumes_from_its_cache_with_the_same_figures(sysid_dir, tmp_path):
     first = json.loads((sysid_dir / "sysid_tiny.json").read_text())
     cache = sysid_dir / "cache"
@@ -207,6 +223,9 @@ def test_cosine_has_the_untrained_encoder_and_the_linear_probe(cosine_dir):
     for name, f in probe["features"].items():
         assert set(f["r2"]) == set(NAMES) and all(finite(v) and v <= 1.0 for v in f["r2"].values()), name
         assert f["r2_median"] == pytest.approx(float(np.median(list(f["r2"].values())))), name
+        assert set(f["small_probe"]["r2"]) == set(NAMES), name
+    for name in ("trained", "untrained"):
+        assert positive(probe["features"][name]["reconstruction_mse"]), name
     assert probe["features"]["example_statistics"]["dim"] == 34
     for suffix in ("_untrained", "_probe"):
         assert (cosine_dir / f"cosine_similarity_tiny{suffix}.png").stat().st_size > 0

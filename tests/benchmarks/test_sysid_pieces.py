@@ -68,3 +68,69 @@ def test_linear_probe_r2_is_one_for_a_linear_target_and_near_zero_for_noise():
     assert min(exact["r2"].values()) > 0.99
     noise = rng.normal(size=(120, 14))
     assert cosine.probe_r2(x[:80], noise[:80], x[80:], noise[80:])["r2_median"] < 0.2
+
+
+def fake_data(n_test: int = 5, n_points: int = 120, seed: int = 0):
+    """A Data of random functions on random inputs, the shapes of the Half-Cheetah comparison."""
+    from benchmarks.sysid.config import N_IN, N_OUT, N_TASK, Data
+
+    g = torch.Generator().manual_seed(seed)
+    y = {split: torch.randn(n_test, n_points, N_OUT, generator=g) for split in ("train", "test", "ood")}
+    task = {split: 1 + 0.1 * torch.rand(n_test, N_TASK, generator=g) for split in y}
+    return Data(
+        torch.randn(n_points, N_IN, generator=g),
+        y,
+        task,
+        torch.zeros(N_IN),
+        torch.ones(N_IN),
+        torch.ones(N_OUT),
+        torch.ones(N_TASK),
+        torch.ones(N_TASK),
+    )
+
+
+def test_linear_combinations_are_combinations_of_two_held_out_functions():
+    from benchmarks.sysid.transfer import COEFFICIENT_RANGE, SPLIT, add_linear_combinations
+
+    data = fake_data()
+    add_linear_combinations(data, 6)
+    combined, test = data.y[SPLIT], data.y["test"]
+    assert combined.shape == (6, *test.shape[1:]) and torch.isnan(data.task[SPLIT]).all()
+    basis = test.reshape(test.shape[0], -1).T.double()
+    for row in combined:
+        weights = torch.linalg.lstsq(basis, row.reshape(-1, 1).double()).solution.squeeze(1)
+        used = weights.abs() > 1e-6
+        assert int(used.sum()) == 2
+        assert all(COEFFICIENT_RANGE[0] <= float(w) <= COEFFICIENT_RANGE[1] for w in weights[used])
+
+
+def test_paper_scale_builds_the_papers_architectures_and_takes_a_step():
+    import dataclasses
+
+    from benchmarks.sysid.config import LABELS, SCALES
+    from benchmarks.sysid.models import build_model
+    from benchmarks.sysid.training import train_lockstep
+
+    paper = SCALES["paper"]
+    assert (paper.n_steps, paper.n_basis, paper.n_examples, paper.n_functions) == (1000, 100, 5000, 200)
+    # The paper's networks, with batches small enough for a CPU test.
+    small = dataclasses.replace(
+        paper,
+        functions_per_step=2,
+        n_examples=40,
+        n_queries=40,
+        tf_examples=20,
+        tf_queries=20,
+        eval_examples=40,
+        eval_queries=40,
+        curve_functions=2,
+        curve_queries=20,
+        eval_chunk=2,
+    )
+    data = fake_data(n_test=3, n_points=200)
+    models = [build_model(name, data, small, 0, "cpu") for name in LABELS]
+    configs = {m.name: m.config for m in models}
+    assert configs["fe_inner_product"]["hidden_size"] == 700 and configs["fe_inner_product"]["n_basis"] == 100
+    assert configs["mlp"]["hidden_size"] == 1000 and configs["transformer"]["d_model"] == 200
+    record = train_lockstep(models, small, 1, 0, curves=True, log="paper smoke")
+    assert all(np.isfinite(record[m.name]["test"]).all() for m in models)
