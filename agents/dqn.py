@@ -1,13 +1,21 @@
 """DQN for Discrete actions, zero-shot across tasks with one flag (after cleanrl's dqn.py / dqn_atari.py).
 
 `--context none|fe|oracle` chooses what the agent is told about the episode's task (for
-fe/MsPacmanGoal-v0, the goal): nothing, the function-encoder coefficients of the reward function, or
+fe/MsPacmanGoal, the goal): nothing, the function-encoder coefficients of the reward function, or
 the true scaled goal. `--head psi` is the paper's value head, Q(s, a, c) = Σ_k ψ_{a,k}(s, c)·c_k,
 linear in the context as successor features are. An MLP reads the RAM (`--obs-type ram`), the Nature
-CNN the 4×84×84 frames (`--obs-type pixels`). Held-out goals are evaluated greedily, with no training
-on them, every `--eval-every` steps and at the end; a JSON summary is written beside the logs.
+CNN the 4×84×84 frames (`--obs-type pixels`).
 
-    python agents/dqn.py --env-id fe/MsPacmanGoal-v0 --obs-type ram --context fe --head psi
+The paper's training loop: each cycle of `--train-frequency` steps is followed by `--gradient-steps`
+gradient steps and one soft target update; each sampled transition is relabelled with
+`--relabel-goals` K goals drawn from the training goals (one draw per gradient step, shared by the
+batch), its reward, termination and context recomputed for every (transition, goal) pair; the TD
+target is the Boltzmann expectation of the target network's values. The state is embedded once per
+transition and the context enters at the last hidden layer, so K pairs cost little more than one.
+Every training and held-out goal is evaluated once, greedily, every `--eval-every` steps and at the
+end; a JSON summary is written beside the logs.
+
+    python agents/dqn.py --env-id fe/MsPacmanGoal-v1 --obs-type ram --context fe --head psi
 """
 
 import os
@@ -40,10 +48,10 @@ class Args(RunArgs):
     """with --save-model: write `<run_dir>/checkpoint.pt` every this many timesteps (0: only at the end);
     the replay buffer is not saved: a resumed run refills it for `learning-starts` steps before learning"""
 
-    env_id: str = "fe/MsPacmanGoal-v0"
+    env_id: str = "fe/MsPacmanGoal-v1"
     """a catalog id with Discrete actions"""
     obs_type: Literal["ram", "pixels"] = "ram"
-    """fe/MsPacmanGoal-v0 only: the 128-byte RAM (MLP) or 4 stacked 84x84 frames (Nature CNN)"""
+    """fe/MsPacmanGoal only: the 128-byte RAM (MLP) or 4 stacked 84x84 frames (Nature CNN)"""
     n_example_points: int | None = None
     """fe with examples: example points per reset (a square for Ms. Pac-Man's grid; default: the env's)"""
     head: Literal["plain", "psi"] = "plain"
@@ -61,8 +69,12 @@ class Args(RunArgs):
     """the discount factor gamma"""
     tau: float = 0.05
     """the target network update rate: target <- tau * online + (1 - tau) * target (Polyak 0.95)"""
-    target_network_frequency: int = 4
-    """the timesteps it takes to update the target network"""
+    target_update: Literal["cycle", "gradient-step"] = "cycle"
+    """one soft target update per training cycle (the paper's), or one after every gradient step"""
+    target: Literal["boltzmann", "max"] = "boltzmann"
+    """TD target: sum_a softmax(Q(s', a) / temperature) Q_target(s', a) (the paper's), or max_a Q_target"""
+    relabel_goals: int = 40
+    """goal envs: relabel every sampled transition with this many training goals (0 or 1: off)"""
     batch_size: int = 128
     """the batch size of sample from the replay memory"""
     max_grad_norm: float = 10.0
@@ -76,18 +88,23 @@ class Args(RunArgs):
     exploration_fraction: float = 0.2
     """epsilon-greedy: the fraction of `total-timesteps` it takes from start-e to go end-e"""
     temperature: float = 0.1
-    """Boltzmann: the temperature"""
+    """Boltzmann exploration and the Boltzmann TD target: the temperature"""
     learning_starts: int = 5_000
     """timestep to start learning (actions are uniform until then)"""
-    train_frequency: int = 4
-    """the frequency of training (in vector steps)"""
+    train_frequency: int = 100
+    """a training cycle every this many vector steps (the paper's: 2 rollouts of 50 steps)"""
+    gradient_steps: int = 40
+    """gradient steps per training cycle"""
     hidden_size: int = 256
     """width of the hidden layers after the features (the Nature DQN has one of 512)"""
     n_layers: int = 2
-    """number of hidden layers after the features"""
+    """number of hidden layers of the state embedding, after the features"""
+    late_size: int = 64
+    """width of the last hidden layer, where the context enters (once per (transition, goal) pair)"""
 
     eval_every: int = 10_000
-    """evaluate on the held-out splits every this many timesteps (0: only at the end)"""
+    """evaluate on the held-out splits every this many timesteps (0: only at the end); goal envs:
+    every goal of every split once, `eval-episodes` envs stepped together"""
 
 
 def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +118,11 @@ def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]
 
 
 class ReplayBuffer:
-    """Transitions in preallocated arrays; base observations keep their dtype (uint8 RAM and frames)."""
+    """Transitions in preallocated arrays; base observations keep their dtype (uint8 RAM and frames).
+
+    For relabelling, each transition also keeps Ms. Pac-Man's position after the step (pixels) and
+    whether she was caught on it: with a goal, they give the step's reward and termination.
+    """
 
     def __init__(self, size: int, base_space: gym.spaces.Box, ctx_dim: int) -> None:
         self.size, self.pos, self.full = size, 0, False
@@ -112,14 +133,17 @@ class ReplayBuffer:
         self.actions = np.zeros(size, np.int64)
         self.rewards = np.zeros(size, np.float32)
         self.terminated = np.zeros(size, np.float32)
+        self.position = np.zeros((size, 2), np.float32)
+        self.caught = np.zeros(size, np.float32)
 
-    def add(self, obs, ctx, next_obs, next_ctx, actions, rewards, terminated) -> None:
-        for i in range(len(actions)):
-            for array, value in (
-                (self.obs, obs), (self.ctx, ctx), (self.next_obs, next_obs), (self.next_ctx, next_ctx),
-                (self.actions, actions), (self.rewards, rewards), (self.terminated, terminated),
-            ):  # fmt: skip
-                array[self.pos] = value[i]
+    NAMES = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated", "position", "caught")
+
+    def add(self, *values) -> None:
+        """One row of each array in ``NAMES`` order, for every sub-env (position and caught: zeros
+        where the env has no goal)."""
+        for i in range(len(values[0])):
+            for name, value in zip(self.NAMES, values, strict=True):
+                getattr(self, name)[self.pos] = value[i]
             self.pos = (self.pos + 1) % self.size
             self.full = self.full or self.pos == 0
 
@@ -127,22 +151,25 @@ class ReplayBuffer:
         self, batch_size: int, rng: np.random.Generator, device: torch.device
     ) -> dict[str, torch.Tensor]:
         idx = rng.integers(0, self.size if self.full else self.pos, size=batch_size)
-        names = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated")
-        return {name: torch.as_tensor(getattr(self, name)[idx], device=device) for name in names}
+        return {name: torch.as_tensor(getattr(self, name)[idx], device=device) for name in self.NAMES}
 
 
 def layer_init(layer: nn.Module, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Module:
     torch.nn.init.orthogonal_(layer.weight, std)
-    torch.nn.init.constant_(layer.bias, bias_const)
+    if layer.bias is not None:
+        torch.nn.init.constant_(layer.bias, bias_const)
     return layer
 
 
 class Agent(nn.Module):
-    """The Q-network: features of s (Nature CNN for frames, else none), then an MLP over (features, c).
+    """The Q-network: an embedding h(s) of the state alone (Nature CNN for frames, then an MLP), then
+    the context entering late: z = relu(W h(s) + U c), and the head on z.
 
-    plain: Q(s, ·, c) = W h(s, c). psi: the network outputs ψ(s, c) of shape (actions, 1 + ctx_dim) and
-    Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c~_k with c~ = (1, c): the paper's head, plus a constant feature because
-    the context is standardised (an affine image of the raw coefficients). With no context it is plain.
+    The state is embedded once per transition and each (transition, context) pair costs only the last
+    layer, so relabelling with K goals costs far less than K forward passes. plain: Q(s, ·, c) = V z.
+    psi: the head outputs ψ(s, c) of shape (actions, 1 + ctx_dim) and Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c~_k
+    with c~ = (1, c): the paper's head, plus a constant feature because the context is standardised (an
+    affine image of the raw coefficients). With no context it is plain.
     """
 
     def __init__(self, base_space: gym.spaces.Box, ctx_dim: int, n_actions: int, args: Args) -> None:
@@ -158,23 +185,35 @@ class Agent(nn.Module):
         else:
             self.features = nn.Flatten()
         with torch.no_grad():
-            width = self.features(torch.zeros(1, *base_space.shape)).shape[1] + ctx_dim
+            width = self.features(torch.zeros(1, *base_space.shape)).shape[1]
         layers = []
         for _ in range(args.n_layers):
             layers += [layer_init(nn.Linear(width, args.hidden_size)), nn.ReLU()]
             width = args.hidden_size
-        self.body = nn.Sequential(*layers)
+        self.body = nn.Sequential(*layers, layer_init(nn.Linear(width, args.late_size)))
+        self.late_ctx = layer_init(nn.Linear(ctx_dim, args.late_size, bias=False)) if ctx_dim else None
         self.psi = args.head == "psi"
         self.n_actions, self.n_features = n_actions, 1 + ctx_dim
-        self.head = layer_init(nn.Linear(width, n_actions * (self.n_features if self.psi else 1)), std=1.0)
+        outputs = n_actions * (self.n_features if self.psi else 1)
+        self.head = layer_init(nn.Linear(args.late_size, outputs), std=1.0)
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, late_size): the state's part of the last hidden layer, before the context is added."""
+        return self.body(self.features(obs.float() * self.scale))
+
+    def q(self, h: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
+        """Q of embedded states h (B, L) under contexts ctx (B or 1, K, C): (B, K, actions)."""
+        z = h[:, None, :] if self.late_ctx is None else h[:, None, :] + self.late_ctx(ctx)
+        out = self.head(torch.relu(z))
+        if not self.psi:
+            return out
+        psi = out.view(*out.shape[:2], self.n_actions, self.n_features)
+        c = torch.cat([torch.ones_like(ctx[..., :1]), ctx], -1)
+        return torch.einsum("bkaf,bkf->bka", psi, c.expand(psi.shape[0], -1, -1))
 
     def forward(self, obs: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
-        h = self.body(torch.cat([self.features(obs.float() * self.scale), ctx], -1))
-        if not self.psi:
-            return self.head(h)
-        psi = self.head(h).view(-1, self.n_actions, self.n_features)
-        c = torch.cat([torch.ones_like(ctx[:, :1]), ctx], -1)
-        return torch.einsum("bak,bk->ba", psi, c)
+        """Q(s, ·, c) for one context per state: (B, actions)."""
+        return self.q(self.embed(obs), ctx[:, None, :])[:, 0]
 
 
 def linear_schedule(start_e: float, end_e: float, duration: int, t: int) -> float:
@@ -182,8 +221,40 @@ def linear_schedule(start_e: float, end_e: float, duration: int, t: int) -> floa
     return max(slope * t + start_e, end_e)
 
 
-def evaluate(q_network: Agent, envs: gym.vector.VectorEnv, seed: int, dims, device: torch.device) -> dict:
-    """One greedy episode in every sub-environment; the same seeds (so the same goals) every time."""
+def td_loss(
+    q_network: Agent, target_network: Agent, data: dict, relabel, args: Args, rng: np.random.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The mean squared TD error over every (transition, goal) pair of a batch.
+
+    With ``relabel`` (a ``GoalRelabeller``), K goals drawn from the training goals for the whole batch
+    replace each transition's own: reward, termination and context are recomputed per pair. Without
+    it, each transition's stored reward, termination and context (K = 1). Returns the loss and the
+    (B, K) Q-values of the taken actions.
+    """
+    if relabel is not None:
+        goals = torch.as_tensor(rng.integers(0, len(relabel), args.relabel_goals), device=data["obs"].device)
+        rewards, terminated, ctx = relabel(data["position"], data["caught"], goals)
+        ctx = next_ctx = ctx[None]  # (1, K, C): a goal's context is the same at s and s'
+    else:
+        rewards, terminated = data["rewards"][:, None], data["terminated"][:, None]
+        ctx, next_ctx = data["ctx"][:, None], data["next_ctx"][:, None]
+    with torch.no_grad():
+        next_q = target_network.q(target_network.embed(data["next_obs"]), next_ctx)
+        if args.target == "boltzmann":  # the expected value under the online network's Boltzmann policy
+            online = q_network.q(q_network.embed(data["next_obs"]), next_ctx)
+            next_value = (torch.softmax(online / args.temperature, -1) * next_q).sum(-1)
+        else:
+            next_value = next_q.max(-1).values
+        # Truncation is not termination: a time-limited step bootstraps from its final observation's
+        # value; only a terminal step (goal reached, caught) does not.
+        td_target = rewards + args.gamma * next_value * (1 - terminated)
+    q = q_network.q(q_network.embed(data["obs"]), ctx)
+    chosen = q.gather(2, data["actions"][:, None, None].expand(-1, q.shape[1], 1)).squeeze(2)
+    return F.mse_loss(chosen, td_target), chosen
+
+
+def greedy(q_network: Agent, dims, device: torch.device):
+    """The greedy policy on a batch of observations, for evaluation."""
 
     def act(obs) -> np.ndarray:
         base, ctx = split_obs(obs, *dims)
@@ -191,7 +262,7 @@ def evaluate(q_network: Agent, envs: gym.vector.VectorEnv, seed: int, dims, devi
             q = q_network(torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device))
         return q.argmax(1).cpu().numpy()
 
-    return tools.evaluate(envs, seed, act)
+    return act
 
 
 if __name__ == "__main__":
@@ -214,7 +285,9 @@ if __name__ == "__main__":
     run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
     rng, writer = run.rng, run.writer  # rng: replay samples and epsilon draws
 
-    envs, eval_envs = tools.make_run_envs(args, run.encoder)
+    # Goal envs: every goal of every split once per evaluation (None: seeded episodes, eval_envs).
+    goal_evals = tools.goal_evaluations(args, run.encoder)
+    envs, eval_envs = tools.make_run_envs(args, run.encoder, with_eval=goal_evals is None)
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
         "only discrete action space is supported"
     )
@@ -232,6 +305,10 @@ if __name__ == "__main__":
     target_network = Agent(base_space, ctx_dim, n_actions, args).to(device)
     target_network.load_state_dict(q_network.state_dict())
     rb = ReplayBuffer(args.buffer_size, base_space, ctx_dim)
+    # Each training goal's context, computed once (from the env's own example data, or the goal itself).
+    relabel = tools.make_relabeller(
+        args, run.encoder, lambda o: split_obs(tools.stack_observations([o]), *dims)[1][0], device
+    )
 
     # A resumed run continues every state but the environments' (new episodes, from a seed of their own)
     # and the replay buffer's (refilled, above).
@@ -240,9 +317,16 @@ if __name__ == "__main__":
     next_eval = (global_step // args.eval_every + 1) * args.eval_every if args.eval_every else 0
 
     def run_evaluation() -> dict:
-        seed = args.seed + tools.EVAL_SEED_OFFSET
-        result = {name: evaluate(q_network, e, seed, dims, device) for name, e in eval_envs.items()}
+        seed, act = args.seed + tools.EVAL_SEED_OFFSET, greedy(q_network, dims, device)
+        if goal_evals is not None:
+            result = {name: evaluation.run(act, seed) for name, evaluation in goal_evals.items()}
+        else:
+            result = {name: tools.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
+
+    def soft_update_target() -> None:  # Polyak averaging
+        for target_param, q_param in zip(target_network.parameters(), q_network.parameters(), strict=True):
+            target_param.data.copy_(args.tau * q_param.data + (1.0 - args.tau) * target_param.data)
 
     obs, _ = envs.reset(seed=env_seed)
     envs.action_space.seed(env_seed)
@@ -288,38 +372,32 @@ if __name__ == "__main__":
             last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
             next_base[i], next_ctx[i] = (a[0] for a in split_obs(last, *dims))
         # Only termination is stored as the end of the return; truncations bootstrap (below).
-        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations)
+        # What relabelling needs: her position after the step and whether she was caught on it.
+        no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))
+        position, caught = tools.step_goal_info(infos) if "caught" in infos else no_goal
+        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
         obs = next_obs
 
-        if global_step > learning_starts:
-            if iteration % args.train_frequency == 0:
-                data = rb.sample(args.batch_size, rng, device)
-                with torch.no_grad():
-                    target_max, _ = target_network(data["next_obs"], data["next_ctx"]).max(dim=1)
-                    # Truncation is not termination: a time-limited step bootstraps from its final
-                    # observation's value; only a terminal step (goal reached, caught) does not.
-                    td_target = data["rewards"] + args.gamma * target_max * (1 - data["terminated"])
-                old_val = q_network(data["obs"], data["ctx"]).gather(1, data["actions"][:, None]).squeeze(1)
-                loss = F.mse_loss(td_target, old_val)
-
-                if iteration % 100 == 0:
-                    writer.add_scalar("losses/td_loss", loss.item(), global_step)
-                    writer.add_scalar("losses/q_values", old_val.mean().item(), global_step)
-                    sps = run.sps(global_step)
-                    print("SPS:", sps)
-                    writer.add_scalar("charts/SPS", sps, global_step)
-
+        # A training cycle: --gradient-steps gradient steps, then one soft target update (the paper's).
+        if global_step > learning_starts and iteration % args.train_frequency == 0:
+            for _ in range(args.gradient_steps):
+                loss, chosen = td_loss(q_network, target_network, rb.sample(args.batch_size, rng, device),
+                                       relabel, args, rng)  # fmt: skip
                 optimizer.zero_grad()
                 loss.backward()
                 # Clipping goes between backward and step: after step it would change nothing.
                 nn.utils.clip_grad_norm_(q_network.parameters(), args.max_grad_norm)
                 optimizer.step()
-
-            if iteration % args.target_network_frequency == 0:  # Polyak averaging
-                for target_param, q_param in zip(
-                    target_network.parameters(), q_network.parameters(), strict=True
-                ):
-                    target_param.data.copy_(args.tau * q_param.data + (1.0 - args.tau) * target_param.data)
+                if args.target_update == "gradient-step":
+                    soft_update_target()
+            if args.target_update == "cycle":
+                soft_update_target()
+            if iteration % 100 < args.train_frequency:  # about every 100 iterations
+                writer.add_scalar("losses/td_loss", loss.item(), global_step)
+                writer.add_scalar("losses/q_values", chosen.mean().item(), global_step)
+                sps = run.sps(global_step)
+                print("SPS:", sps)
+                writer.add_scalar("charts/SPS", sps, global_step)
 
         if args.eval_every and global_step >= next_eval and iteration < num_iterations:
             run_evaluation()
@@ -331,4 +409,4 @@ if __name__ == "__main__":
         if args.save_model and (crossed or iteration == num_iterations):
             run.save(global_step, iteration, stateful)
 
-    run.finish(q_network, global_step, final_eval, [envs, *eval_envs.values()])
+    run.finish(q_network, global_step, final_eval, [envs, *eval_envs.values(), *(goal_evals or {}).values()])

@@ -25,9 +25,9 @@ PPO_TINY = [
     "--eval-every", "1",
 ]  # fmt: skip
 DQN_TINY = [
-    "--total-timesteps", "30", "--learning-starts", "10", "--train-frequency", "1", "--batch-size", "8",
-    "--buffer-size", "64", "--max-episode-steps", "10", "--hidden-size", "8", "--n-layers", "1",
-    "--eval-episodes", "1", "--eval-every", "20",
+    "--total-timesteps", "30", "--learning-starts", "10", "--train-frequency", "1", "--gradient-steps", "1",
+    "--batch-size", "8", "--buffer-size", "64", "--max-episode-steps", "10", "--hidden-size", "8",
+    "--n-layers", "1", "--late-size", "8", "--eval-episodes", "1", "--eval-every", "20",
 ]  # fmt: skip
 
 
@@ -130,7 +130,9 @@ def test_ppo_seeded_run_is_reproducible(tmp_path):
         ("ram", "none", []),
         ("ram", "oracle", ["--head", "psi"]),
         ("ram", "fe", ["--head", "psi", "--exploration", "boltzmann"]),
-        ("ram", "fe", ["--context-source", "online"]),
+        ("ram", "fe", ["--context-source", "online", "--relabel-goals", "0"]),
+        ("ram", "fe", ["--head", "psi", "--relabel-goals", "8", "--target", "max"]),
+        ("ram", "oracle", ["--relabel-goals", "0", "--target-update", "gradient-step"]),
         ("pixels", "none", []),
         ("pixels", "fe", ["--head", "psi"]),
         ("pixels", "oracle", []),

@@ -14,7 +14,8 @@ PPO = [
 ]  # fmt: skip
 DQN = [
     "--env-id", "fe/MsPacmanGoal-v0", "--obs-type", "ram", "--context", "none", "--learning-starts", "10",
-    "--train-frequency", "1", "--batch-size", "8", "--buffer-size", "64", "--max-episode-steps", "10",
+    "--train-frequency", "1", "--gradient-steps", "1", "--batch-size", "8", "--buffer-size", "64",
+    "--max-episode-steps", "10",
     "--hidden-size", "8", "--n-layers", "1", "--eval-episodes", "1",
 ]  # fmt: skip
 
@@ -72,15 +73,18 @@ def test_dqn_resumes_with_the_saved_networks_and_optimiser(tmp_path):
     assert (saved["global_step"], saved["iteration"]) == (30, 30)  # the end overwrote step 20's
     assert_same_tensors(saved["state_dicts"]["q_network"], load(run_dir / "dqn.cleanrl_model"))
 
-    # Resumed at 30, the buffer refills until 40 (learning-starts 10); steps 41 and 42 are gradient steps
-    # and, with the target updated every 4th step, none updates the target network.
+    # Resumed at 30, the buffer refills until 40 (learning-starts 10); steps 41 and 42 are one-step
+    # training cycles, each ending with a soft target update (tau 0.05) from the saved target network.
     flags = [*DQN, "--total-timesteps", "42", "--eval-every", "0", "--save-model"]
     second, _ = run_agent("dqn.py", tmp_path, [*flags, "--resume", str(run_dir / "checkpoint.pt")], "2.json")
     assert second["global_step"] == 42 and second["resumed_from"]["global_step"] == 30
     assert [h["global_step"] for h in second["eval_history"]] == [20, 30, 42]
     resumed = load(run_dir / "checkpoint.pt")
     assert resumed["global_step"] == 42
-    assert_same_tensors(resumed["state_dicts"]["target_network"], saved["state_dicts"]["target_network"])
+    for name, before in saved["state_dicts"]["target_network"].items():
+        after = resumed["state_dicts"]["target_network"][name]
+        online = saved["state_dicts"]["q_network"][name]
+        assert 0 < (after - before).abs().max() <= 0.1 * (online - before).abs().max() + 1e-3, name
     adam = [s["step"].item() for s in saved["state_dicts"]["optimizer"]["state"].values()]
     assert [s["step"].item() for s in resumed["state_dicts"]["optimizer"]["state"].values()] == [
         n + 2 for n in adam
