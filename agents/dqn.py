@@ -107,16 +107,6 @@ class Args(RunArgs):
     every goal of every split once, `eval-episodes` envs stepped together"""
 
 
-def split_obs(obs, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """A batch of observations as (base observation, context): a Dict, or the wrappers' concatenation."""
-    if isinstance(obs, dict):
-        return np.asarray(obs["observation"]), np.asarray(obs["context"], np.float32)
-    obs = np.asarray(obs)
-    if ctx_dim == 0:
-        return obs, np.zeros((len(obs), 0), np.float32)
-    return obs[:, :base_dim], obs[:, base_dim:].astype(np.float32)
-
-
 class ReplayBuffer:
     """Transitions in preallocated arrays; base observations keep their dtype (uint8 RAM and frames).
 
@@ -204,12 +194,18 @@ class Agent(nn.Module):
     def q(self, h: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
         """Q of embedded states h (B, L) under contexts ctx (B or 1, K, C): (B, K, actions)."""
         z = h[:, None, :] if self.late_ctx is None else h[:, None, :] + self.late_ctx(ctx)
-        out = self.head(torch.relu(z))
+        z = torch.relu(z)
         if not self.psi:
-            return out
-        psi = out.view(*out.shape[:2], self.n_actions, self.n_features)
+            return self.head(z)
+        # Q_a = Σ_f ψ_{a,f} c~_f with ψ = W z + b, summed in the other order: M_a(c) = Σ_f W_{a,f,:} c~_f
+        # once per context, then Q_a = M_a(c)·z + b_a·c~. The same value, without the (B, K, A, F) tensor ψ.
         c = torch.cat([torch.ones_like(ctx[..., :1]), ctx], -1)
-        return torch.einsum("bkaf,bkf->bka", psi, c.expand(psi.shape[0], -1, -1))
+        weight = self.head.weight.view(self.n_actions, self.n_features, -1)
+        m = torch.einsum("bkf,afl->bkal", c, weight)
+        bias = c @ self.head.bias.view(self.n_actions, self.n_features).T
+        if len(m) == 1:  # contexts shared by the batch (relabelled goals): one (B, L) @ (L, A) per goal
+            return torch.einsum("bkl,kal->bka", z, m[0]) + bias
+        return torch.einsum("bkl,bkal->bka", z, m) + bias
 
     def forward(self, obs: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
         """Q(s, ·, c) for one context per state: (B, actions)."""
@@ -242,7 +238,9 @@ def td_loss(
         next_q = target_network.q(target_network.embed(data["next_obs"]), next_ctx)
         if args.target == "boltzmann":  # the expected value under the online network's Boltzmann policy
             online = q_network.q(q_network.embed(data["next_obs"]), next_ctx)
-            next_value = (torch.softmax(online / args.temperature, -1) * next_q).sum(-1)
+            # softmax by hand: torch.softmax over a last dim of 5 is 3x slower on CPU
+            weights = torch.exp((online - online.amax(-1, keepdim=True)) / args.temperature)
+            next_value = (weights * next_q).sum(-1) / weights.sum(-1)
         else:
             next_value = next_q.max(-1).values
         # Truncation is not termination: a time-limited step bootstraps from its final observation's
@@ -257,7 +255,7 @@ def greedy(q_network: Agent, dims, device: torch.device):
     """The greedy policy on a batch of observations, for evaluation."""
 
     def act(obs) -> np.ndarray:
-        base, ctx = split_obs(obs, *dims)
+        base, ctx = tools.split_obs(obs, *dims)
         with torch.no_grad():
             q = q_network(torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device))
         return q.argmax(1).cpu().numpy()
@@ -292,13 +290,8 @@ if __name__ == "__main__":
         "only discrete action space is supported"
     )
 
-    base_space = envs.envs[0].unwrapped.observation_space
-    obs_space = envs.single_observation_space
-    if isinstance(obs_space, gym.spaces.Dict):
-        ctx_dim = int(obs_space["context"].shape[0])
-    else:
-        ctx_dim = int(obs_space.shape[0]) - int(np.prod(base_space.shape)) if len(obs_space.shape) == 1 else 0
-    dims = (int(np.prod(base_space.shape)), ctx_dim)
+    base_space, dims = tools.observation_layout(envs)
+    ctx_dim = dims[1]
     n_actions = int(envs.single_action_space.n)
     q_network = Agent(base_space, ctx_dim, n_actions, args).to(device)
     optimizer = optim.Adam(q_network.parameters(), lr=args.learning_rate)
@@ -307,7 +300,7 @@ if __name__ == "__main__":
     rb = ReplayBuffer(args.buffer_size, base_space, ctx_dim)
     # Each training goal's context, computed once (from the env's own example data, or the goal itself).
     relabel = tools.make_relabeller(
-        args, run.encoder, lambda o: split_obs(tools.stack_observations([o]), *dims)[1][0], device
+        args, run.encoder, lambda o: tools.split_obs(tools.stack_observations([o]), *dims)[1][0], device
     )
 
     # A resumed run continues every state but the environments' (new episodes, from a seed of their own)
@@ -332,7 +325,7 @@ if __name__ == "__main__":
     envs.action_space.seed(env_seed)
     for iteration in range(start_iteration + 1, num_iterations + 1):
         global_step += args.num_envs
-        base, ctx = split_obs(obs, *dims)
+        base, ctx = tools.split_obs(obs, *dims)
         if global_step <= args.learning_starts:
             actions = envs.action_space.sample()
         else:
@@ -366,11 +359,11 @@ if __name__ == "__main__":
 
         # Under SAME_STEP autoreset `next_obs` already starts the next episode where one ended; the
         # transition's real next observation is infos["final_obs"].
-        next_base, next_ctx = (np.array(a) for a in split_obs(next_obs, *dims))
+        next_base, next_ctx = (np.array(a) for a in tools.split_obs(next_obs, *dims))
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             last = infos["final_obs"][i]
             last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
-            next_base[i], next_ctx[i] = (a[0] for a in split_obs(last, *dims))
+            next_base[i], next_ctx[i] = (a[0] for a in tools.split_obs(last, *dims))
         # Only termination is stored as the end of the return; truncations bootstrap (below).
         # What relabelling needs: her position after the step and whether she was caught on it.
         no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))

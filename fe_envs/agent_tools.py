@@ -145,6 +145,28 @@ def make_run_envs(
     return envs, eval_envs
 
 
+def observation_layout(envs: gym.vector.VectorEnv) -> tuple[gym.spaces.Box, tuple[int, int]]:
+    """``(base space, (base dim, context dim))`` of a vector env of ``make_env``'s stack: the env's own
+    observation space and how many numbers of each observation are the env's and the context's."""
+    base_space = envs.envs[0].unwrapped.observation_space
+    space = envs.single_observation_space
+    if isinstance(space, gym.spaces.Dict):
+        ctx_dim = int(space["context"].shape[0])
+    else:
+        ctx_dim = int(space.shape[0]) - int(np.prod(base_space.shape)) if len(space.shape) == 1 else 0
+    return base_space, (int(np.prod(base_space.shape)), ctx_dim)
+
+
+def split_obs(obs: Any, base_dim: int, ctx_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """A batch of observations as (base observation, context): a Dict, or the wrappers' concatenation."""
+    if isinstance(obs, dict):
+        return np.asarray(obs["observation"]), np.asarray(obs["context"], np.float32)
+    obs = np.asarray(obs)
+    if ctx_dim == 0:
+        return obs, np.zeros((len(obs), 0), np.float32)
+    return obs[:, :base_dim], obs[:, base_dim:].astype(np.float32)
+
+
 def evaluate(envs: gym.vector.VectorEnv, seed: int, act: Callable[[Any], np.ndarray]) -> dict[str, float]:
     """One episode in every sub-env, reset with ``seed`` (the same tasks every time), acting with
     ``act(observations)``: mean and std of the returns, mean length, and, where the env reports
