@@ -10,10 +10,17 @@ numpy <= 1.26.4):
 It is found through ``--authors-lib`` or ``$FE_AUTHORS_LIB`` (default /tmp/fe_lib_020) and imported from
 that folder by file location (``sys.path`` is left alone); without it the comparison records
 ``{"skipped": reason}``.
+
+Run alone, ``python -m benchmarks.encoder_speed_authors [--steps 1000] [--seeds 3] [--methods
+least_squares,inner_product] [--out benchmarks/results/encoder_speed_authors.json]`` compares both
+methods at each side's defaults (ours: ``FunctionEncoder``'s defaults, Gram penalty 1e-3; for least
+squares also ours at the library's penalty weight 1.0) and writes {meta, least_squares, inner_product},
+each in the ``authors_library`` format.
 """
 
 from __future__ import annotations
 
+import argparse
 import importlib.metadata
 import importlib.util
 import os
@@ -25,7 +32,7 @@ from typing import Any
 
 import torch
 
-from benchmarks import _timing
+from benchmarks import _output, _timing
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.encoder.families import quadratics
 
@@ -169,6 +176,11 @@ def _mse(model: Any, test: tuple[torch.Tensor, torch.Tensor], n_examples: int, b
     return float(torch.cat(errors).mean())
 
 
+# Our encoders of the comparison, by the key prefix of their figures: the library's penalty weight
+# ("ours"), that weight rescaled to the library's penalty-to-fit balance, and our encoder's default.
+VARIANTS = ("ours", "ours_balanced", "ours_default")
+
+
 def _one_seed(
     authors: types.ModuleType,
     seed: int,
@@ -176,8 +188,13 @@ def _one_seed(
     chunk: int,
     test: tuple[torch.Tensor, torch.Tensor],
     checkpoints: set[int],
+    method: str,
+    variants: tuple[str, ...],
 ) -> dict[str, Any]:
-    """Trains ours and theirs side by side on one seed's data, then ours with the library's balance."""
+    """Trains our first variant and theirs side by side on one seed's data, then our other variants.
+
+    Times per step are the first variant's and the library's, measured chunk by chunk in turn.
+    """
     c = AUTHORS_DEFAULTS
     f, n_ex, n_q = c["functions_per_step"], c["n_examples"], c["n_queries"]
     xs, ys, _ = quadratics(
@@ -186,41 +203,45 @@ def _one_seed(
     xs_t = torch.from_numpy(xs).reshape(steps, f, -1, 1)
     ys_t = torch.from_numpy(ys).reshape(steps, f, -1, 1)
 
-    def ours(gram_penalty: float) -> FunctionEncoder:
+    def ours(variant: str) -> FunctionEncoder:
         torch.manual_seed(seed)
+        kwargs = {"regularization": c["regularization"]}
         model = FunctionEncoder(
             1,
             1,
             c["n_basis"],
-            method=c["method"],
+            method=method,
             layout="shared",
             hidden_size=c["hidden_size"],
             n_layers=c["hidden_layers"],
-            regularization=c["regularization"],
-            gram_penalty=gram_penalty,
+            **kwargs,
         )
         model.fit_normalization(xs, ys)
+        if variant == "ours":
+            model.config["gram_penalty"] = c["norm_penalty"]
+        elif variant == "ours_balanced":
+            # We fit in units of y/σ_y, the library in y's own units, so the same penalty weight counts
+            # σ_y² times more against the fit here; this keeps the library's balance: weight / σ_y².
+            model.config["gram_penalty"] = c["norm_penalty"] / float(model.y_scale) ** 2
         return model
 
-    nominal = ours(c["norm_penalty"])
-    # We fit in units of y/σ_y, the library in y's own units, so the same penalty weight counts σ_y²
-    # times more against the fit here. This encoder keeps the library's balance: weight / σ_y².
-    balanced = ours(c["norm_penalty"] / float(nominal.y_scale) ** 2)
+    models = {variant: ours(variant) for variant in variants}
     torch.manual_seed(seed)
     theirs = authors.FunctionEncoder(
         input_size=(1,),
         output_size=(1,),
         data_type="deterministic",
         n_basis=c["n_basis"],
-        method=c["method"],
+        method=method,
         regularization_parameter=c["norm_penalty"],
         optimizer_kwargs={"lr": c["lr"]},
     )
+    first = models[variants[0]]
     # Both networks are 1 → 256 → 256 → 256 → 100 nn.Linear stacks built in the same order, so one
     # seed gives both the same initial weights: training is the only difference.
     identical = all(
         torch.equal(a, b)
-        for a, b in zip(nominal.basis_net.parameters(), theirs.basis_functions.parameters(), strict=True)
+        for a, b in zip(first.basis_net.parameters(), theirs.basis_functions.parameters(), strict=True)
     )
     ours_clock, theirs_clock = {"wall": 0.0, "cpu": 0.0}, {"wall": 0.0, "cpu": 0.0}
     curve: list[dict[str, Any]] = []
@@ -243,16 +264,18 @@ def _one_seed(
             curve.append(
                 {
                     "step": stop,
-                    "ours_mse": _mse(nominal, test, n_ex, f),
+                    f"{variants[0]}_mse": _mse(first, test, n_ex, f),
                     "theirs_mse": _mse(theirs, test, n_ex, f),
                 }
             )
 
-    def evaluate_balanced(start: int, stop: int) -> None:
-        if stop in checkpoints:
-            next(point for point in curve if point["step"] == stop)["ours_balanced_mse"] = _mse(
-                balanced, test, n_ex, f
-            )
+    def evaluator(variant: str) -> Callable[[int, int], None]:
+        def evaluate(start: int, stop: int) -> None:
+            if stop in checkpoints:
+                point = next(point for point in curve if point["step"] == stop)
+                point[f"{variant}_mse"] = _mse(models[variant], test, n_ex, f)
+
+        return evaluate
 
     fit = {
         "lr": c["lr"],
@@ -261,35 +284,45 @@ def _one_seed(
         "n_queries": n_q,
         "seed": seed,
     }
-    nominal.fit_batches(_chunks(xs_t, ys_t, chunk, ours_clock, theirs_then_evaluate), progress=False, **fit)
-    balanced.fit_batches(
-        _chunks(xs_t, ys_t, chunk, {"wall": 0.0, "cpu": 0.0}, evaluate_balanced), progress=False, **fit
-    )
+    first.fit_batches(_chunks(xs_t, ys_t, chunk, ours_clock, theirs_then_evaluate), progress=False, **fit)
+    for variant in variants[1:]:
+        models[variant].fit_batches(
+            _chunks(xs_t, ys_t, chunk, {"wall": 0.0, "cpu": 0.0}, evaluator(variant)), progress=False, **fit
+        )
     variance = float(test[1][:, n_ex:].var())
     final = curve[-1]
-    return {
-        "seed": seed,
-        "identical_initial_weights": identical,
-        "ours_mse": final["ours_mse"],
-        "theirs_mse": final["theirs_mse"],
-        "ours_balanced_mse": final["ours_balanced_mse"],
-        "ours_relative_mse": final["ours_mse"] / variance,
-        "theirs_relative_mse": final["theirs_mse"] / variance,
-        "ours_balanced_relative_mse": final["ours_balanced_mse"] / variance,
-        "ours_seconds_per_step": ours_clock["wall"] / steps,
-        "theirs_seconds_per_step": theirs_clock["wall"] / steps,
-        "step_time_ratio": ours_clock["wall"] / theirs_clock["wall"],
-        "ours_cpu_seconds_per_step": ours_clock["cpu"] / steps,
-        "theirs_cpu_seconds_per_step": theirs_clock["cpu"] / steps,
-        "cpu_step_time_ratio": ours_clock["cpu"] / theirs_clock["cpu"],
-        "curve": curve,
-    }
+    row: dict[str, Any] = {"seed": seed, "identical_initial_weights": identical}
+    for name in (*variants, "theirs"):
+        row[f"{name}_mse"] = final[f"{name}_mse"]
+        row[f"{name}_relative_mse"] = final[f"{name}_mse"] / variance
+    row.update(
+        {
+            "ours_seconds_per_step": ours_clock["wall"] / steps,
+            "theirs_seconds_per_step": theirs_clock["wall"] / steps,
+            "step_time_ratio": ours_clock["wall"] / theirs_clock["wall"],
+            "ours_cpu_seconds_per_step": ours_clock["cpu"] / steps,
+            "theirs_cpu_seconds_per_step": theirs_clock["cpu"] / steps,
+            "cpu_step_time_ratio": ours_clock["cpu"] / theirs_clock["cpu"],
+            "curve": curve,
+        }
+    )
+    return row
 
 
 def authors_library(
-    *, path: str, steps: int, seeds: tuple[int, ...], chunk: int, test_functions: int
+    *,
+    path: str,
+    steps: int,
+    seeds: tuple[int, ...],
+    chunk: int,
+    test_functions: int,
+    method: str = "least_squares",
+    variants: tuple[str, ...] = ("ours", "ours_balanced"),
 ) -> dict[str, Any]:
-    """Our encoder against the authors' library on identical quadratics; {"skipped": why} without it."""
+    """Our encoder against the authors' library on identical quadratics; {"skipped": why} without it.
+
+    ``variants`` (from ``VARIANTS``) are our encoders; the first is timed against the library's.
+    """
     authors, reason = import_authors_library(path)
     if authors is None:
         print(f"authors' library comparison skipped: {reason}")
@@ -304,11 +337,13 @@ def authors_library(
     checkpoints = {steps}
     while (point := min(checkpoints) // 2) >= chunk:
         checkpoints.add(point - point % chunk)
-    rows = [_one_seed(authors, seed, steps, chunk, test, checkpoints) for seed in seeds]
+    rows = [_one_seed(authors, seed, steps, chunk, test, checkpoints, method, variants) for seed in seeds]
     numbers = [key for key, value in rows[0].items() if isinstance(value, float)]
     return {
         "library": f"FunctionEncoder {_installed_version(path)} from {path}",
-        "config": dict(c, steps=steps, chunk=chunk, test_functions=test_functions),
+        "config": dict(
+            c, method=method, steps=steps, chunk=chunk, test_functions=test_functions, variants=list(variants)
+        ),
         "identical_initial_weights": all(row.pop("identical_initial_weights") for row in rows),
         "seeds": rows,
         "median": {key: _timing.median([row[key] for row in rows]) for key in numbers},
@@ -321,24 +356,65 @@ def authors_summary(authors: dict[str, Any]) -> list[str]:
     if "skipped" in authors:
         lines.append(f"\nauthors' library: skipped ({authors['skipped']})")
         return lines
+    names = [*authors["config"]["variants"], "theirs"]
     lines += [
-        f"\nquadratics, ours vs {authors['library']}, {authors['config']['steps']} steps each "
-        "(balanced: ours with the library's penalty-to-fit balance):",
-        "  seed      held-out MSE: ours  balanced   theirs    ms/step: ours theirs ratio   CPU ms/step: ours"
-        " theirs ratio",
+        f"\nquadratics, {authors['config']['method']}, ours vs {authors['library']}, "
+        f"{authors['config']['steps']} steps each (ours: the library's penalty weight; balanced: its "
+        "penalty-to-fit balance; default: our default), times of the first:",
+        "  seed     held-out MSE: "
+        + " ".join(f"{n:>13s}" for n in names)
+        + "   ms/step: ours theirs ratio   CPU ms/step: ours theirs ratio",
     ]
     for row in authors["seeds"] + [dict(authors["median"], seed="median")]:
         lines.append(
-            f"  {row['seed']!s:8s} {row['ours_mse']:17.4g} {row['ours_balanced_mse']:9.4g} "
-            f"{row['theirs_mse']:8.4g} "
-            f"{row['ours_seconds_per_step'] * 1e3:14.1f} {row['theirs_seconds_per_step'] * 1e3:6.1f} "
+            f"  {row['seed']!s:8s} {'':14s}"
+            + " ".join(f"{row[f'{n}_mse']:13.4g}" for n in names)
+            + f" {row['ours_seconds_per_step'] * 1e3:14.1f} {row['theirs_seconds_per_step'] * 1e3:6.1f} "
             f"{row['step_time_ratio']:5.2f} {row['ours_cpu_seconds_per_step'] * 1e3:18.1f} "
             f"{row['theirs_cpu_seconds_per_step'] * 1e3:6.1f} {row['cpu_step_time_ratio']:5.2f}"
         )
     for row in authors["seeds"]:
         points = "; ".join(
-            f"{p['step']}: {p['ours_mse']:.3g} / {p['ours_balanced_mse']:.3g} / {p['theirs_mse']:.3g}"
-            for p in row["curve"]
+            f"{p['step']}: " + " / ".join(f"{p[f'{n}_mse']:.3g}" for n in names) for p in row["curve"]
         )
-        lines.append(f"  seed {row['seed']}, MSE by step (ours / balanced / theirs): {points}")
+        lines.append(f"  seed {row['seed']}, MSE by step ({' / '.join(names)}): {points}")
     return lines
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Both methods against the library at each side's defaults; writes ``--out``."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--authors-lib", default=os.environ.get("FE_AUTHORS_LIB", DEFAULT_AUTHORS_LIB))
+    parser.add_argument("--steps", type=int, default=1000, help="gradient steps (its example: 1000)")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--methods", default="least_squares,inner_product")
+    parser.add_argument("--test-functions", type=int, default=100)
+    parser.add_argument("--out", default=str(_output.RESULTS / "encoder_speed_authors.json"))
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    began = time.perf_counter()
+    meta = {**_output.machine(), "torch_threads": torch.get_num_threads()}
+    meta.update(command=_output.command("benchmarks.encoder_speed_authors", argv))
+    result: dict[str, Any] = {"meta": meta}
+    for method in args.methods.split(","):
+        # Our default penalty only acts on least squares (the inner product has no Gram matrix).
+        variants = ("ours_default", "ours") if method == "least_squares" else ("ours_default",)
+        result[method] = authors_library(
+            path=args.authors_lib,
+            steps=args.steps,
+            seeds=tuple(range(args.seeds)),
+            chunk=max(1, args.steps // 8),
+            test_functions=args.test_functions,
+            method=method,
+            variants=variants,
+        )
+        print("\n".join(authors_summary(result[method])), flush=True)
+    meta["wall_s"] = round(time.perf_counter() - began, 1)
+    _output.write_json(args.out, result)
+    print(f"wrote {args.out} ({meta['wall_s']:.0f} s)")
+    return result
+
+
+if __name__ == "__main__":
+    main()
