@@ -114,6 +114,8 @@ class ReplayBuffer:
     whether she was caught on it: with a goal, they give the step's reward and termination.
     """
 
+    NAMES = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated", "position", "caught")
+
     def __init__(self, size: int, base_space: gym.spaces.Box, ctx_dim: int) -> None:
         self.size, self.pos, self.full = size, 0, False
         self.obs = np.zeros((size, *base_space.shape), base_space.dtype)
@@ -125,8 +127,6 @@ class ReplayBuffer:
         self.terminated = np.zeros(size, np.float32)
         self.position = np.zeros((size, 2), np.float32)
         self.caught = np.zeros(size, np.float32)
-
-    NAMES = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated", "position", "caught")
 
     def add(self, *values) -> None:
         """One row of each array in ``NAMES`` order, for every sub-env (position and caught: zeros
