@@ -285,7 +285,9 @@ if __name__ == "__main__":
 
     # Goal envs: every goal of every split once per evaluation (None: seeded episodes, eval_envs).
     goal_evals = tools.goal_evaluations(args, run.encoder)
-    envs, eval_envs = tools.make_run_envs(args, run.encoder, with_eval=goal_evals is None)
+    envs, eval_envs = tools.make_run_envs(
+        args, run.encoder, with_eval=goal_evals is None, run_dir=run.run_dir
+    )
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
         "only discrete action space is supported"
     )
@@ -388,9 +390,7 @@ if __name__ == "__main__":
             if iteration % 100 < args.train_frequency:  # about every 100 iterations
                 writer.add_scalar("losses/td_loss", loss.item(), global_step)
                 writer.add_scalar("losses/q_values", chosen.mean().item(), global_step)
-                sps = run.sps(global_step)
-                print("SPS:", sps)
-                writer.add_scalar("charts/SPS", sps, global_step)
+                run.report(global_step, num_iterations * args.num_envs)
 
         if args.eval_every and global_step >= next_eval and iteration < num_iterations:
             run_evaluation()

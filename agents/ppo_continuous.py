@@ -203,7 +203,7 @@ if __name__ == "__main__":
     run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
     rng, writer = run.rng, run.writer  # rng: the minibatch order
 
-    envs, eval_envs = tools.make_run_envs(args, run.encoder, rescale_actions)
+    envs, eval_envs = tools.make_run_envs(args, run.encoder, rescale_actions, run_dir=run.run_dir)
     assert isinstance(envs.single_action_space, gym.spaces.Box), "only continuous action space is supported"
 
     obs_dim = int(np.prod(envs.single_observation_space.shape))
@@ -373,9 +373,7 @@ if __name__ == "__main__":
         writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
         writer.add_scalar("losses/clipfrac", np.mean(clipfracs), global_step)
         writer.add_scalar("losses/explained_variance", explained_var, global_step)
-        sps = run.sps(global_step)
-        print("SPS:", sps)
-        writer.add_scalar("charts/SPS", sps, global_step)
+        run.report(global_step, args.num_iterations * args.batch_size)
 
         if iteration == args.num_iterations or (args.eval_every and iteration % args.eval_every == 0):
             final_eval = run_evaluation()

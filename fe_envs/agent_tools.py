@@ -56,6 +56,14 @@ class RunArgs:
     """override the registered time limit (default: the registered one)"""
     eval_episodes: int = 10
     """episodes per split and evaluation (one per evaluation environment)"""
+    capture_video: bool = False
+    """record the first training env's episodes into `<run_dir>/videos` (needs moviepy)"""
+    track: bool = False
+    """log to Weights & Biases too, syncing the TensorBoard run (needs wandb)"""
+    wandb_project_name: str = "fe-envs"
+    """the Weights & Biases project"""
+    wandb_entity: str | None = None
+    """the Weights & Biases team (default: your own)"""
 
 
 def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
@@ -83,6 +91,7 @@ def make_env(
     encoder: Any,
     kwargs: Mapping[str, Any],
     action_wrappers: Callable[[gym.Env], gym.Env] | None = None,
+    video_dir: str | None = None,
 ) -> Callable[[], gym.Env]:
     """A thunk making one environment with the whole wrapper stack, for ``SyncVectorEnv``.
 
@@ -98,10 +107,16 @@ def make_env(
         encoder: the ``FunctionEncoder`` shared by every env (``--context fe``), else None.
         kwargs: ``gym.make`` arguments of this env (the training kwargs or a split's).
         action_wrappers: applied last, to the finished stack.
+        video_dir: record this env's episodes there (``RecordVideo`` on the raw env; cleanrl's
+            ``--capture-video``), or None.
     """
 
     def thunk() -> gym.Env:
-        env = gym.make(env_id, **env_kwargs(args, env_id, kwargs))
+        if video_dir is None:
+            env = gym.make(env_id, **env_kwargs(args, env_id, kwargs))
+        else:
+            env = gym.make(env_id, render_mode="rgb_array", **env_kwargs(args, env_id, kwargs))
+            env = gym.wrappers.RecordVideo(env, video_dir, disable_logger=True)
         fe_kwargs = {"encoder": encoder, "source": args.context_source} if args.context == "fe" else {}
         env = with_context(env, args.context, **fe_kwargs)
         env = gym.wrappers.RecordEpisodeStatistics(env)
@@ -117,11 +132,16 @@ def make_vec(
     encoder: Any,
     kwargs: Mapping[str, Any],
     action_wrappers: Callable[[gym.Env], gym.Env] | None = None,
+    video_dir: str | None = None,
 ) -> gym.vector.SyncVectorEnv:
     """``n`` copies of ``make_env``'s env in a SyncVectorEnv with SAME_STEP autoreset: a finished
-    episode's last observation and info come in ``final_obs`` / ``final_info``."""
+    episode's last observation and info come in ``final_obs`` / ``final_info``. ``video_dir``: the
+    first env's episodes are recorded there."""
     return gym.vector.SyncVectorEnv(
-        [make_env(env_id, args, encoder, kwargs, action_wrappers) for _ in range(n)],
+        [
+            make_env(env_id, args, encoder, kwargs, action_wrappers, video_dir if i == 0 else None)
+            for i in range(n)
+        ],
         autoreset_mode=AutoresetMode.SAME_STEP,
     )
 
@@ -131,12 +151,17 @@ def make_run_envs(
     encoder: Any,
     action_wrappers: Callable[[gym.Env], gym.Env] | None = None,
     with_eval: bool = True,
+    run_dir: str | None = None,
 ) -> tuple[gym.vector.SyncVectorEnv, dict[str, gym.vector.SyncVectorEnv]]:
     """The training envs (``args.num_envs``, the family's ``train_kwargs``) and one vector env of
     ``args.eval_episodes`` envs per evaluation split of ``args.env_id`` (split name -> envs; none
-    without ``with_eval``, for an agent that evaluates with ``goal_evaluations`` instead)."""
+    without ``with_eval``, for an agent that evaluates with ``goal_evaluations`` instead). With
+    ``args.capture_video``, the first training env's episodes are recorded in ``<run_dir>/videos``."""
     family = family_of(args.env_id)
-    envs = make_vec(args.env_id, args.num_envs, args, encoder, family.train_kwargs, action_wrappers)
+    video_dir = os.path.join(run_dir, "videos") if args.capture_video and run_dir else None
+    envs = make_vec(
+        args.env_id, args.num_envs, args, encoder, family.train_kwargs, action_wrappers, video_dir
+    )
     splits = (family.eval_splits or {"train": (None, {})}) if with_eval else {}
     eval_envs = {
         name: make_vec(split_id or args.env_id, args.eval_episodes, args, encoder, kwargs, action_wrappers)
@@ -251,6 +276,21 @@ class Run:
     def sps(self, global_step: int) -> int:
         """Env steps per second this process has run."""
         return int((global_step - self.start_step) / (time.time() - self.start_time))
+
+    def report(self, global_step: int, total_steps: int) -> None:
+        """Logs ``charts/SPS`` and prints a progress line: steps done of the total, speed, the mean
+        episodic return of the last 10 episodes, and the time left at this speed."""
+        sps = self.sps(global_step)
+        self.writer.add_scalar("charts/SPS", sps, global_step)
+        returns = self.log.episodes["return"][-10:]
+        recent = f"{np.mean(returns):.3f}" if returns else "n/a"
+        left = (total_steps - global_step) / sps if sps > 0 else float("nan")
+        minutes, seconds = divmod(int(left), 60) if np.isfinite(left) else (0, 0)
+        print(
+            f"step {global_step:,}/{total_steps:,} ({100 * global_step / total_steps:.0f} %) | {sps:,} SPS | "
+            f"episodic return (last 10) {recent} | {minutes}m{seconds:02d}s left",
+            flush=True,
+        )
 
     def save(self, global_step: int, iteration: int, objects: dict[str, ckpt.Stateful]) -> None:
         """Writes ``<run_dir>/checkpoint.pt`` (see ``fe_envs.checkpoint.save_checkpoint``)."""

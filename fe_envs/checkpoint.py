@@ -30,6 +30,7 @@ CHECKPOINT_NAME = "checkpoint.pt"
 MAY_CHANGE_ON_RESUME = frozenset(
     {"total_timesteps", "num_iterations", "resume", "save_model", "checkpoint_every", "summary_path"}
     | {"runs_dir", "eval_every", "eval_episodes", "torch_threads", "cuda", "exp_name"}
+    | {"capture_video", "track", "wandb_project_name", "wandb_entity"}
 )
 
 
@@ -127,10 +128,29 @@ def open_run(args, checkpoint: dict | None):
     env_name = args.env_id.replace("/", "_")
     run_name = f"{env_name}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)
+    if getattr(args, "track", False):
+        _start_wandb(args, run_name)  # before the SummaryWriter, whose events it syncs
     writer = SummaryWriter(run_dir)
     table = "\n".join(f"|{key}|{value}|" for key, value in vars(args).items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
     return run_dir, run_name, writer
+
+
+def _start_wandb(args, run_name: str) -> None:
+    """cleanrl's ``--track``: a Weights & Biases run that mirrors the TensorBoard run."""
+    try:
+        import wandb
+    except ImportError as error:
+        message = "--track logs to Weights & Biases, which is not installed: pip install wandb"
+        raise SystemExit(message) from error
+    wandb.init(
+        project=args.wandb_project_name,
+        entity=args.wandb_entity,
+        sync_tensorboard=True,
+        config=vars(args),
+        name=run_name,
+        save_code=True,
+    )
 
 
 def load_run_encoder(args) -> tuple[FunctionEncoder | None, dict | None]:

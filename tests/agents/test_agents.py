@@ -149,3 +149,30 @@ def test_dqn(tmp_path, obs_type, context, extra):
         assert 0.0 <= metrics["success_rate"] <= 1.0
         assert metrics["final_distance"] >= 0.0
     assert len(summary["eval_history"]) == 2  # at step 20 and at the end
+
+
+def test_ppo_prints_progress_and_captures_video(tmp_path):
+    flags = ["--env-id", "fe/PendulumHiP-v0", "--context", "none", "--total-timesteps", "512"]
+    flags += ["--num-steps", "256", "--eval-every", "0", "--capture-video"]
+    done = run_cli("ppo_continuous.py", tmp_path, flags)
+    assert done.returncode == 0, done.stderr[-3000:]
+    # One line per update: steps done of the total, speed, recent return, time left.
+    progress = [line for line in done.stdout.splitlines() if line.startswith("step ")]
+    assert len(progress) == 2 and progress[-1].startswith("step 512/512 (100 %)"), done.stdout[-2000:]
+    assert "SPS" in progress[-1] and "episodic return (last 10) " in progress[-1] and "left" in progress[-1]
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    videos = list((run_dir / "videos").glob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 0
+
+
+def test_track_without_wandb_is_a_clear_error(tmp_path):
+    pytest.importorskip("tensorboard")
+    try:
+        import wandb  # noqa: F401
+
+        pytest.skip("wandb is installed: --track would start a real run")
+    except ImportError:
+        pass
+    flags = ["--env-id", "fe/PendulumHiP-v0", "--context", "none", "--total-timesteps", "256"]
+    done = run_cli("ppo_continuous.py", tmp_path, [*flags, "--num-steps", "256", "--track"])
+    assert done.returncode != 0 and "pip install wandb" in done.stderr
