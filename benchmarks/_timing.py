@@ -108,12 +108,3 @@ def paired_ratios(times: dict[str, list[float]], reference: str) -> dict[str, fl
 def summary(values: list[float]) -> dict[str, float]:
     """``{"median", "min", "max"}`` of ``values`` (over seeds, usually)."""
     return {"median": median(values), "min": float(min(values)), "max": float(max(values))}
-
-
-# Transitional: benchmarks/ray_scaling.py still imports this file as a top-level module (through a
-# sys.path edit, since its test runs it by path) and reads these three names here; the rest of the package
-# imports them from benchmarks._output. Remove with that file's move to package imports.
-try:
-    from benchmarks._output import machine, save_figure, write_json  # noqa: E402, F401
-except ImportError:  # imported as the top-level `_timing`, by a script run by path
-    from _output import machine, save_figure, write_json  # noqa: E402, F401

@@ -1,7 +1,7 @@
 """How Ray scales fe_envs on this machine: RLlib EnvRunners and ``fe-envs collect --ray``.
 
 Usage:
-    python benchmarks/ray_scaling.py [--quick] [--out PATH]
+    python -m benchmarks.ray_scaling [--quick] [--out PATH]
 
 Measures, in one run and on one local Ray:
 - sampling: env steps/s of fe/HalfCheetahHiP-v0 + FunctionEncodingWrapper (the shipped encoder, examples
@@ -176,7 +176,7 @@ def main() -> None:
     payload = {
         "meta": {
             **machine(),
-            "command": "python benchmarks/ray_scaling.py" + (" --quick" if args.quick else ""),
+            "command": "python -m benchmarks.ray_scaling" + (" --quick" if args.quick else ""),
             "quick": args.quick,
             "rounds": rounds,
             "load_average_1min_before": load_before,

@@ -10,8 +10,14 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLES = sorted(f for f in os.listdir(os.path.join(ROOT, "examples")) if f.endswith(".py"))
 
 
+# Examples of an optional extra: the module the extra installs.
+NEEDS = {"rllib_ppo.py": "ray"}
+
+
 @pytest.mark.parametrize("name", EXAMPLES)
 def test_example_runs(name, tmp_path):
+    if name in NEEDS:
+        pytest.importorskip(NEEDS[name], reason=f"{name} needs the fe-envs[{NEEDS[name]}] extra")
     result = subprocess.run(
         [sys.executable, os.path.join(ROOT, "examples", name)],
         cwd=tmp_path,
