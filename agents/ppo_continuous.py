@@ -54,8 +54,12 @@ class Args(RunArgs):
     """the number of parallel environments (SyncVectorEnv)"""
     num_steps: int = 2048
     """the number of steps to run in each environment per policy rollout"""
+    # cleanrl's defaults, kept here. The paper's tag PPO (Ingebrand et al., ICML 2024, Appendix; the library
+    # defaults of the PPO its code used) anneals neither: constant learning rate, unclipped value loss
+    # (recorded in the project's reference notes, shared/reference/upstream-facts.md, "Tag PPO").
+    # benchmarks/tag.py passes --no-anneal-lr --no-clip-vloss.
     anneal_lr: bool = True
-    """anneal the learning rate linearly to 0"""
+    """anneal the learning rate linearly to 0 (--no-anneal-lr: constant, the paper's tag setting)"""
     gamma: float = 0.99
     """the discount factor gamma"""
     gae_lambda: float = 0.95
@@ -69,7 +73,7 @@ class Args(RunArgs):
     clip_coef: float = 0.2
     """the surrogate clipping coefficient"""
     clip_vloss: bool = True
-    """use a clipped loss for the value function"""
+    """use a clipped loss for the value function (--no-clip-vloss: plain MSE, the paper's tag setting)"""
     ent_coef: float = 0.0
     """coefficient of the entropy"""
     vf_coef: float = 0.5

@@ -6,7 +6,8 @@ Usage:
 
 Runs ``agents/ppo_continuous.py`` on fe/TagPO-v0 with the paper's hyperparameters (the tag command line of
 docs/agents.md: lr 1e-4, γ 0.9, λ 0.95, vf 0.25, ent 0, 4×128 tanh, context again at the last hidden
-layer, 10 envs × 200 steps, 4 minibatches, no normalisation) once per context and seed, as niced
+layer, 10 envs × 200 steps, 4 minibatches, no normalisation, a constant learning rate and an unclipped
+value loss) once per context and seed, as niced
 subprocesses with one torch thread, at most ``--jobs`` at a time. Each run evaluates its greedy policy
 (the Gaussian mean) every ``eval_every`` updates against the training runners (``train``) and the
 held-out runners (``test``); the agent's JSON summary holds those evaluations, and this script reads
@@ -57,6 +58,7 @@ TAG_AGENT = [
     "--num-envs", "10", "--num-steps", "200", "--num-minibatches", "4", "--learning-rate", "1e-4",
     "--gamma", "0.9", "--gae-lambda", "0.95", "--vf-coef", "0.25", "--ent-coef", "0",
     "--hidden-size", "128", "--n-layers", "4", "--context-skip", "--no-norm-obs", "--no-norm-reward",
+    "--no-anneal-lr", "--no-clip-vloss",
 ]  # fmt: skip
 
 # name: (label, the variant's own flags)
