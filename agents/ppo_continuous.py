@@ -186,15 +186,15 @@ class Agent(nn.Module):
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
 
 
-def evaluate(agent: Agent, envs: gym.vector.VectorEnv, seed: int, device: torch.device) -> dict:
-    """One deterministic episode (the mean action) in every sub-environment; same seeds every time."""
+def greedy_policy(agent: Agent, device: torch.device):
+    """The deterministic policy (the mean action) on a batch of observations, for the evaluations."""
 
-    def act(obs: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray, reset_infos: list[dict] | None = None) -> np.ndarray:
         with torch.no_grad():
             x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
             return agent.actor_mean(x).cpu().numpy()
 
-    return tools.evaluate(envs, seed, act)
+    return act
 
 
 if __name__ == "__main__":
@@ -207,7 +207,11 @@ if __name__ == "__main__":
     run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
     rng, writer = run.rng, run.writer  # rng: the minibatch order
 
-    envs, eval_envs = tools.make_run_envs(args, run.encoder, rescale_actions, run_dir=run.run_dir)
+    # Tag: every runner of each split, equally often, on fixed episodes; other envs: one vector env per split.
+    runner_evals = tools.runner_evaluations(args, run.encoder, rescale_actions)
+    envs, eval_envs = tools.make_run_envs(
+        args, run.encoder, rescale_actions, with_eval=runner_evals is None, run_dir=run.run_dir
+    )
     assert isinstance(envs.single_action_space, gym.spaces.Box), "only continuous action space is supported"
 
     obs_dim = int(np.prod(envs.single_observation_space.shape))
@@ -237,8 +241,11 @@ if __name__ == "__main__":
         return agent.normalize(x)
 
     def run_evaluation() -> dict:
-        seed = args.seed + tools.EVAL_SEED_OFFSET
-        result = {name: evaluate(agent, e, seed, device) for name, e in eval_envs.items()}
+        seed, act = args.seed + tools.EVAL_SEED_OFFSET, greedy_policy(agent, device)
+        if runner_evals is not None:
+            result = {name: e.run(act, seed) for name, e in runner_evals.items()}
+        else:
+            result = {name: tools.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
 
     next_obs_raw, _ = envs.reset(seed=env_seed)
@@ -385,4 +392,4 @@ if __name__ == "__main__":
         if args.save_model and (last or (args.checkpoint_every and iteration % args.checkpoint_every == 0)):
             run.save(global_step, iteration, stateful)
 
-    run.finish(agent, global_step, final_eval, [envs, *eval_envs.values()])
+    run.finish(agent, global_step, final_eval, [envs, *eval_envs.values(), *(runner_evals or {}).values()])
