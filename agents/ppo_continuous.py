@@ -1,8 +1,10 @@
 """PPO for Box actions, zero-shot across tasks with one flag (after cleanrl's ppo_continuous_action.py).
 
-`--context none|fe|oracle` chooses what the agent is told about the episode's task: nothing, the
-function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper),
-or the true task (TaskContextWrapper; for tag the paper's one-hot "OHE" baseline). Held-out
+`--context none|fe|oracle|transformer` chooses what the agent is told about the episode's task: nothing,
+the function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper),
+the true task (TaskContextWrapper; for tag the paper's one-hot "OHE" baseline), or a context vector that a
+transformer computes from the reset's example pairs (fe_envs.contexts; the paper's "PPO + Trans"), trained
+with the PPO loss. Held-out
 tasks are evaluated deterministically, with no training on them, every `--eval-every` updates and at
 the end; a JSON summary is written beside the TensorBoard logs.
 
@@ -27,7 +29,9 @@ from torch.distributions.normal import Normal
 import fe_envs
 from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
+from fe_envs import contexts
 from fe_envs.agent_tools import RunArgs
+from fe_envs.catalog import family_of
 
 gym.register_envs(fe_envs)
 
@@ -94,6 +98,14 @@ class Args(RunArgs):
     """activation of the hidden layers"""
     context_skip: bool = False
     """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
+    transformer_context_dim: int = 20
+    """--context transformer: size of the context vector (20, as many as the tag encoder's coefficients)"""
+    transformer_d_model: int = 64
+    """--context transformer: width of the embeddings and of attention"""
+    transformer_heads: int = 4
+    """--context transformer: attention heads"""
+    transformer_layers: int = 2
+    """--context transformer: encoder layers"""
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""
@@ -160,13 +172,24 @@ class MLP(nn.Module):
 
 
 class Agent(nn.Module):
-    def __init__(self, obs_dim: int, ctx_dim: int, action_dim: int, args: Args) -> None:
+    """Actor and critic over the observation (whose tail is the context the wrappers appended), or, with
+    a `context_net` (--context transformer), over the observation and the context `inputs` appends."""
+
+    def __init__(
+        self, obs_dim: int, ctx_dim: int, action_dim: int, args: Args, context_net: nn.Module | None = None
+    ) -> None:
         super().__init__()
         self.norm_obs = args.norm_obs
         self.obs_rms = RunningMeanStd((obs_dim,))
-        self.critic = MLP(obs_dim, ctx_dim, 1, args, out_std=1.0)
-        self.actor_mean = MLP(obs_dim, ctx_dim, action_dim, args, out_std=0.01)
+        self.context_net = context_net  # its weights are the agent's: the PPO loss trains it
+        net_in = obs_dim + (ctx_dim if context_net is not None else 0)
+        self.critic = MLP(net_in, ctx_dim, 1, args, out_std=1.0)
+        self.actor_mean = MLP(net_in, ctx_dim, action_dim, args, out_std=0.01)
         self.actor_logstd = nn.Parameter(torch.zeros(1, action_dim))
+
+    def inputs(self, obs: torch.Tensor, context: torch.Tensor | None) -> torch.Tensor:
+        """The networks' input: the (normalised) observation, then the learned context if there is one."""
+        return obs if context is None else torch.cat([obs, context], -1)
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
         if not self.norm_obs:
@@ -192,6 +215,8 @@ def greedy_policy(agent: Agent, device: torch.device):
     def act(obs: np.ndarray, reset_infos: list[dict] | None = None) -> np.ndarray:
         with torch.no_grad():
             x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
+            if agent.context_net is not None:
+                x = agent.inputs(x, contexts.contexts_of_infos(agent.context_net, reset_infos, device))
             return agent.actor_mean(x).cpu().numpy()
 
     return act
@@ -217,7 +242,22 @@ if __name__ == "__main__":
     obs_dim = int(np.prod(envs.single_observation_space.shape))
     ctx_dim = obs_dim - int(np.prod(envs.envs[0].unwrapped.observation_space.shape))
     action_dim = int(np.prod(envs.single_action_space.shape))
-    agent = Agent(obs_dim, ctx_dim, action_dim, args).to(device)
+    learned = args.context == "transformer"
+    context_net = None
+    if learned:
+        if runner_evals is None:
+            raise ValueError(
+                "--context transformer reads each evaluation episode's examples, which only tag's "
+                f"evaluation (every runner) hands the policy; received --env-id {args.env_id}"
+            )
+        family = family_of(args.env_id)
+        context_net = contexts.ExampleSetTransformer(
+            family.n, family.m, args.transformer_context_dim, d_model=args.transformer_d_model,
+            n_heads=args.transformer_heads, n_layers=args.transformer_layers,
+            dim_feedforward=2 * args.transformer_d_model,
+        )  # fmt: skip
+        ctx_dim = args.transformer_context_dim
+    agent = Agent(obs_dim, ctx_dim, action_dim, args, context_net).to(device)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     return_rms = RunningMeanStd()  # for --norm-reward
     discounted_return = np.zeros(args.num_envs)
@@ -228,6 +268,7 @@ if __name__ == "__main__":
     rewards = torch.zeros((args.num_steps, args.num_envs)).to(device)
     dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
     values = torch.zeros((args.num_steps, args.num_envs)).to(device)
+    episode_rows = torch.zeros((args.num_steps, args.num_envs), dtype=torch.long)  # transformer: the episode
 
     # A resumed run starts new episodes (the discounted return restarts with them).
     stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
@@ -248,24 +289,40 @@ if __name__ == "__main__":
             result = {name: tools.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
 
-    next_obs_raw, _ = envs.reset(seed=env_seed)
+    next_obs_raw, reset_infos = envs.reset(seed=env_seed)
     envs.action_space.seed(env_seed)
     next_obs = observe(next_obs_raw)
     next_done = torch.zeros(args.num_envs).to(device)
+    # --context transformer: each episode's examples, and the current episodes' contexts (recomputed
+    # when the weights or the episodes change; in the update, again with gradients).
+    episodes = contexts.EpisodeContexts(args.num_envs, device)
+    if learned:
+        for i, info in enumerate(contexts.vector_reset_infos(reset_infos, range(args.num_envs))):
+            episodes.start(i, info)
+
+    def current_contexts() -> torch.Tensor | None:
+        if not learned:
+            return None
+        with torch.no_grad():
+            return episodes.contexts(agent.context_net, torch.as_tensor(episodes.row))
 
     final_eval = None
     for iteration in range(start_iteration + 1, args.num_iterations + 1):
         if args.anneal_lr:
             frac = 1.0 - (iteration - 1.0) / args.num_iterations
             optimizer.param_groups[0]["lr"] = frac * args.learning_rate
+        if learned:
+            episodes.keep_current()
+        context = current_contexts()
 
         for step in range(0, args.num_steps):
             global_step += args.num_envs
             obs[step] = next_obs
             dones[step] = next_done
+            episode_rows[step] = torch.as_tensor(episodes.row)
 
             with torch.no_grad():
-                action, logprob, _, value = agent.get_action_and_value(next_obs)
+                action, logprob, _, value = agent.get_action_and_value(agent.inputs(next_obs, context))
                 values[step] = value.flatten()
             actions[step] = action
             logprobs[step] = logprob
@@ -289,14 +346,27 @@ if __name__ == "__main__":
                     np.asarray(infos["final_obs"][i], np.float32)[None], device=device
                 )
                 with torch.no_grad():
-                    reward[i] += args.gamma * agent.get_value(agent.normalize(final_obs)).item()
+                    x = agent.inputs(
+                        agent.normalize(final_obs), None if context is None else context[i : i + 1]
+                    )
+                    reward[i] += args.gamma * agent.get_value(x).item()
             rewards[step] = reward
+            if (
+                learned and episode_over.any()
+            ):  # under SAME_STEP autoreset, infos hold the new episodes' reset
+                for i, info in zip(
+                    np.flatnonzero(episode_over),
+                    contexts.vector_reset_infos(infos, np.flatnonzero(episode_over)),
+                    strict=True,
+                ):
+                    episodes.start(int(i), info)
+                context = current_contexts()
             next_obs = observe(next_obs_raw)
             next_done = torch.as_tensor(episode_over, dtype=torch.float32, device=device)
 
         # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)
         with torch.no_grad():
-            next_value = agent.get_value(next_obs).reshape(1, -1)
+            next_value = agent.get_value(agent.inputs(next_obs, context)).reshape(1, -1)
             advantages = torch.zeros_like(rewards).to(device)
             lastgaelam = 0
             for t in reversed(range(args.num_steps)):
@@ -318,6 +388,7 @@ if __name__ == "__main__":
         b_advantages = advantages.reshape(-1)
         b_returns = returns.reshape(-1)
         b_values = values.reshape(-1)
+        b_rows = episode_rows.reshape(-1)
 
         b_inds = np.arange(args.batch_size)
         clipfracs = []
@@ -327,8 +398,10 @@ if __name__ == "__main__":
                 end = start + args.minibatch_size
                 mb_inds = b_inds[start:end]
 
+                # --context transformer: the contexts again, with gradients, so that the loss trains it
+                mb_context = episodes.contexts(agent.context_net, b_rows[mb_inds]) if learned else None
                 _, newlogprob, entropy, newvalue = agent.get_action_and_value(
-                    b_obs[mb_inds], b_actions[mb_inds]
+                    agent.inputs(b_obs[mb_inds], mb_context), b_actions[mb_inds]
                 )
                 logratio = newlogprob - b_logprobs[mb_inds]
                 ratio = logratio.exp()

@@ -21,6 +21,7 @@ from gymnasium.vector import AutoresetMode
 
 from fe_envs import checkpoint as ckpt
 from fe_envs.catalog import family_of
+from fe_envs.contexts import TRANSFORMER_EXAMPLES
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.wrappers import with_context
 
@@ -46,8 +47,9 @@ class RunArgs:
     """checkpoint every `--checkpoint-every` and at the end; save the final network's state_dict too"""
     resume: str | None = None
     """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run"""
-    context: Literal["none", "fe", "oracle"] = "fe"
-    """task information in the observation: none, function-encoder coefficients, or the true task"""
+    context: Literal["none", "fe", "oracle", "transformer"] = "fe"
+    """task information in the observation: none, function-encoder coefficients, the true task, or
+    (PPO) a transformer over the reset's examples trained with the RL loss (fe_envs.contexts)"""
     context_source: Literal["examples", "online"] = "examples"
     """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
     encoder_path: str | None = None
@@ -72,14 +74,17 @@ class RunArgs:
 def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The ``gym.make`` arguments of one of the agent's envs: ``kwargs``, then what ``args`` sets.
 
-    Example data is only read by the encoder at reset, so it is turned off (``n_example_points=0``)
-    unless the context is ``fe`` from examples; ``--n-example-points`` and ``--max-episode-steps`` apply
-    where given, and the family's ``agent_options`` (e.g. ``obs_type``) are taken from ``args``.
+    Example data is only read at reset, by the encoder or the transformer, so it is turned off
+    (``n_example_points=0``) unless the context is ``fe`` from examples or ``transformer`` (default
+    ``fe_envs.contexts.TRANSFORMER_EXAMPLES`` points); ``--n-example-points`` and ``--max-episode-steps``
+    apply where given, and the family's ``agent_options`` (e.g. ``obs_type``) are taken from ``args``.
     """
     family = family_of(env_id)
     out = dict(kwargs)
     out.update({name: getattr(args, name) for name in family.agent_options if hasattr(args, name)})
-    if not (args.context == "fe" and args.context_source == "examples"):
+    if args.context == "transformer":
+        out["n_example_points"] = args.n_example_points or TRANSFORMER_EXAMPLES
+    elif not (args.context == "fe" and args.context_source == "examples"):
         out["n_example_points"] = 0
     elif args.n_example_points is not None:
         out["n_example_points"] = args.n_example_points
@@ -121,7 +126,8 @@ def make_env(
             env = gym.make(env_id, render_mode="rgb_array", **env_kwargs(args, env_id, kwargs))
             env = gym.wrappers.RecordVideo(env, video_dir, disable_logger=True)
         fe_kwargs = {"encoder": encoder, "source": args.context_source} if args.context == "fe" else {}
-        env = with_context(env, args.context, **fe_kwargs)
+        # The transformer reads the reset's examples from info: the observation stays the env's own.
+        env = with_context(env, "none" if args.context == "transformer" else args.context, **fe_kwargs)
         env = gym.wrappers.RecordEpisodeStatistics(env)
         return action_wrappers(env) if action_wrappers is not None else env
 

@@ -14,6 +14,7 @@ import torch
 import fe_envs
 from fe_envs import agent_tools as tools
 from fe_envs.encoder import FunctionEncoder
+from fe_envs.envs._tag_league import default_league
 
 gym.register_envs(fe_envs)
 
@@ -33,7 +34,7 @@ def still(obs, reset_infos):
 
 def test_every_runner_of_each_split_is_played_equally_often():
     evals = evaluations("none", n_envs=3, rounds=2)
-    league = fe_envs.envs.tag.default_league()
+    league = default_league()
     assert set(evals) == {"train", "test"}
     for split, runners in (("train", league.train_ids), ("test", league.test_ids)):
         evals[split].run(still, seed=5)
@@ -101,7 +102,7 @@ def test_ppo_summary_stores_every_runner_and_the_references(tmp_path):
 
     flags = ["--env-id", "fe/TagPO-v0", "--context", "oracle", "--eval-rounds", "2", *PPO_TINY]
     summary, scalars = run_agent("ppo_continuous.py", tmp_path, flags)
-    league = fe_envs.envs.tag.default_league()
+    league = default_league()
     for split, runners in (("train", league.train_ids), ("test", league.test_ids)):
         metrics = summary["eval"][split]
         assert {f"return/runner_{i}" for i in runners} | {f"reference/{r}" for r in tools.REFERENCES} <= set(

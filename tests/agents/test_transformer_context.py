@@ -1,0 +1,111 @@
+"""--context transformer: the context network's shapes, gradients from the PPO loss into it, a CLI run."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import tyro
+
+from fe_envs import contexts
+from tests.agents.test_agents import PPO_TINY, check_run, run_agent
+
+PPO_PATH = Path(__file__).resolve().parents[2] / "agents" / "ppo_continuous.py"
+TINY_TRANSFORMER = ["--transformer-d-model", "16", "--transformer-heads", "2", "--transformer-layers", "1"]
+
+
+def small_net(context_dim: int = 6) -> contexts.ExampleSetTransformer:
+    torch.manual_seed(0)
+    return contexts.ExampleSetTransformer(
+        2, 5, context_dim, d_model=16, n_heads=2, n_layers=1, dim_feedforward=32
+    )
+
+
+def test_context_shapes_and_set_invariance():
+    net = small_net()
+    x, y = torch.randn(3, 20, 2), torch.rand(3, 20, 5)
+    context = net(x, y)
+    assert context.shape == (3, 6)
+    order = torch.randperm(20, generator=torch.Generator().manual_seed(1))
+    torch.testing.assert_close(net(x[:, order], y[:, order]), context)  # a set: no positional encoding
+    assert not torch.allclose(context[0], context[1])
+    with pytest.raises(ValueError, match=r"expected ex_x \(f, e, 2\) and ex_y \(f, e, 5\)"):
+        net(x, y[..., :4])
+
+
+def test_episode_contexts_hand_each_step_its_episodes_context():
+    net, episodes = small_net(), contexts.EpisodeContexts(2, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    infos = [
+        {"function_data": {"x": rng.uniform(-1, 1, (10, 2)), "y": rng.uniform(0, 1, (10, 5))}}
+        for _ in range(3)
+    ]
+    episodes.start(0, infos[0])
+    episodes.start(1, infos[1])
+    episodes.start(0, infos[2])  # slot 0's next episode
+    rows = torch.tensor([2, 1, 2, 0])
+    expected = contexts.contexts_of_infos(net, [infos[2], infos[1], infos[2], infos[0]], "cpu")
+    torch.testing.assert_close(episodes.contexts(net, rows), expected)
+    episodes.keep_current()  # a new rollout keeps the running episodes only
+    torch.testing.assert_close(episodes.contexts(net, torch.tensor([0, 1])), expected[:2])
+    with pytest.raises(ValueError, match="function_data"):
+        episodes.start(0, {"task": 1})
+
+
+def test_ppo_loss_reaches_the_transformer():
+    spec = importlib.util.spec_from_file_location("ppo_continuous", PPO_PATH)
+    ppo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ppo)
+    args = tyro.cli(ppo.Args, args=["--context", "transformer", "--context-skip", "--hidden-size", "8"])
+    net = small_net(args.transformer_context_dim)
+    agent = ppo.Agent(2, args.transformer_context_dim, 5, args, net)
+    assert any(p is net.head.weight for p in agent.parameters())  # the optimizer gets it
+    episodes = contexts.EpisodeContexts(2, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    for slot in range(2):
+        episodes.start(
+            slot, {"function_data": {"x": rng.uniform(-1, 1, (10, 2)), "y": rng.uniform(0, 1, (10, 5))}}
+        )
+    obs, rows = torch.randn(6, 2), torch.tensor([0, 1, 0, 1, 1, 0])
+    x = agent.inputs(obs, episodes.contexts(agent.context_net, rows))
+    _, logprob, _, value = agent.get_action_and_value(x, torch.randn(6, 5))
+    (-(logprob * torch.randn(6)).mean() + (value**2).mean()).backward()
+    for name, parameter in net.named_parameters():
+        assert parameter.grad is not None and parameter.grad.abs().sum() > 0, name
+
+
+def test_ppo_transformer_cli_logs_a_return_and_trains_the_transformer(tmp_path):
+    flags = [
+        "--env-id",
+        "fe/TagPO-v0",
+        "--context",
+        "transformer",
+        "--n-example-points",
+        "20",
+        "--context-skip",
+    ]
+    flags += [*PPO_TINY, *TINY_TRANSFORMER, "--save-model", "--seed", "2"]
+    summary, scalars = run_agent("ppo_continuous.py", tmp_path / "trained", flags)
+    check_run(summary, scalars, {"train", "test"}, steps=40)
+    assert summary["args"]["context"] == "transformer"
+    assert {"reference/region", "return/runner_1"} <= set(summary["eval"]["test"])
+    # The same seed without learning keeps the initial weights: training moved the transformer's.
+    run_agent("ppo_continuous.py", tmp_path / "frozen", [*flags, "--learning-rate", "0"])
+    trained, frozen = (
+        torch.load(next((tmp_path / d / "runs").glob("*/*.cleanrl_model"))) for d in ("trained", "frozen")
+    )
+    keys = [k for k in trained if k.startswith("context_net.")]
+    assert keys
+    assert any(not torch.equal(trained[k], frozen[k]) for k in keys)
+
+
+def test_transformer_context_needs_an_evaluation_with_examples(tmp_path):
+    from tests.agents.test_agents import run_cli
+
+    done = run_cli(
+        "ppo_continuous.py",
+        tmp_path,
+        ["--env-id", "fe/PendulumHiP-v0", "--context", "transformer", *PPO_TINY],
+    )
+    assert done.returncode != 0 and "only tag's evaluation" in done.stderr
