@@ -109,3 +109,16 @@ def test_transformer_context_needs_an_evaluation_with_examples(tmp_path):
         ["--env-id", "fe/PendulumHiP-v0", "--context", "transformer", *PPO_TINY],
     )
     assert done.returncode != 0 and "only tag's evaluation" in done.stderr
+
+
+def test_ppo_transformer_run_resumes(tmp_path):
+    flags = ["--env-id", "fe/TagPO-v0", "--context", "transformer", "--n-example-points", "20"]
+    flags += [*PPO_TINY, *TINY_TRANSFORMER, "--save-model", "--checkpoint-every", "1"]
+    half = [*flags, "--total-timesteps", "20"]  # the later --total-timesteps wins (tyro)
+    run_agent("ppo_continuous.py", tmp_path, half, summary="first.json")
+    (checkpoint,) = (tmp_path / "runs").glob("*/checkpoint.pt")
+    summary, scalars = run_agent(
+        "ppo_continuous.py", tmp_path, [*flags, "--resume", str(checkpoint)], "second.json"
+    )
+    check_run(summary, scalars, {"train", "test"}, steps=40)
+    assert summary["resumed_from"]["global_step"] == 20
