@@ -30,7 +30,7 @@ CHECKPOINT_NAME = "checkpoint.pt"
 MAY_CHANGE_ON_RESUME = frozenset(
     {"total_timesteps", "num_iterations", "resume", "save_model", "checkpoint_every", "summary_path"}
     | {"runs_dir", "eval_every", "eval_episodes", "torch_threads", "cuda", "exp_name"}
-    | {"capture_video", "track", "wandb_project_name", "wandb_entity"}
+    | {"capture_video", "track", "wandb_project_name", "wandb_entity", "eval_rounds"}
 )
 
 
