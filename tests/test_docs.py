@@ -105,7 +105,13 @@ def tag_test_return(variant: str) -> float:
 FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
     (
         "README.md",
-        "least-squares function encoder has {}× the transformer's held-out MSE",
+        "the paper's function encoder (inner product) has {}×",
+        lambda: result("sysid.json")["ratios"]["fe_inner_product_to_transformer"],
+        ".2f",
+    ),
+    (
+        "README.md",
+        "later method) has {}× at",
         lambda: result("sysid.json")["ratios"]["fe_least_squares_to_transformer"],
         ".2f",
     ),
@@ -127,6 +133,18 @@ FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
             / result("pacman.json")["paper"]["steps"]
         ),
         ".0f",
+    ),
+    (
+        "docs/results.md",
+        "| FE (inner product) / transformer MSE | 0.80 (−19.7 %) | **{}**",
+        lambda: result("sysid.json")["ratios"]["fe_inner_product_to_transformer"],
+        ".2f",
+    ),
+    (
+        "docs/results.md",
+        "| FE (least squares) / transformer MSE | – (later work) | **{}** |",
+        lambda: result("sysid.json")["ratios"]["fe_least_squares_to_transformer"],
+        ".2f",
     ),
     (
         "docs/results.md",

@@ -46,7 +46,8 @@ retrained, so an interrupted run resumes and the seeds can train in parallel pro
 
 ``--ablation basis`` trains FE variants for several numbers of basis functions, ``--ablation examples``
 for several numbers of example points (used for training and evaluation alike), each beside the
-transformer, for ``ablation_steps`` (half the main run's, as in the paper).
+transformer, for ``ablation_steps`` (the paper ablated after half its steps: 500 at ``--scale paper``; 100
+at CPU scale, a tenth of the main run).
 
 Outputs, in ``--out-dir``: sysid.json, sysid.png (MSE against step: median, shaded min–max) and sysid.md
 (the table); ablation_basis.json/.png and ablation_examples.json/.png. File names get ``_<scale>`` except
@@ -72,7 +73,8 @@ JSON keys (sysid.json):
         same for OOD under ``ood``), rollout_<horizon>_to_mlp: {model: median error at the horizon over
         the MLP's}}
     rollout: {horizon, functions, starts, unit, models: {name: {label, error (seeds × horizon),
-        error_at_horizon_summary}}, error_at_horizon_to_mlp}
+        error_at_horizon_summary}}, error_at_horizon_to_mlp,
+        error_to_mlp_at {"1", "10", "<horizon>": {model: ratio}}}
     paper: the paper's figures at 1000 steps, for comparison
 ablation_<axis>.json: meta, scale, data, seeds, ablation_steps, axis, values, models: {name: {label,
     configs (per value), test_mse (values × seeds), summary (per value: {median, min, max})}},

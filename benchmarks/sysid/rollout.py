@@ -113,4 +113,15 @@ def rollout_errors(trained: list[list[Model]], data: Data, scale: Scale) -> dict
         "error_at_horizon_to_mlp": {
             name: float(np.median(v) / np.median(at_horizon["mlp"])) for name, v in at_horizon.items()
         },
+        # Errors saturate at the spread of the states within tens of steps; earlier horizons still rank.
+        "error_to_mlp_at": {
+            str(t): {
+                name: float(
+                    np.median([c[t - 1] for c in curves]) / np.median([c[t - 1] for c in errors["mlp"]])
+                )
+                for name, curves in errors.items()
+            }
+            for t in sorted({1, 10, scale.rollout_horizon})
+            if t <= scale.rollout_horizon
+        },
     }
