@@ -59,13 +59,19 @@ class StreamingCoefficients:
         self._buffer_x = np.empty((self.buffer_size, n), dtype=np.float32)
         self._buffer_y = np.empty((self.buffer_size, m), dtype=np.float32)
         self._diagonal = np.arange(encoder.n_basis)
+        self._weights_version: tuple | None = None
         self.reset()
 
     def reset(self) -> None:
         """Forgets every point (a new function, e.g. a new episode)."""
-        # A copy of the weights, taken anew per function so that training or moving the encoder in
-        # between is seen (about 50 µs for the shipped cheetah encoder).
-        self._numpy_nets = _numpy_networks(self.encoder)
+        # A copy of the weights, retaken only when a tensor changed (trained, loaded or moved) since the
+        # last: a new function per 50-step tag episode would otherwise copy the basis every episode.
+        version = tuple(
+            (t.data_ptr(), t._version) for t in (*self.encoder.parameters(), *self.encoder.buffers())
+        )
+        if version != getattr(self, "_weights_version", None):
+            self._numpy_nets = _numpy_networks(self.encoder)
+            self._weights_version = version
         k = self.encoder.n_basis
         lead = () if self.encoder.layout == "shared" else (self.encoder.output_dim,)
         # The sums live in numpy float64: a k × k solve there costs a fraction of torch's dispatch.
