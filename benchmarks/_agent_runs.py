@@ -22,50 +22,93 @@ from benchmarks._output import RESULTS, ROOT, write_text
 from benchmarks._timing import summary
 
 
-def run_agents(jobs_spec: list[tuple[str, int, list[str]]], work_dir: Path, jobs: int) -> dict:
-    """Runs ``python <cmd> --seed S --summary-path ...`` for every (variant, seed, cmd), ``jobs`` at a time.
+def run_agents(
+    jobs_spec: list[tuple[str, int, list[str]]],
+    work_dir: Path,
+    jobs: int,
+    finished_dir: Path | None = None,
+    max_new: int | None = None,
+) -> dict:
+    """Runs ``python <cmd> --seed S`` for every (variant, seed, cmd), ``jobs`` at a time, resumably.
 
-    Each process is niced and limited to one thread; a summary already in ``work_dir`` from the same
-    command line is reused (so an interrupted benchmark resumes). Returns {variant: {seed: summary}}.
+    A study may be spread over several sittings:
+
+    - a run whose summary is in ``finished_dir`` (default ``work_dir``) beside a ``.cmd`` file holding
+      the same command line (``python <cmd> --seed S``, no paths) is finished and not run again;
+    - every run checkpoints (``--save-model``) into ``work_dir/runs/<variant>__<seed>``; a run stopped
+      there continues from its latest checkpoint (``--resume``) instead of starting afresh;
+    - ``max_new`` starts at most that many unfinished runs this sitting, in ``jobs_spec`` order.
+
+    Each process is niced and limited to one thread. Returns {variant: {seed: summary}} for the runs
+    that are finished; the caller says which are missing.
     """
+    finished_dir = Path(finished_dir or work_dir)
+    finished_dir.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    pending = list(jobs_spec)
-    running: list[tuple[str, int, subprocess.Popen, Path, Any]] = []
     summaries: dict[str, dict[int, dict]] = {}
+    pending = []
+    for variant, seed, cmd in jobs_spec:
+        summary_path = finished_dir / f"{variant}__{seed}.json"
+        line = shell_line([*cmd, "--seed", str(seed)])
+        command_path = summary_path.with_suffix(".cmd")
+        if summary_path.exists() and command_path.exists() and command_path.read_text().strip() == line:
+            summaries.setdefault(variant, {})[seed] = json.loads(summary_path.read_text())
+            print(f"finished before: {variant} seed {seed} ({summary_path})", flush=True)
+        else:
+            pending.append((variant, seed, cmd, summary_path, line))
+    if max_new is not None:
+        pending = pending[:max_new]
+    running: list[tuple[str, int, subprocess.Popen, Path, Path, str, Any]] = []
     while pending or running:
         while pending and len(running) < jobs:
-            variant, seed, cmd = pending.pop(0)
-            summary_path = work_dir / f"{variant}__{seed}.json"
-            argv = [sys.executable, *cmd, "--seed", str(seed), "--torch-threads", "1",
-                    "--runs-dir", str(work_dir / "runs"), "--summary-path", str(summary_path)]  # fmt: skip
-            command_path = work_dir / f"{variant}__{seed}.cmd"
-            if summary_path.exists() and command_path.exists() and command_path.read_text() == " ".join(argv):
-                summaries.setdefault(variant, {})[seed] = json.loads(summary_path.read_text())
-                print(f"reusing {summary_path}", flush=True)  # a finished run of the same command
-                continue
-            write_text(command_path, " ".join(argv))
-            log = open(work_dir / f"{variant}__{seed}.log", "w")  # noqa: SIM115 (closed when it ends)
-            print(f"[{time.strftime('%H:%M:%S')}] start {variant} seed {seed}", flush=True)
+            variant, seed, cmd, summary_path, line = pending.pop(0)
+            name = f"{variant}__{seed}"
+            runs_dir, partial = work_dir / "runs" / name, work_dir / f"{name}.json"
+            argv = [sys.executable, *cmd, "--seed", str(seed), "--torch-threads", "1", "--save-model",
+                    "--runs-dir", str(runs_dir), "--summary-path", str(partial)]  # fmt: skip
+            checkpoint = latest_checkpoint(runs_dir, work_dir / f"{name}.cmd", line)
+            if checkpoint is not None:
+                argv += ["--resume", str(checkpoint)]
+            write_text(work_dir / f"{name}.cmd", line)
+            log = open(work_dir / f"{name}.log", "a")  # noqa: SIM115 (closed when it ends)
+            how = f"resume ({checkpoint})" if checkpoint else "start"
+            print(f"[{time.strftime('%H:%M:%S')}] {how} {variant} seed {seed}", flush=True)
             process = subprocess.Popen(
                 argv, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, preexec_fn=lambda: os.nice(10)
             )
-            running.append((variant, seed, process, summary_path, log))
+            running.append((variant, seed, process, partial, summary_path, line, log))
         time.sleep(0.2)
         for item in list(running):
-            variant, seed, process, summary_path, log = item
+            variant, seed, process, partial, summary_path, line, log = item
             if process.poll() is None:
                 continue
             running.remove(item)
             log.close()
             if process.returncode != 0:
-                for _, _, other, _, _ in running:
-                    other.kill()
+                for other in running:
+                    other[2].kill()
                 tail = Path(log.name).read_text()[-3000:]
                 raise RuntimeError(f"{variant} seed {seed} failed (exit {process.returncode}):\n{tail}")
-            summaries.setdefault(variant, {})[seed] = json.loads(summary_path.read_text())
-            wall = summaries[variant][seed]["wall_time_s"]
+            result = json.loads(partial.read_text())
+            write_text(summary_path, json.dumps(result, indent=1) + "\n")
+            write_text(summary_path.with_suffix(".cmd"), line)
+            summaries.setdefault(variant, {})[seed] = result
+            wall = result["wall_time_s"]
             print(f"[{time.strftime('%H:%M:%S')}] done  {variant} seed {seed} ({wall:.0f} s)", flush=True)
     return summaries
+
+
+def latest_checkpoint(runs_dir: Path, command_path: Path, line: str) -> Path | None:
+    """The newest ``checkpoint.pt`` under ``runs_dir`` if it was written by the same command line."""
+    if not command_path.exists() or command_path.read_text().strip() != line:
+        return None
+    found = sorted(runs_dir.glob("*/checkpoint.pt"), key=lambda p: p.stat().st_mtime)
+    return found[-1] if found else None
+
+
+def missing_runs(jobs_spec: list[tuple[str, int, list[str]]], summaries: dict) -> list[str]:
+    """``"<variant> seed <S>"`` for every run of ``jobs_spec`` that has no summary yet."""
+    return [f"{v} seed {s}" for v, s, _ in jobs_spec if s not in summaries.get(v, {})]
 
 
 def collect_variant(
@@ -122,7 +165,10 @@ def main_arguments(description: str, scales: list[str]) -> argparse.ArgumentPars
         "--replot", metavar="JSON", default=None, help="redraw the figure and table of a result"
     )
     parser.add_argument(
-        "--work-dir", default=None, help="keep the runs' logs and summaries here (and reuse finished ones)"
+        "--work-dir", default=None, help="keep the runs' logs and checkpoints here (a stopped run resumes)"
+    )
+    parser.add_argument(
+        "--max-new-runs", type=int, default=None, help="start at most this many unfinished runs this sitting"
     )
     return parser
 

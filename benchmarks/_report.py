@@ -47,13 +47,17 @@ def fmt_summary(summary: dict[str, float], digits: int = 2) -> str:
 def results_table(variants: dict[str, dict], splits: list[str], metrics: dict[str, tuple[str, int]]) -> str:
     """Markdown table: one row per variant, median [min, max] over seeds of each split × metric."""
     header = ["variant", *(f"`{split}` {name}" for split in splits for name, _ in metrics.values())]
-    header += ["steps", "wall per run (median)"]
+    header += ["seeds", "steps", "wall per run (median)"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for result in variants.values():
         cells = [result["label"]]
         for split in splits:
             for metric, (_, digits) in metrics.items():
                 cells.append(fmt_summary(result["final"][split][f"{metric}_summary"], digits))
-        cells += [f"{result['steps']:,}", f"{result['wall_time_summary']['median']:.0f} s"]
+        cells += [
+            str(len(result["wall_time_s"])),
+            f"{result['steps']:,}",
+            f"{result['wall_time_summary']['median']:.0f} s",
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -1,33 +1,43 @@
-"""Zero-shot goal-reaching Ms. Pac-Man: DQN with no context, the true goal (oracle) and the function encoding.
+"""Zero-shot goal-reaching Ms. Pac-Man: DQN + FE against DQN + HER, the oracle, the ablation and no context.
 
 Usage:
-    python -m benchmarks.pacman [--scale tiny|cpu|paper] [--seeds N] [--jobs 2]
+    python -m benchmarks.pacman [--scale tiny|cpu|paper] [--seeds N] [--jobs 2] [--max-new-runs N]
                                 [--out-dir benchmarks/results] [--work-dir DIR] [--replot RESULT.json]
 
-Runs ``agents/dqn.py`` on fe/MsPacmanGoal-v0 with the paper's DQN settings (lr 5e-4, γ 0.9, Polyak 0.95,
-batch 128, Boltzmann exploration at temperature 0.1: the agent's defaults plus ``--exploration
-boltzmann``) once per variant and seed, as niced subprocesses with one torch thread, at most ``--jobs``
-at a time:
+Runs ``agents/dqn.py`` on fe/MsPacmanGoal-v1 with the paper's DQN protocol (its defaults for this env:
+lr 5e-4, γ 0.9, batch 128, cycles of 100 steps + 40 gradient steps + one soft target update τ 0.05,
+Boltzmann TD target and exploration at temperature 0.1, every sampled transition relabelled with 40
+training goals) once per variant and seed, as niced subprocesses with one torch thread, at most
+``--jobs`` at a time:
 
-- ``none``: no task information (``--head plain``; with no context ``psi`` is ``plain``).
-- ``oracle``: the scaled true goal appended, the paper's value head (``--head psi``).
-- ``fe_plain``: the function encoding of the goal reward, Q-values from the concatenation.
-- ``fe_psi``: the same encoding with the paper's head Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c̃_k.
+- ``none``: no task information (plain head).
+- ``oracle``: the scaled true goal appended, the paper's ψ head; relabelled like the others. It sees
+  the goal: a reference, not zero-shot.
+- ``fe``: the function encoding of the goal's reward from 400 example points, the paper's ψ head
+  Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c̃_k (the paper's DQN + FE).
+- ``fe_plain``: the same encoding, Q from the concatenation (our ablation of the ψ head; the paper's
+  "FE ablation" replaced the encoder's basis by an MLP reward model, which is not built here).
+- ``her``: ``agents/her_dqn.py``, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
+  view (``GoalObservationWrapper``): it sees the goal, as the paper's DQN + HER did.
 
-Observations are the RAM at ``--scale tiny`` and ``cpu`` and 4 × 84 × 84 frames at ``--scale paper``
-(Nature CNN, a 50,000-transition buffer; on pixels every context, the oracle's included, goes beside
-the frames in a Dict observation). The agent evaluates its greedy policy every ``eval_every``
-steps on the training goals (``train``) and the held-out goals (``test``); this script reads the final
-evaluation (success rate, final Chebyshev distance in pixels, return) and the curves from its JSON
-summary. The agent has no hindsight relabelling, which the paper's 0.92 rests on (docs/agents.md).
+Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``);
+``paper`` the same on 4 × 84 × 84 frames with the Nature CNN (a GPU's job); ``tiny`` a smoke test.
+Each run evaluates its greedy policy on every training goal (108, ``train``) and every held-out goal
+(36, ``test``) once, every ``eval_every`` steps: the env is deterministic given the goal, so one
+episode per goal and seed measures the policy on it, and every variant plays the same goals.
+
+A study can be spread over several sittings: finished runs' summaries are kept in
+``<out-dir>/finished/pacman<suffix>/`` (committed, so a later session skips them), runs checkpoint
+into ``--work-dir`` and a stopped run resumes from its checkpoint; ``--max-new-runs N`` starts at
+most N runs this sitting. The result files are written from the finished runs, with ``complete``
+false and the missing runs listed until every run is in.
 
 Outputs, in ``--out-dir``: pacman.json, pacman.png (success rate and final distance against steps,
-median over seeds with the min–max range shaded, one column per split) and pacman.md (the table, the
-command, the paper's numbers). File names get ``_<scale>`` except at ``--scale cpu``. The runs' logs go
-to ``--work-dir`` (default: a temporary folder, deleted at the end).
+median over seeds with the min–max range shaded, one column per split) and pacman.md (the table,
+the commands, the paper's numbers). File names get ``_<scale>`` except at ``--scale cpu``.
 
 JSON keys (pacman.json): as tag.json (see benchmarks.tag), with metrics success_rate, final_distance
-and return per split, and no ``reference``.
+and return per split, ``seeds`` per variant, ``complete`` and ``missing``, and no ``reference``.
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ from benchmarks._agent_runs import (
     collect_variant,
     finish,
     main_arguments,
+    missing_runs,
     run_agents,
     shell_line,
     work_folder,
@@ -49,15 +60,32 @@ from benchmarks._agent_runs import (
 from benchmarks._output import command, machine, write_json, write_text
 from benchmarks._report import plot_curves, results_table
 
-PACMAN_AGENT = ["agents/dqn.py", "--env-id", "fe/MsPacmanGoal-v0", "--exploration", "boltzmann"]
+ENV_ID = "fe/MsPacmanGoal-v1"
+DQN = ["agents/dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
+HER = ["agents/her_dqn.py", "--env-id", ENV_ID]
 PIXELS = ["--obs-type", "pixels", "--buffer-size", "50000", "--hidden-size", "512", "--n-layers", "1"]
+FE = ["--context", "fe", "--n-example-points", "400"]
 
-# name: (label, the variant's own flags)
-PACMAN_VARIANTS: dict[str, tuple[str, list[str]]] = {
-    "none": ("DQN (no context)", ["--context", "none", "--head", "plain"]),
-    "oracle": ("DQN + true goal, ψ head", ["--context", "oracle", "--head", "psi"]),
-    "fe_plain": ("DQN + FE, plain head", ["--context", "fe", "--head", "plain", "--n-example-points", "400"]),
-    "fe_psi": ("DQN + FE, ψ head", ["--context", "fe", "--head", "psi", "--n-example-points", "400"]),
+
+@dataclass(frozen=True)
+class Variant:
+    label: str
+    agent: list[str]
+    """the agent script and the flags shared with its other variants"""
+    flags: list[str]
+    """the variant's own flags"""
+    main: bool = False
+    """the paper's method: the scale's ``main_seeds`` seeds instead of its ``seeds``"""
+
+
+VARIANTS: dict[str, Variant] = {
+    "fe": Variant("DQN + FE, ψ head (paper's method)", DQN, FE + ["--head", "psi"], main=True),
+    "her": Variant("DQN + HER (sees the goal)", HER, []),
+    "oracle": Variant(
+        "DQN + true goal, ψ head (sees the goal)", DQN, ["--context", "oracle", "--head", "psi"]
+    ),
+    "fe_plain": Variant("DQN + FE, plain head (ablation)", DQN, FE + ["--head", "plain"]),
+    "none": Variant("DQN (no context)", DQN, ["--context", "none", "--head", "plain"]),
 }
 
 
@@ -72,9 +100,11 @@ class Scale:
     eval_every: int
     """evaluate every so many environment steps"""
     eval_episodes: int
-    """episodes per split and evaluation (one per evaluation env)"""
+    """evaluation envs stepped together (every goal is played once per evaluation)"""
     seeds: int
     """default number of seeds"""
+    main_seeds: int
+    """default number of seeds of the paper's method (``fe``)"""
     max_episode_steps: int | None = None
     """override of the 50-step limit (tiny only)"""
     buffer_size: int | None = None
@@ -82,9 +112,9 @@ class Scale:
 
 
 SCALES = {
-    "tiny": Scale("ram", 300, 100, 150, 2, 1, max_episode_steps=10, buffer_size=1_000),
-    "cpu": Scale("ram", 20_000, 2_000, 4_000, 10, 3),
-    "paper": Scale("pixels", 250_000, 5_000, 10_000, 10, 5),
+    "tiny": Scale("ram", 300, 100, 150, 16, 1, 1, max_episode_steps=10, buffer_size=1_000),
+    "cpu": Scale("ram", 250_000, 5_000, 25_000, 16, 3, 5),
+    "paper": Scale("pixels", 250_000, 5_000, 25_000, 16, 5, 5),
 }
 
 PACMAN_PAPER = {
@@ -98,15 +128,39 @@ PACMAN_PAPER = {
 METRICS = {"success_rate": ("success", 2), "final_distance": ("distance (px)", 1), "return": ("return", 1)}
 
 
-def agent_command(scale: Scale) -> list[str]:
-    cmd = PACMAN_AGENT + (PIXELS if scale.obs_type == "pixels" else ["--obs-type", "ram"])
-    cmd += ["--total-timesteps", str(scale.total_timesteps), "--learning-starts", str(scale.learning_starts),
-            "--eval-every", str(scale.eval_every), "--eval-episodes", str(scale.eval_episodes)]  # fmt: skip
+def budget_flags(scale: Scale, dqn: bool) -> list[str]:
+    """The scale's flags for one agent (``dqn``: agents/dqn.py, else agents/her_dqn.py)."""
+    flags = ["--obs-type", "pixels"] if scale.obs_type == "pixels" else ["--obs-type", "ram"]
+    if dqn and scale.obs_type == "pixels":
+        flags = list(PIXELS)
+    flags += ["--total-timesteps", str(scale.total_timesteps), "--learning-starts",
+              str(scale.learning_starts), "--eval-every", str(scale.eval_every),
+              "--eval-episodes", str(scale.eval_episodes)]  # fmt: skip
     if scale.max_episode_steps is not None:
-        cmd += ["--max-episode-steps", str(scale.max_episode_steps)]
+        flags += ["--max-episode-steps", str(scale.max_episode_steps)]
     if scale.buffer_size is not None:
-        cmd += ["--buffer-size", str(scale.buffer_size)]
-    return cmd
+        flags += ["--buffer-size", str(scale.buffer_size)]
+    return flags
+
+
+def variant_command(variant: Variant, scale: Scale) -> list[str]:
+    return variant.agent + budget_flags(scale, variant.agent is DQN) + variant.flags
+
+
+def variant_seeds(variant: Variant, scale: Scale, seeds: int | None) -> list[int]:
+    return list(range(1, (seeds or (scale.main_seeds if variant.main else scale.seeds)) + 1))
+
+
+def jobs_spec(scale: Scale, seeds: int | None) -> list[tuple[str, int, list[str]]]:
+    """Every (variant, seed, command), seed by seed, so that a partial study has balanced seeds."""
+    per_variant = {name: variant_seeds(v, scale, seeds) for name, v in VARIANTS.items()}
+    top = max(len(s) for s in per_variant.values())
+    return [
+        (name, seed, variant_command(VARIANTS[name], scale))
+        for seed in range(1, top + 1)
+        for name in VARIANTS
+        if seed in per_variant[name]
+    ]
 
 
 def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
@@ -114,40 +168,42 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
         payload["variants"],
         ["train", "test"],
         {"success_rate": "success rate", "final_distance": "final distance (px)"},
-        f"fe/MsPacmanGoal-v0 ({payload['scale']['obs_type']}), DQN, {len(payload['seeds'])} seeds "
-        "(median, min–max)",
+        f"{ENV_ID} ({payload['scale']['obs_type']}), median over seeds, min–max shaded"
+        + ("" if payload["complete"] else " (PARTIAL)"),
         out_dir / f"pacman{suffix}.png",
     )
     write_text(out_dir / f"pacman{suffix}.md", markdown(payload, suffix))
 
 
 def main() -> None:
-    args = main_arguments(__doc__.splitlines()[0], list(SCALES)).parse_args()
+    parser = main_arguments(__doc__.splitlines()[0], list(SCALES))
+    args = parser.parse_args()
     if args.replot:
         payload = json.loads(Path(args.replot).read_text())
         scale_name = payload["meta"]["scale"]
         write_figure_and_table(payload, Path(args.out_dir), "" if scale_name == "cpu" else f"_{scale_name}")
         return
     scale = SCALES[args.scale]
-    seeds = list(range(1, (args.seeds or scale.seeds) + 1))
     suffix = "" if args.scale == "cpu" else f"_{args.scale}"
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     work_dir, temporary = work_folder(args.work_dir)
-    cmd = agent_command(scale)
+    spec = jobs_spec(scale, args.seeds)
 
     load_start = os.getloadavg()
     start = time.time()
-    summaries = run_agents(
-        [(n, s, cmd + extra) for s in seeds for n, (_, extra) in PACMAN_VARIANTS.items()], work_dir, args.jobs
-    )
+    finished = out_dir / "finished" / f"pacman{suffix}"
+    summaries = run_agents(spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs)
     wall = time.time() - start
 
-    splits = ["train", "test"]
-    variants = {
-        name: collect_variant(summaries[name], splits, list(METRICS), label, extra)
-        for name, (label, extra) in PACMAN_VARIANTS.items()
-    }
+    missing = missing_runs(spec, summaries)
+    variants = {}
+    for name, variant in VARIANTS.items():
+        if summaries.get(name):
+            variants[name] = collect_variant(summaries[name], ["train", "test"], list(METRICS), variant.label,
+                                             variant.flags)  # fmt: skip
+            variants[name]["seeds"] = sorted(summaries[name])
+            variants[name]["command"] = shell_line(variant_command(variant, scale))
     payload = {
         "meta": {
             **machine(),
@@ -159,21 +215,23 @@ def main() -> None:
             "load_average_end": os.getloadavg(),
         },
         "scale": asdict(scale),
-        "seeds": seeds,
-        "agent_command": shell_line(cmd),
+        "seeds": sorted({seed for _, seed, _ in spec}),
+        "complete": not missing,
+        "missing": missing,
+        "agent_command": shell_line(DQN + budget_flags(scale, dqn=True)),
         "variants": variants,
         "paper": PACMAN_PAPER,
     }
     write_json(str(out_dir / f"pacman{suffix}.json"), payload)
-    write_figure_and_table(payload, out_dir, suffix)
+    if variants:
+        write_figure_and_table(payload, out_dir, suffix)
     finish(work_dir, temporary)
-    print(f"wrote {out_dir / f'pacman{suffix}.json'} ({wall:.0f} s)")
+    state = "complete" if not missing else f"PARTIAL, {len(missing)} runs missing"
+    print(f"wrote {out_dir / f'pacman{suffix}.json'} ({state}; {wall:.0f} s)")
 
 
 def markdown(payload: dict, suffix: str) -> str:
     variants, meta, scale = payload["variants"], payload["meta"], payload["scale"]
-    steps = variants["fe_psi"]["steps"]
-    sps = [s for v in variants.values() for s in v["sps"]]
 
     def med(name: str, split: str, metric: str) -> float:
         return variants[name]["final"][split][f"{metric}_summary"]["median"]
@@ -183,36 +241,43 @@ def markdown(payload: dict, suffix: str) -> str:
         f" ({med(n, 'train', 'final_distance'):.0f} / {med(n, 'test', 'final_distance'):.0f} px)"
         for n in variants
     )
+    commands = "\n".join(
+        f"{v['command']} --seed S   # {name}, seeds {v['seeds']}" for name, v in variants.items()
+    )
+    sps = [s for v in variants.values() for s in v["sps"]]
+    partial = (
+        ""
+        if payload["complete"]
+        else f"\n**PARTIAL**: {len(payload['missing'])} runs of the study are not in yet "
+        f"({', '.join(payload['missing'])}); the cells below hold the runs that are.\n"
+    )
     observations = (
         "RAM bytes (128) instead of the paper's stacked frames"
         if scale["obs_type"] == "ram"
         else "stacked frames, as in the paper"
     )
-    return f"""# Zero-shot goal-reaching Ms. Pac-Man: DQN with and without the function encoding
+    return f"""# Zero-shot goal-reaching Ms. Pac-Man: DQN + FE and its baselines
 
-fe/MsPacmanGoal-v0 ({scale["obs_type"]} observations; a goal position resampled every episode, success =
-Chebyshev distance ≤ 6 px at the episode's end, ≤ 50 steps), DQN with the paper's settings,
-{len(payload["seeds"])} seeds ({", ".join(map(str, payload["seeds"]))}), {steps:,} environment steps per run.
-Final evaluation: greedy actions, {scale["eval_episodes"]} episodes per split, on the 108 training goals
-(`train`) and the 36 held-out goals (`test`). Cells: median [min, max] over seeds.
-
+{ENV_ID} ({scale["obs_type"]} observations; a goal position per episode, success = Chebyshev distance
+≤ 6 px at the episode's end, ≤ 50 steps; a capture ends the episode at a cost that never beats trying),
+{scale["total_timesteps"]:,} environment steps per run. Final evaluation: greedy actions, every one of the
+108 training goals (`train`) and the 36 held-out goals (`test`) once per seed, the same goals for every
+variant. Cells: median [min, max] over seeds.
+{partial}
 {results_table(variants, ["train", "test"], METRICS)}
 
 ![success rate and final distance against steps](pacman{suffix}.png)
 
-Every run:
+Every run (`python -m benchmarks.pacman` adds `--torch-threads 1 --save-model` and its own paths):
 
 ```bash
-{payload["agent_command"]} --seed S --context none|oracle|fe --head plain|psi   # fe: --n-example-points 400
+{commands}
 ```
 
-produced by `{meta["command"]}` in {meta["wall_s"] / 60:.1f} min on a shared {meta["cpu_count"]}-core CPU \
+Last sitting: `{meta["command"]}`, {meta["wall_s"] / 60:.1f} min on a shared {meta["cpu_count"]}-core CPU \
 machine ({meta.get("cpu", "unknown CPU")}), {meta["jobs"]} run(s) at a time, `nice 10`, one torch \
 thread each; load average {meta["load_average_start"][0]:.1f} at the start, \
-{meta["load_average_end"][0]:.1f} at the end; \
-{min(sps):.0f}–{max(sps):.0f} steps/s per run. `--learning-starts {scale["learning_starts"]}` (uniform \
-random actions before the first update) is the only setting changed from the agent's defaults besides the \
-budget and the evaluation schedule.
+{meta["load_average_end"][0]:.1f} at the end; {min(sps):.0f}–{max(sps):.0f} steps/s per run.
 
 ## Against the paper
 
@@ -220,18 +285,10 @@ The paper (pixels, 250,000 steps, 5 seeds, every sample relabelled with 40 rando
 0.92, DQN+transformer 0.89, FB 0.73, DQN+HER 0.62, its FE ablation 0.28; final distance about 8 px for
 DQN+FE and 27 px for HER. Here, success `train` / `test` (final distance): {ours}.
 
-This is a **small** budget and the comparison is not like for like:
-
-- **Budget.** {steps / 250_000:.1%} of the paper's steps and {len(payload["seeds"])} seeds instead of 5;
-  at 50,000 steps (docs/agents.md, one seed) every variant's final success rate was 0. With
-  {scale["eval_episodes"]} evaluation episodes per split, a success rate of
-  {1 / scale["eval_episodes"]:.2f} is one episode: the success column cannot separate the variants here,
-  the final distance says a little more.
-- **No relabelling.** The paper relabels every sampled transition with 40 random goals, which turns each
-  step into 40 goal-reaching examples; this agent learns only from the goal of the episode it is in,
-  about one goal per 50 steps. It is the largest difference from the paper's setup, and likely the
-  main reason for the gap to 0.92 (untested here: the agent has no relabelling).
-- **Observations.** {observations}.
+Differences from the paper's setup: {observations}; the paper's evaluation protocol is not published
+(here every goal once per seed, greedy); the HER baseline is Stable-Baselines3's (its own exploration
+and target, see agents/her_dqn.py); no transformer or FB baseline; our ablation drops the ψ head,
+where the paper's replaced the basis by an MLP reward model.
 """
 
 

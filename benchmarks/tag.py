@@ -46,15 +46,18 @@ from benchmarks._agent_runs import (
     collect_variant,
     finish,
     main_arguments,
+    missing_runs,
     run_agents,
     shell_line,
     work_folder,
 )
 from benchmarks._output import command, machine, write_json, write_text
-from benchmarks._report import plot_curves, results_table
+from benchmarks._report import fmt_summary, plot_curves, results_table
+from benchmarks._timing import summary
 
+ENV_ID = "fe/TagPO-v0"
 TAG_AGENT = [
-    "agents/ppo_continuous.py", "--env-id", "fe/TagPO-v0",
+    "agents/ppo_continuous.py", "--env-id", ENV_ID,
     "--num-envs", "10", "--num-steps", "200", "--num-minibatches", "4", "--learning-rate", "1e-4",
     "--gamma", "0.9", "--gae-lambda", "0.95", "--vf-coef", "0.25", "--ent-coef", "0",
     "--hidden-size", "128", "--n-layers", "4", "--context-skip", "--no-norm-obs", "--no-norm-reward",
@@ -63,9 +66,10 @@ TAG_AGENT = [
 
 # name: (label, the variant's own flags)
 TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
-    "none": ("PPO (no context)", ["--context", "none"]),
+    "fe": ("PPO + FE (paper's method)", ["--context", "fe", "--n-example-points", "200"]),
     "oracle": ("PPO + one-hot runner id", ["--context", "oracle"]),
-    "fe": ("PPO + FE", ["--context", "fe", "--n-example-points", "200"]),
+    "none": ("PPO (no context)", ["--context", "none"]),
+    "transformer": ("PPO + transformer context", ["--context", "transformer", "--n-example-points", "200"]),
 }
 
 
@@ -76,22 +80,17 @@ class Scale:
     eval_every: int
     """evaluate every so many PPO updates (of 2000 steps)"""
     eval_episodes: int
-    """episodes per split and evaluation (one per evaluation env)"""
+    """evaluation envs stepped together"""
+    eval_rounds: int
+    """episodes per runner of each split and evaluation (every runner is played equally often)"""
     seeds: int
     """default number of seeds"""
 
 
 SCALES = {
-    "tiny": Scale(total_timesteps=2_000, eval_every=1, eval_episodes=2, seeds=2),
-    "cpu": Scale(total_timesteps=100_000, eval_every=5, eval_episodes=10, seeds=3),
-    "paper": Scale(total_timesteps=1_000_000, eval_every=25, eval_episodes=10, seeds=5),
-}
-
-# Means over runners of 50-step returns of hand-made taggers (fe_envs/assets/tag/README.md).
-TAG_REFERENCE = {
-    "stays at the centre (knows nothing)": {"train": -3.12, "test": -2.89},
-    "heads for the runner's region (needs its identity)": {"train": -1.14, "test": -1.36},
-    "pursues, seeing the runner": {"train": -1.86, "test": -2.09},
+    "tiny": Scale(total_timesteps=2_000, eval_every=1, eval_episodes=8, eval_rounds=1, seeds=2),
+    "cpu": Scale(total_timesteps=1_000_000, eval_every=25, eval_episodes=16, eval_rounds=2, seeds=3),
+    "paper": Scale(total_timesteps=1_000_000, eval_every=25, eval_episodes=16, eval_rounds=2, seeds=5),
 }
 
 TAG_PAPER = {
@@ -108,7 +107,7 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
         payload["variants"],
         ["train", "test"],
         {"return": "evaluation return"},
-        f"fe/TagPO-v0, PPO, {len(payload['seeds'])} seeds (median, min–max)",
+        f"{ENV_ID}, PPO, median over seeds, min–max shaded" + ("" if payload["complete"] else " (PARTIAL)"),
         out_dir / f"tag{suffix}.png",
     )
     write_text(out_dir / f"tag{suffix}.md", markdown(payload, suffix))
@@ -129,20 +128,23 @@ def main() -> None:
     work_dir, temporary = work_folder(args.work_dir)
     agent_cmd = TAG_AGENT + [
         "--total-timesteps", str(scale.total_timesteps), "--eval-every", str(scale.eval_every),
-        "--eval-episodes", str(scale.eval_episodes),
+        "--eval-episodes", str(scale.eval_episodes), "--eval-rounds", str(scale.eval_rounds),
     ]  # fmt: skip
 
     load_start = os.getloadavg()
     start = time.time()
     spec = [(name, seed, agent_cmd + extra) for seed in seeds for name, (_, extra) in TAG_VARIANTS.items()]
-    summaries = run_agents(spec, work_dir, args.jobs)
+    finished = out_dir / "finished" / f"tag{suffix}"
+    summaries = run_agents(spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs)
     wall = time.time() - start
 
+    missing = missing_runs(spec, summaries)
     splits, metrics = ["train", "test"], ["return"]
-    variants = {
-        name: collect_variant(summaries[name], splits, metrics, label, extra)
-        for name, (label, extra) in TAG_VARIANTS.items()
-    }
+    variants = {}
+    for name, (label, extra) in TAG_VARIANTS.items():
+        if summaries.get(name):
+            variants[name] = collect_variant(summaries[name], splits, metrics, label, extra)
+            variants[name]["seeds"] = sorted(summaries[name])
     payload = {
         "meta": {
             **machine(),
@@ -155,38 +157,89 @@ def main() -> None:
         },
         "scale": asdict(scale),
         "seeds": seeds,
+        "complete": not missing,
+        "missing": missing,
         "agent_command": shell_line(agent_cmd),
         "variants": variants,
-        "reference": TAG_REFERENCE,
+        "reference": references(summaries, splits),
         "paper": TAG_PAPER,
     }
     write_json(str(out_dir / f"tag{suffix}.json"), payload)
-    write_figure_and_table(payload, out_dir, suffix)
+    if variants:
+        write_figure_and_table(payload, out_dir, suffix)
     finish(work_dir, temporary)
-    print(f"wrote {out_dir / f'tag{suffix}.json'} ({wall:.0f} s)")
+    state = "complete" if not missing else f"PARTIAL, {len(missing)} runs missing"
+    print(f"wrote {out_dir / f'tag{suffix}.json'} ({state}; {wall:.0f} s)")
+
+
+def references(summaries: dict, splits: list[str]) -> dict:
+    """The reference taggers' returns on each seed's final evaluation episodes, per split.
+
+    Every variant of a seed plays the same episodes, so their references must agree; a mismatch
+    means the runs did not share the protocol and is an error, not something to average over.
+
+    Returns:
+        {reference name: {split: {"per_seed": {seed: return}, "return_summary": median/min/max}}}
+    """
+    found: dict[str, dict[str, dict[int, float]]] = {}
+    for name, runs in summaries.items():
+        for seed, run in runs.items():
+            for split in splits:
+                for key, value in run["eval"][split].items():
+                    if not key.startswith("reference/"):
+                        continue
+                    per_seed = found.setdefault(key.removeprefix("reference/"), {}).setdefault(split, {})
+                    if seed in per_seed and abs(per_seed[seed] - value) > 1e-9:
+                        raise ValueError(
+                            f"{name} seed {seed} {split}: reference {key} {value} differs from another "
+                            f"variant's {per_seed[seed]} on the same seed: the runs did not play the same "
+                            "episodes"
+                        )
+                    per_seed[seed] = float(value)
+    return {
+        ref: {
+            split: {
+                "per_seed": {str(s): v for s, v in sorted(per.items())},
+                "return_summary": summary(list(per.values())),
+            }
+            for split, per in by_split.items()
+        }
+        for ref, by_split in found.items()
+    }
 
 
 def markdown(payload: dict, suffix: str) -> str:
-    variants, meta = payload["variants"], payload["meta"]
-    fe, none, oracle = (variants[n]["final"] for n in ("fe", "none", "oracle"))
-    steps = variants["fe"]["steps"]
+    variants, meta, scale = payload["variants"], payload["meta"], payload["scale"]
     table = results_table(variants, ["train", "test"], {"return": ("return", 2)})
     reference = "\n".join(
-        f"| {name} | {values['train']:.2f} | {values['test']:.2f} |" for name, values in TAG_REFERENCE.items()
+        f"| {name} | {fmt_summary(by_split['train']['return_summary'])} | "
+        f"{fmt_summary(by_split['test']['return_summary'])} |"
+        for name, by_split in payload["reference"].items()
     )
 
-    def med(final: dict, split: str) -> float:
-        return final[split]["return_summary"]["median"]
+    def med(name: str, split: str) -> str:
+        return (
+            f"{variants[name]['final'][split]['return_summary']['median']:.2f}" if name in variants else "—"
+        )
 
+    ours = "; ".join(f"{variants[n]['label']} {med(n, 'train')} / {med(n, 'test')}" for n in variants)
     sps = [s for v in variants.values() for s in v["sps"]]
+    partial = (
+        ""
+        if payload["complete"]
+        else f"\n**PARTIAL**: {len(payload['missing'])} runs of the study are not in yet "
+        f"({', '.join(payload['missing'])}); the cells below hold the runs that are.\n"
+    )
+    encoder = (variants.get("fe", {}).get("encoder") or {}).get("path", "?")
     return f"""# Zero-shot tag: PPO with and without the function encoding
 
-fe/TagPO-v0 (1 tagger = the ego, 1 runner from a frozen league, each seeing only its own position), PPO
-with the paper's hyperparameters, {len(payload["seeds"])} seeds ({", ".join(map(str, payload["seeds"]))}), \
-{steps:,} environment steps per run. Final evaluation: the deterministic policy, \
-{payload["scale"]["eval_episodes"]} episodes per split (50 steps each), on the 11 training runners (`train`) \
-and the 5 held-out runners (`test`). Cells: median [min, max] over seeds of the mean episode return.
-
+{ENV_ID} (1 tagger = the ego, 1 runner from a frozen league, each seeing only its own position), PPO
+with the paper's hyperparameters (constant learning rate, unclipped value loss), \
+{scale["total_timesteps"]:,} environment steps per run. Final evaluation: the deterministic policy, \
+every runner of each split played {scale["eval_rounds"]} times per seed (50 steps each, fixed reset \
+seeds), the same episodes for every variant. Cells: median [min, max] over seeds of the mean episode \
+return.
+{partial}
 {table}
 
 ![evaluation return against steps](tag{suffix}.png)
@@ -194,18 +247,19 @@ and the 5 held-out runners (`test`). Cells: median [min, max] over seeds of the 
 Every run:
 
 ```bash
-{payload["agent_command"]} --seed S --context none|oracle|fe   # fe: --n-example-points 200
+{payload["agent_command"]} --seed S --context none|oracle|fe|transformer
+# fe and transformer: --n-example-points 200
 ```
 
-produced by `{meta["command"]}` in {meta["wall_s"] / 60:.1f} min on a shared {meta["cpu_count"]}-core CPU \
-machine ({meta.get("cpu", "unknown CPU")}), {payload["meta"]["jobs"]} run(s) at a time, `nice 10`, one torch \
+Last sitting: `{meta["command"]}`, {meta["wall_s"] / 60:.1f} min on a shared {meta["cpu_count"]}-core CPU \
+machine ({meta.get("cpu", "unknown CPU")}), {meta["jobs"]} run(s) at a time, `nice 10`, one torch \
 thread each; load average {meta["load_average_start"][0]:.1f} at the start, \
 {meta["load_average_end"][0]:.1f} at the end; {min(sps):.0f}–{max(sps):.0f} steps/s per run. The \
 `oracle` context is the one-hot runner id (the paper's OHE); a held-out runner's id was never seen in \
-training. `fe` uses the shipped tag encoder (`{(variants["fe"]["encoder"] or {}).get("path", "?")}`) with \
-200 example points per reset.
+training. `fe` uses the shipped tag encoder (`{encoder}`); `transformer` is trained with the RL loss \
+(fe_envs.contexts).
 
-Reference taggers against the same league (means over runners, from `fe_envs/assets/tag/README.md`):
+Reference taggers on exactly the final evaluation's episodes (median [min, max] over seeds):
 
 | tagger | `train` | `test` |
 |---|---|---|
@@ -214,23 +268,13 @@ Reference taggers against the same league (means over runners, from `fe_envs/ass
 ## Against the paper
 
 The paper (1e6 steps, 5 seeds): PPO+FE about −3 and stable; PPO without context peaks near −3.5 and then
-degrades to about −6; PPO+FE and PPO+OHE are the best. Here, after {steps:,} steps, the medians are
-PPO+FE {med(fe, "train"):.2f} / {med(fe, "test"):.2f}, one-hot {med(oracle, "train"):.2f} / \
-{med(oracle, "test"):.2f}, no context {med(none, "train"):.2f} / {med(none, "test"):.2f} (`train` / `test`).
+degrades to about −6; PPO+FE and PPO+OHE are the best, PPO+transformer converges much slower. Here,
+`train` / `test` medians: {ours}.
 
-The numbers are not directly comparable:
-
-- **Budget.** {steps / 1e6:.1%} of the paper's steps, {len(payload["seeds"])} seeds instead of 5; the
-  paper's curves still move at this point, and its no-context PPO degrades only later, so nothing here
-  says whether that happens with this league.
-- **League.** The paper's 10 runners came from PPO self-play over 500 league rounds; this league's 16
-  runners (11 train, 5 held out) were trained by evolution strategies, each pulled towards its own cell of
-  a 4 × 4 grid, so that knowing the runner is worth about 2 return units (the reference table). Returns
-  on the two leagues are on different scales. The paper's ego meets the same runners it trained
-  against; our `test` column (held-out runners) has no counterpart in its figure.
-- **Episodes.** Our evaluation episodes are 50 steps with deterministic actions and fixed evaluation
-  seeds; the paper's league used 25-step episodes and its ego 50, and its curve may be of training
-  returns: absolute values need not match even with the same policy quality.
+Not directly comparable: the paper's 10 runners came from PPO self-play and its ego met the same
+runners it trained against (our `test` column has no counterpart in its figure); this league was
+trained by evolution strategies (fe_envs/assets/tag/README.md), so returns are on another scale; and
+the paper's curve may be of training returns, ours are of fixed evaluation episodes.
 """
 
 

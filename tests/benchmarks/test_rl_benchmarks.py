@@ -51,7 +51,7 @@ def check_outputs(out_dir: Path, stem: str, variants: set[str], metrics: tuple[s
     assert {"meta", "scale", "seeds", "agent_command", "variants", "paper"} <= set(payload)
     assert set(payload["variants"]) == variants
     for result in payload["variants"].values():
-        check_variant(result, metrics, len(payload["seeds"]))
+        check_variant(result, metrics, len(result["seeds"]))
     assert (out_dir / f"{stem}.png").stat().st_size > 10_000
     table = (out_dir / f"{stem}.md").read_text()
     assert table.count("\n| ") >= len(variants) + 1 and "Against the paper" in table
@@ -59,22 +59,31 @@ def check_outputs(out_dir: Path, stem: str, variants: set[str], metrics: tuple[s
 
 
 @pytest.mark.slow
-def test_tag_tiny_and_resume(tmp_path):
-    """Writes its outputs; a second run with the same --work-dir reads the summaries instead of training."""
-    work = tmp_path / "work"
-    run("tag", tmp_path / "first", "--work-dir", str(work))
-    first = check_outputs(tmp_path / "first", "tag_tiny", {"none", "oracle", "fe"}, ("return",))
-    assert len(first["seeds"]) == 2
-    stamps = {p.name: p.stat().st_mtime_ns for p in work.glob("*.json")}
-    assert len(stamps) == 6
-    run("tag", tmp_path / "second", "--work-dir", str(work))
-    assert {p.name: p.stat().st_mtime_ns for p in work.glob("*.json")} == stamps
-    second = json.loads((tmp_path / "second" / "tag_tiny.json").read_text())
-    assert second["variants"] == first["variants"]
+def test_tag_tiny_partial_then_complete(tmp_path):
+    """A sitting limited to one run writes a partial result; the next one finishes the rest, reusing it."""
+    out = tmp_path / "out"
+    run("tag", out, "--work-dir", str(tmp_path / "work"), "--max-new-runs", "1")
+    partial = json.loads((out / "tag_tiny.json").read_text())
+    assert partial["complete"] is False and len(partial["missing"]) == 7
+    assert set(partial["variants"]) == {"fe"} and partial["variants"]["fe"]["seeds"] == [1]
+    finished = out / "finished" / "tag_tiny"
+    stamp = (finished / "fe__1.json").stat().st_mtime_ns
+
+    run("tag", out, "--work-dir", str(tmp_path / "work"))
+    payload = check_outputs(out, "tag_tiny", {"none", "oracle", "fe", "transformer"}, ("return",))
+    assert payload["complete"] is True and payload["missing"] == []
+    assert (finished / "fe__1.json").stat().st_mtime_ns == stamp  # reused, not run again
+    assert len(list(finished.glob("*.json"))) == 8
+    # The references were played on the same episodes by every variant of a seed (else it raises).
+    for by_split in payload["reference"].values():
+        assert set(by_split) == set(SPLITS)
+        assert all(len(by_split[split]["per_seed"]) == 2 for split in SPLITS)
+    assert "PARTIAL" not in (out / "tag_tiny.md").read_text()
 
 
 @pytest.mark.slow
 def test_pacman_tiny(tmp_path):
     run("pacman", tmp_path)
-    variants = {"none", "oracle", "fe_plain", "fe_psi"}
-    check_outputs(tmp_path, "pacman_tiny", variants, ("success_rate", "final_distance", "return"))
+    variants = {"none", "oracle", "fe_plain", "fe", "her"}
+    payload = check_outputs(tmp_path, "pacman_tiny", variants, ("success_rate", "final_distance", "return"))
+    assert payload["complete"] is True
