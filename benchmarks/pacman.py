@@ -80,10 +80,10 @@ class Variant:
 
 VARIANTS: dict[str, Variant] = {
     "fe": Variant("DQN + FE, ψ head (paper's method)", DQN, FE + ["--head", "psi"], main=True),
-    "her": Variant("DQN + HER (sees the goal)", HER, []),
     "oracle": Variant(
         "DQN + true goal, ψ head (sees the goal)", DQN, ["--context", "oracle", "--head", "psi"]
     ),
+    "her": Variant("DQN + HER (sees the goal)", HER, []),
     "fe_plain": Variant("DQN + FE, plain head (ablation)", DQN, FE + ["--head", "plain"]),
     "none": Variant("DQN (no context)", DQN, ["--context", "none", "--head", "plain"]),
 }
