@@ -50,6 +50,10 @@ def plot_rollout(result: dict[str, Any], path: str, title: str) -> None:
         values = np.asarray(r["error"])
         ax.plot(horizons, np.median(values, 0), label=r["label"], color=COLOURS[model])
         ax.fill_between(horizons, values.min(0), values.max(0), color=COLOURS[model], alpha=0.2, lw=0)
+    if "chaos_floor" in rollout:
+        floor = rollout["chaos_floor"]
+        ax.plot(horizons, floor["error"], color="tab:orange", ls="--",
+                label=f"true dynamics, start {floor['epsilon_state_std']:g} std off")  # fmt: skip
     ax.set_yscale("log")
     ax.set_xlabel("rollout step (true actions)")
     ax.set_ylabel("state error ((ŝ − s) / std(s))², median")
@@ -110,9 +114,10 @@ def markdown(payload: dict[str, Any]) -> str:
         f"examples (transformer {scale['tf_examples']}) and {scale['eval_queries']} queries per function; "
         f"seeds {payload['seeds']}. MSE in Δobs / std units, median [min, max] over seeds.",
         "",
-        "| model | parameters | held-out MSE | OOD MSE | MSE / transformer | converged? (last-fifth gain) "
-        f"| {rollout['horizon']}-step rollout error / MLP | time per step / MLP (wall) | (CPU time) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| model | parameters | held-out MSE | OOD MSE | MSE / transformer | held-out MSE at new states "
+        f"| converged? (last-fifth gain) | {rollout['horizon']}-step rollout error / MLP "
+        "| time per step / MLP (wall) | (CPU time) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in m.items():
         to_tf = (
@@ -122,11 +127,25 @@ def markdown(payload: dict[str, Any]) -> str:
         )
         lines.append(
             f"| {r['label']} | {r['parameters']:,} | {cell(r['test_mse_summary'])} | "
-            f"{cell(r['ood_mse_summary'])} | {to_tf} | {'yes' if r['converged']['converged'] else 'no'} "
+            f"{cell(r['ood_mse_summary'])} | {to_tf} | "
+            f"{cell(r['test_mse_new_states_summary']) if 'test_mse_new_states_summary' in r else '–'} | "
+            f"{'yes' if r['converged']['converged'] else 'no'} "
             f"({r['converged']['last_fifth_gain']:.1%}) | {rollout['error_at_horizon_to_mlp'][name]:.3f} | "
             f"{r['time_ratio_to_mlp']['median']:.2f} | "
             f"{r['cpu_time_ratio_to_mlp']['median']:.2f} |"
         )
+    if "chaos_floor" in rollout:
+        floor = rollout["chaos_floor"]
+        lines += [
+            "",
+            f"Chaos floor: the true simulator started {floor['epsilon_state_std']:g} state stds off the true "
+            f"start reaches {floor['at_horizon_to_mlp']:.3f}× the MLP's error at step {rollout['horizon']}: "
+            "a model that errs by that much at the first step cannot be expected to do better there.",
+        ]
+    lines.append(
+        "Held-out MSE at new states: the same examples, queries at states of the state pool that no model "
+        "trained on (the other columns query the dataset's shared states, held-out functions)."
+    )
     transfer = payload["transfer"]["models"]
     lines += [
         "",

@@ -26,29 +26,60 @@ from benchmarks.sysid.models import Model
 STATE_LIMIT = 1e6
 
 
-def true_trajectories(data: Data, scale: Scale, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """States (F, R, T + 1, 17) and actions (F, R, T, 6) of the first ``rollout_functions`` test functions."""
-    import fe_envs  # noqa: F401  (registers the environments)
+def held_out_pool_states(data: Data) -> np.ndarray:
+    """States (P, 17) of the shipped state pool that are not among the dataset's inputs."""
     from fe_envs.envs.half_cheetah_hip import load_state_pool
 
-    rng = np.random.default_rng(seed)
     pool_qpos, pool_qvel = load_state_pool()
     pool = np.concatenate([pool_qpos[:, 1:], pool_qvel], axis=1).astype(np.float32)
     seen = {row.tobytes() for row in data.x[:, :N_OUT].cpu().numpy()}
-    held_out = np.array([i for i, row in enumerate(pool) if row.tobytes() not in seen])
-    tasks = data.task["test"][: scale.rollout_functions].cpu().numpy().astype(np.float64)
-    f, r, t = len(tasks), scale.rollout_starts, scale.rollout_horizon
+    return pool[[i for i, row in enumerate(pool) if row.tobytes() not in seen]]
+
+
+def simulate(tasks: np.ndarray, start: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """True states (F, R, T + 1, 17) from ``start`` (F, R, 17) under ``actions`` (F, R, T, 6), per task."""
+    import fe_envs  # noqa: F401  (registers the environments)
+
+    f, r, t = actions.shape[:3]
     env = gym.make(ENV_ID, n_example_points=0).unwrapped
     states = np.empty((f, r, t + 1, N_OUT))
-    actions = rng.uniform(-1.0, 1.0, size=(f, r, t, 6))
+    states[:, :, 0] = start
     for i, task in enumerate(tasks):
         env.set_hidden_params(task)
-        states[i, :, 0] = pool[rng.choice(held_out, size=r, replace=False)]
         for step in range(t):
             x = np.concatenate([states[i, :, step], actions[i, :, step]], axis=1)
             states[i, :, step + 1] = states[i, :, step] + env.simulate_transitions(x)
     env.close()
-    return states, actions
+    return states
+
+
+def true_trajectories(data: Data, scale: Scale, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """States (F, R, T + 1, 17) and actions (F, R, T, 6) of the first ``rollout_functions`` test functions."""
+    rng = np.random.default_rng(seed)
+    held_out = held_out_pool_states(data)
+    tasks = data.task["test"][: scale.rollout_functions].cpu().numpy().astype(np.float64)
+    f, r, t = len(tasks), scale.rollout_starts, scale.rollout_horizon
+    actions = rng.uniform(-1.0, 1.0, size=(f, r, t, 6))
+    start = np.stack([held_out[rng.choice(len(held_out), size=r, replace=False)] for _ in range(f)])
+    return simulate(tasks, start, actions), actions
+
+
+# The chaos floor: the true dynamics started this far (in state stds) from the true start.
+CHAOS_EPSILON = 1e-3
+
+
+def chaos_floor(data: Data, states: np.ndarray, actions: np.ndarray, state_std: np.ndarray) -> np.ndarray:
+    """Rollout error (T,) of the TRUE dynamics started ``CHAOS_EPSILON`` state stds off the true start.
+
+    No model can be expected to beat this by much: it is what an error of 0.1 % of a state std in the
+    first state grows to under the simulator itself (contacts make the cheetah's dynamics chaotic).
+    """
+    rng = np.random.default_rng(1)
+    tasks = data.task["test"][: states.shape[0]].cpu().numpy().astype(np.float64)
+    start = states[:, :, 0] + CHAOS_EPSILON * state_std * rng.standard_normal(states[:, :, 0].shape)
+    perturbed = simulate(tasks, start, actions)
+    error = (((perturbed - states) / state_std) ** 2).mean(-1)  # (F, R, T + 1)
+    return np.median(error[:, :, 1:].reshape(-1, error.shape[-1] - 1), axis=0)
 
 
 @torch.no_grad()
@@ -96,6 +127,7 @@ def rollout_errors(trained: list[list[Model]], data: Data, scale: Scale) -> dict
             median = error[:, :, 1:].flatten(0, 1).median(0).values
             errors.setdefault(model.name, []).append([float(v) for v in median])
     at_horizon = {name: [curve[-1] for curve in curves] for name, curves in errors.items()}
+    floor = chaos_floor(data, states, actions, state_std.cpu().numpy().astype(np.float64))
     return {
         "horizon": scale.rollout_horizon,
         "functions": int(states.shape[0]),
@@ -109,6 +141,12 @@ def rollout_errors(trained: list[list[Model]], data: Data, scale: Scale) -> dict
                 "error_at_horizon_summary": _timing.summary(at_horizon[name]),
             }
             for name, curves in errors.items()
+        },
+        "chaos_floor": {
+            "epsilon_state_std": CHAOS_EPSILON,
+            "what": "the true dynamics started epsilon state stds from the true start, same error measure",
+            "error": [float(v) for v in floor],
+            "at_horizon_to_mlp": float(floor[-1] / np.median(at_horizon["mlp"])),
         },
         "error_at_horizon_to_mlp": {
             name: float(np.median(v) / np.median(at_horizon["mlp"])) for name, v in at_horizon.items()

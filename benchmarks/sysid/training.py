@@ -14,7 +14,7 @@ from benchmarks._sizing import n_parameters
 from benchmarks.sysid.cache import RunCache
 from benchmarks.sysid.config import CLIP, LABELS, PAPER, Data, Scale
 from benchmarks.sysid.models import Model, build_model
-from benchmarks.sysid.rollout import rollout_errors
+from benchmarks.sysid.rollout import held_out_pool_states, rollout_errors, simulate
 from benchmarks.sysid.transfer import add_linear_combinations, transfer_table
 
 # Learning curves are also measured at these first steps, where the inner-product FE's plateau sits.
@@ -39,6 +39,46 @@ def evaluate(
         f = yf.shape[0]
         pred = model.predict(data.x[ex].expand(f, -1, -1), yf[:, ex], data.x[q].expand(f, -1, -1), tf)
         total += float((((pred - yf[:, q]) / data.y_std) ** 2).sum())
+        count += pred.numel()
+    model.module.train(was_training)
+    return total / count
+
+
+def new_state_queries(data: Data, scale: Scale, seed: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
+    """Queries at states no model trained on: ``x`` (Q, 23) and the test functions' true Δs (F, Q, 17).
+
+    The states are the shipped pool's states that are not among the dataset's inputs, with uniformly
+    random actions (the training distribution of actions); ``Q = eval_queries``.
+    """
+    rng = np.random.default_rng(seed)
+    pool = held_out_pool_states(data)
+    states = pool[rng.choice(len(pool), size=scale.eval_queries, replace=len(pool) < scale.eval_queries)]
+    tasks = data.task["test"].cpu().numpy().astype(np.float64)
+    actions = rng.uniform(-1.0, 1.0, size=(len(tasks), scale.eval_queries, 1, 6))
+    actions[:] = actions[0]  # the same queries for every function
+    start = np.broadcast_to(states, (len(tasks), *states.shape))
+    delta = simulate(tasks, start, actions)[:, :, 1] - start
+    x = np.concatenate([states, actions[0, :, 0]], axis=1)
+    as_tensor = functools.partial(torch.as_tensor, dtype=data.x.dtype, device=data.x.device)
+    return as_tensor(x), as_tensor(delta)
+
+
+@torch.no_grad()
+def evaluate_new_states(model: Model, scale: Scale, queries: tuple[torch.Tensor, torch.Tensor]) -> float:
+    """As `evaluate` on the test functions (the same examples), scored at ``queries``' new states."""
+    data = model.data
+    x_new, y_new = queries
+    order = torch.randperm(data.x.shape[0], generator=torch.Generator().manual_seed(12345)).to(data.x.device)
+    ex = order[: model.eval_examples]
+    was_training = model.module.training
+    model.module.eval()
+    total, count = 0.0, 0
+    for start in range(0, y_new.shape[0], scale.eval_chunk):
+        yf = data.y["test"][start : start + scale.eval_chunk]
+        tf = data.task["test"][start : start + scale.eval_chunk]
+        f = yf.shape[0]
+        pred = model.predict(data.x[ex].expand(f, -1, -1), yf[:, ex], x_new.expand(f, -1, -1), tf)
+        total += float((((pred - y_new[start : start + f]) / data.y_std) ** 2).sum())
         count += pred.numel()
     model.module.train(was_training)
     return total / count
@@ -179,6 +219,7 @@ def run_main(
     earlier lockstep run (paired with that run's MLP steps only if it trained the MLP too).
     """
     runs: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
+    queries = new_state_queries(data, scale)
     parameters: dict[str, int] = {}
     configs: dict[str, dict[str, Any]] = {}
     trained: list[list[Model]] = []
@@ -191,6 +232,7 @@ def run_main(
             r = records[model.name]
             r["ratio_wall"] = paired_ratio(r["wall"], records["mlp"]["wall"])
             r["ratio_cpu"] = paired_ratio(r["cpu"], records["mlp"]["cpu"])
+            r["new_states"] = evaluate_new_states(model, scale, queries)
             runs[model.name].append(r)
         print(
             f"seed {seed} final test MSE: "
@@ -201,6 +243,7 @@ def run_main(
     for name, seed_runs in runs.items():
         test = [r["final"]["test"] for r in seed_runs]
         ood = [r["final"]["ood"] for r in seed_runs]
+        new = [r["new_states"] for r in seed_runs]
         models_out[name] = {
             "label": LABELS[name],
             "parameters": parameters[name],
@@ -209,6 +252,8 @@ def run_main(
             "ood_mse": ood,
             "test_mse_summary": _timing.summary(test),
             "ood_mse_summary": _timing.summary(ood),
+            "test_mse_new_states": new,
+            "test_mse_new_states_summary": _timing.summary(new),
             "seconds_per_step": [float(np.median(r["wall"])) for r in seed_runs],
             "cpu_seconds_per_step": [float(np.median(r["cpu"])) for r in seed_runs],
             "time_ratio_to_mlp": _timing.summary([r["ratio_wall"] for r in seed_runs]),
@@ -233,6 +278,12 @@ def run_main(
     if "transformer" in runs:
         ratios = {f"{n}_to_transformer": ratio(n, "test") for n in fe_names}
         ratios["ood"] = {f"{n}_to_transformer": ratio(n, "ood") for n in fe_names}
+        ratios["new_states"] = {
+            f"{n}_to_transformer": models_out[n]["test_mse_new_states_summary"]["median"]
+            / models_out["transformer"]["test_mse_new_states_summary"]["median"]
+            for n in [*fe_names, "oracle", "mlp"]
+            if n in models_out
+        }
     add_linear_combinations(data, data.y["test"].shape[0])
     transfer = transfer_table(trained, runs, evaluate, scale)
     rollout = rollout_errors(trained, data, scale)

@@ -84,9 +84,10 @@ def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
         assert r["config"], name
         if name.startswith("fe_"):
             assert {"n_basis", "method", "residual", "gram_penalty"} <= set(r["config"]), name
-        for split in ("test", "ood"):
-            assert len(r[f"{split}_mse"]) == N_SEEDS and all(positive(v) for v in r[f"{split}_mse"]), name
-            check_summary(r[f"{split}_mse_summary"])
+        for split in ("test", "ood", "test_mse_new_states"):
+            key = split if split.endswith("states") else f"{split}_mse"
+            assert len(r[key]) == N_SEEDS and all(positive(v) for v in r[key]), name
+            check_summary(r[f"{key}_summary"])
         check_summary(r["time_ratio_to_mlp"])
         check_summary(r["cpu_time_ratio_to_mlp"])
         assert all(positive(v) for v in r["seconds_per_step"] + r["cpu_seconds_per_step"]), name
@@ -101,6 +102,7 @@ def test_sysid_json_has_every_model_with_finite_figures(sysid_dir):
     for name in ("fe_inner_product", "fe_least_squares", "fe_mlp"):
         key = f"{name}_to_transformer"
         assert positive(ratios[key]) and positive(ratios["ood"][key]), key
+        assert positive(ratios["new_states"][key]), key
     assert result["data"]["train_functions"] > 0 and len(result["data"]["y_std"]) == 17
     for name, r in result["models"].items():
         assert isinstance(r["converged"]["converged"], bool) and finite(r["converged"]["last_fifth_gain"])
@@ -124,6 +126,10 @@ def test_sysid_rollout_has_a_curve_per_model_and_seed_and_the_ratio_to_the_mlp(s
     to_mlp = result["ratios"][f"rollout_{horizon}_to_mlp"]
     assert to_mlp == rollout["error_at_horizon_to_mlp"] and to_mlp["mlp"] == 1.0
     assert all(positive(v) for v in to_mlp.values())
+    # The true simulator itself, started 1e-3 stds off: errors grow from far below any model's first step.
+    floor = np.asarray(rollout["chaos_floor"]["error"])
+    assert floor.shape == (horizon,) and np.isfinite(floor).all() and (floor >= 0).all()
+    assert floor[0] < min(np.median(r["error"], axis=0)[0] for r in rollout["models"].values())
     assert (sysid_dir / "sysid_tiny_rollout.png").stat().st_size > 0
 
 

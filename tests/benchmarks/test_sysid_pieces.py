@@ -134,3 +134,27 @@ def test_paper_scale_builds_the_papers_architectures_and_takes_a_step():
     assert configs["mlp"]["hidden_size"] == 1000 and configs["transformer"]["d_model"] == 200
     record = train_lockstep(models, small, 1, 0, curves=True, log="paper smoke")
     assert all(np.isfinite(record[m.name]["test"]).all() for m in models)
+
+
+def test_new_state_queries_are_states_no_model_trained_on_with_the_true_deltas():
+    import gymnasium as gym
+
+    from benchmarks.sysid.config import SCALES, load_data
+    from benchmarks.sysid.training import new_state_queries
+
+    scale = SCALES["tiny"]
+    data, _ = load_data(scale, "cpu")
+    x, y = new_state_queries(data, scale)
+    assert x.shape == (scale.eval_queries, 23) and y.shape == (
+        data.task["test"].shape[0],
+        scale.eval_queries,
+        17,
+    )
+    seen = {row.tobytes() for row in data.x[:, :17].numpy()}
+    assert not any(row.tobytes() in seen for row in x[:, :17].numpy())
+    env = gym.make("fe/HalfCheetahHiP-v0", n_example_points=0).unwrapped
+    for i in (0, data.task["test"].shape[0] - 1):
+        env.set_hidden_params(data.task["test"][i].double().numpy())
+        truth = env.simulate_transitions(x.double().numpy())
+        np.testing.assert_allclose(y[i].numpy(), truth, rtol=1e-3, atol=1e-4)
+    env.close()
