@@ -87,3 +87,26 @@ def test_pacman_tiny(tmp_path):
     variants = {"none", "oracle", "fe_plain", "fe", "her"}
     payload = check_outputs(tmp_path, "pacman_tiny", variants, ("success_rate", "final_distance", "return"))
     assert payload["complete"] is True
+
+
+@pytest.mark.slow
+def test_pacman_paper_scale_runs_on_frames_with_the_nature_cnn(tmp_path):
+    """--scale paper is a GPU's job; here its FE command runs for a few steps with the budget overridden."""
+    from benchmarks.pacman import PIXELS, SCALES, VARIANTS, variant_command
+
+    cmd = variant_command(VARIANTS["fe"], SCALES["paper"])
+    assert all(flag in cmd for flag in PIXELS) and "250000" in cmd
+    tiny = ["--total-timesteps", "40", "--learning-starts", "20", "--buffer-size", "200", "--eval-every", "0"]
+    tiny += ["--max-episode-steps", "5", "--gradient-steps", "2", "--train-frequency", "10"]
+    summary_path = tmp_path / "summary.json"
+    completed = subprocess.run(
+        [sys.executable, *cmd, *tiny, "--runs-dir", str(tmp_path), "--summary-path", str(summary_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert completed.returncode == 0, completed.stderr[-3000:]
+    summary = json.loads(summary_path.read_text())
+    assert summary["global_step"] == 40
+    assert summary["args"]["obs_type"] == "pixels" and summary["args"]["hidden_size"] == 512
