@@ -18,7 +18,8 @@ training goals) once per variant and seed, as niced subprocesses with one torch 
 - ``fe_plain``: the same encoding, Q from the concatenation (our ablation of the ψ head; the paper's
   "FE ablation" replaced the encoder's basis by an MLP reward model, which is not built here).
 - ``her``: ``agents/her_dqn.py``, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
-  view (``GoalObservationWrapper``): it sees the goal, as the paper's DQN + HER did.
+  view (``GoalObservationWrapper``), Boltzmann exploration as above: it sees the goal, as the paper's
+  DQN + HER did (its other differences from the paper's baseline: agents/her_dqn.py).
 
 Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``);
 ``paper`` the same on 4 × 84 × 84 frames with the Nature CNN (a GPU's job); ``tiny`` a smoke test.
@@ -62,7 +63,7 @@ from benchmarks._report import plot_curves, results_table
 
 ENV_ID = "fe/MsPacmanGoal-v1"
 DQN = ["agents/dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
-HER = ["agents/her_dqn.py", "--env-id", ENV_ID]
+HER = ["agents/her_dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
 PIXELS = ["--obs-type", "pixels", "--buffer-size", "50000", "--hidden-size", "512", "--n-layers", "1"]
 FE = ["--context", "fe", "--n-example-points", "400"]
 
