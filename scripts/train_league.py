@@ -1,37 +1,49 @@
-"""Train the runner league of ``fe/TagPO-v0`` and measure how its members differ.
+"""Train the runner leagues of ``fe/TagPO-v0`` and ``fe/TagPO-v1`` and measure how their members differ.
 
 Method (numpy only, single-threaded): every runner is a small MLP ``2 -> H -> H -> 5`` on its own
 position, trained by antithetic evolution strategies (OpenAI-ES with centred ranks and Adam). A
 runner's fitness is the game reward against a scripted pursuer with the tagger's physics that,
 unlike the ego tagger, sees the runner and heads straight for it (so runners learn to evade rather
-than merely park), plus a pull towards the runner's own preferred region (one cell of a 4 x 4 grid
-over the arena), which is what makes the league members behave differently::
+than merely park), plus a pull towards the runner's own preferred region and, in v1, a reward for
+circling that region in the runner's own sense, which is what makes the league members differ::
 
-    fitness_i = mean_t [0.1 * |r_t - g_t| - pull_i * |r_t - anchor_i|]
+    fitness_i = mean_t [0.1 * |r_t - g_t| - pull_i * |r_t - anchor_i| + spin_i * w_t(anchor_i)]
 
-The pull strengths ``pull_i`` form a geometric ladder, shuffled over the runners: the arena, the
-grid and the fitness are symmetric under the square's rotations and reflections, and with one
-common pull strength the runners came out as rotated or mirrored copies of a few behaviours.
+where ``w_t`` is the runner's speed around its anchor (+ = anticlockwise; v0 has ``spin_i = 0``).
+
+- v0 (16 runners): anchors at the cells of a 4 x 4 grid, pulls on a geometric ladder in a seeded
+  order, a fixed split (league 1, 6, 8, 13, 15 held out).
+- v1: anchors anywhere in ``[-0.8, 0.8]^2``, log-uniform pulls, uniform spins. The held-out runners are
+  whole orbits of the square's 8 symmetries (3 orbits of 8 at three radii); the training candidates
+  are drawn away from them, trained, and then dropped one by one until the mirror rule holds (no
+  held-out runner closer to a training runner or to its rotated or mirrored image, in path distance
+  and in action distance, than the median distance from a training runner to its nearest other
+  training runner, images included); see ``scripts/league_measures.py``.
 
 Half of the training games start both players at the centre (the ego setting); the other half
 start them at random positions, so that each policy is sensible over the whole arena, where the
-environment samples its function data. Runners never see the tagger, so a runner's trajectory
-from the centre depends on its policy only; the measurements below use that.
+environment samples its function data.
 
 Usage::
 
-    OMP_NUM_THREADS=1 nice -n 10 python scripts/train_league.py
+    OMP_NUM_THREADS=1 nice -n 10 python scripts/train_league.py                 # v0
+    OMP_NUM_THREADS=1 nice -n 10 python scripts/train_league.py --version v1    # v1
 
-writes ``fe_envs/assets/tag/runners.npz`` and ``fe_envs/assets/tag/league_stats.json`` and prints
-the measurements as Markdown for ``fe_envs/assets/tag/README.md``.
+writes ``runners.npz`` + ``league_stats.json`` (v0) or ``runners_v1.npz`` + ``league_stats_v1.json``
+(v1) into ``fe_envs/assets/tag`` (``--out-dir``) and prints the measurements as Markdown for
+``fe_envs/assets/tag/README.md``. The ``.npz`` files are written with fixed zip timestamps, so two
+runs with the same arguments write the same bytes.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
+import sys
 import time
+import zipfile
 from pathlib import Path
 
 # One BLAS/OpenMP thread: the machine is shared, and tiny matrices gain nothing from threads.
@@ -39,6 +51,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import league_measures as lm  # noqa: E402
 
 from fe_envs.envs._tag_league import LAYER_KEYS, RunnerLeague, mlp_actions  # noqa: E402
 from fe_envs.envs._tag_physics import (  # noqa: E402
@@ -52,30 +67,26 @@ from fe_envs.envs._tag_physics import (  # noqa: E402
 )
 
 GRID = np.array([-0.675, -0.225, 0.225, 0.675])
-ANCHORS = np.array([(x, y) for y in GRID for x in GRID])  # league index = 4 * row + column
-TEST_IDS = np.array([1, 6, 8, 13, 15])  # a corner, three edge cells and an inner cell
-TRAIN_IDS = np.setdiff1d(np.arange(len(ANCHORS)), TEST_IDS)
+V0_ANCHORS = np.array([(x, y) for y in GRID for x in GRID])  # league index = 4 * row + column
+V0_TEST_IDS = np.array([1, 6, 8, 13, 15])  # a corner, three edge cells and an inner cell
+V0_TRAIN_IDS = np.setdiff1d(np.arange(len(V0_ANCHORS)), V0_TEST_IDS)
+# v1's held-out orbits: (radius, pull, spin) of the orbit's first member, at 22.5 degrees, so that each
+# orbit's 8 anchors lie evenly round a circle. Inner: weak pull (roams); middle: strong (tight loops);
+# outer: medium.
+V1_TEST_ORBITS = ((0.25, 0.06, 0.03), (0.5, 0.3, -0.02), (0.75, 0.13, 0.01))
 REPO = Path(__file__).resolve().parents[1]
-# The 7 rotations and reflections of the square other than the identity, as 2 x 2 matrices.
-SQUARE_SYMMETRIES = np.array(
-    [
-        [[0, -1], [1, 0]],
-        [[-1, 0], [0, -1]],
-        [[0, 1], [-1, 0]],
-        [[-1, 0], [0, 1]],
-        [[1, 0], [0, -1]],
-        [[0, 1], [1, 0]],
-        [[0, -1], [-1, 0]],
-    ],
-    dtype=float,
-)
+PRESETS = {
+    "v0": {"iterations": 300, "files": ("runners.npz", "league_stats.json")},
+    "v1": {"iterations": 120, "files": ("runners_v1.npz", "league_stats_v1.json")},
+}
 
 
-def parse_args() -> argparse.Namespace:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--version", choices=sorted(PRESETS), default="v0", help="which league")
     parser.add_argument("--out-dir", type=Path, default=REPO / "fe_envs" / "assets" / "tag")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--iterations", type=int, default=300, help="ES updates per runner")
+    parser.add_argument("--iterations", type=int, default=None, help="ES updates (v0 300, v1 120)")
     parser.add_argument("--pairs", type=int, default=24, help="antithetic pairs per update")
     parser.add_argument("--games", type=int, default=16, help="games per fitness evaluation")
     parser.add_argument("--horizon", type=int, default=50, help="steps per training game")
@@ -84,7 +95,81 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--lr", type=float, default=0.03, help="Adam step size")
     parser.add_argument("--pull-min", type=float, default=0.04, help="weakest pull towards a region")
     parser.add_argument("--pull-max", type=float, default=0.4, help="strongest pull towards a region")
-    return parser.parse_args()
+    v1 = parser.add_argument_group("v1 only")
+    v1.add_argument("--train-candidates", type=int, default=136, help="training runners trained")
+    v1.add_argument("--min-train", type=int, default=96, help="fewest training runners accepted")
+    v1.add_argument("--test-orbits", type=int, default=3, help="held-out orbits of 8 (1 to 3)")
+    v1.add_argument("--spin-max", type=float, default=0.04, help="largest |spin| of a candidate")
+    v1.add_argument("--anchor-max", type=float, default=0.8, help="anchors lie in [-a, a]^2")
+    v1.add_argument("--hole", type=float, default=0.15, help="parameter gap kept round held-out runners")
+    v1.add_argument("--grid", type=int, default=64, help="side of the action-distance grid")
+    v1.add_argument("--candidates-cache", type=Path, default=None, help="trained candidates (.npz)")
+    args = parser.parse_args(argv)
+    if args.iterations is None:
+        args.iterations = PRESETS[args.version]["iterations"]
+    if not 1 <= args.test_orbits <= len(V1_TEST_ORBITS):
+        parser.error(f"--test-orbits must be in 1..{len(V1_TEST_ORBITS)}, got {args.test_orbits}")
+    return args
+
+
+# --- the league's design: anchors, pulls, spins and the split -------------------------------------
+
+
+def v0_pulls(args: argparse.Namespace) -> np.ndarray:
+    """Each v0 runner's pull towards its region: a geometric ladder in a seeded random order."""
+    order = np.random.default_rng([args.seed, 1]).permutation(len(V0_ANCHORS))
+    return np.geomspace(args.pull_min, args.pull_max, len(V0_ANCHORS))[order]
+
+
+def v1_test_design(orbits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Anchors ``(8 k, 2)``, pulls and spins ``(8 k,)`` of v1's held-out orbits.
+
+    A reflection reverses the sense of turning, so the reflected members have the opposite spin.
+    """
+    anchors, pulls, spins = [], [], []
+    for radius, pull, spin in V1_TEST_ORBITS[:orbits]:
+        first = radius * np.array([np.cos(np.pi / 8), np.sin(np.pi / 8)])
+        for symmetry in lm.SYMMETRIES:
+            anchors.append(symmetry @ first)
+            pulls.append(pull)
+            spins.append(spin * np.linalg.det(symmetry))
+    return np.array(anchors), np.array(pulls), np.array(spins)
+
+
+def parameter_gap(a: np.ndarray, b: np.ndarray, spin_max: float) -> np.ndarray:
+    """Distance between runner designs ``(..., 4)`` = (anchor x, anchor y, ln pull, spin), ``(...)``.
+
+    A rough proxy of how differently two designs behave, used only to keep candidates away from the
+    held-out runners before training; the mirror rule itself is checked on behaviour.
+    """
+    scale = np.array([1.0, 1.0, 0.25, 0.1 / spin_max])
+    return np.linalg.norm((a - b) * scale, axis=-1)
+
+
+def v1_design(args: argparse.Namespace) -> dict[str, np.ndarray]:
+    """The v1 candidates: held-out orbits first, then training candidates drawn away from them."""
+    test_anchor, test_pull, test_spin = v1_test_design(args.test_orbits)
+    test = np.column_stack([test_anchor, np.log(test_pull), test_spin])
+    rng = np.random.default_rng([args.seed, 2])
+    chosen: list[np.ndarray] = []
+    low = [-args.anchor_max, -args.anchor_max, np.log(args.pull_min), -args.spin_max]
+    high = [args.anchor_max, args.anchor_max, np.log(args.pull_max), args.spin_max]
+    while len(chosen) < args.train_candidates:
+        draw = rng.uniform(low, high)
+        if parameter_gap(test, draw, args.spin_max).min() >= args.hole:
+            chosen.append(draw)
+    design = np.vstack([test, np.array(chosen)])
+    n_test = len(test)
+    return {
+        "anchors": design[:, :2],
+        "pull": np.exp(design[:, 2]),
+        "spin": design[:, 3],
+        "test_candidates": np.arange(n_test),
+        "train_candidates": np.arange(n_test, len(design)),
+    }
+
+
+# --- evolution strategies --------------------------------------------------------------------------
 
 
 def layer_shapes(hidden: int) -> dict[str, tuple[int, int]]:
@@ -116,23 +201,6 @@ def initial_parameters(rng: np.random.Generator, runners: int, hidden: int) -> n
     return np.concatenate(parts, axis=-1)
 
 
-def pursuer_action(tagger: np.ndarray, runner: np.ndarray) -> np.ndarray:
-    """Full-strength action straight towards the runner (the pursuer sees it; the ego does not)."""
-    delta = runner - tagger
-    unit = delta / np.maximum(np.linalg.norm(delta, axis=-1, keepdims=True), 1e-9)
-    zero = np.zeros(unit.shape[:-1])
-    return np.stack(
-        [
-            zero,
-            np.maximum(unit[..., 0], 0),
-            np.maximum(-unit[..., 0], 0),
-            np.maximum(unit[..., 1], 0),
-            np.maximum(-unit[..., 1], 0),
-        ],
-        axis=-1,
-    )
-
-
 def play(
     weights: dict[str, np.ndarray],
     runner_pos: np.ndarray,
@@ -140,29 +208,30 @@ def play(
     horizon: int,
     anchors: np.ndarray,
     pull: np.ndarray,
+    spin: np.ndarray | None = None,
 ) -> np.ndarray:
     """Plays runner MLPs against the pursuer; returns the mean per-step fitness, shape ``(...)``.
 
     Shapes: weights with leading dimensions ``(...)``, start positions ``(..., games, 2)``, anchors
-    broadcastable to ``(..., 1, 2)`` and pulls to ``(..., 1)``. Returns the fitness averaged over
-    steps and games.
+    broadcastable to ``(..., 1, 2)`` and pulls and spins to ``(..., 1)``. Returns the fitness
+    averaged over steps and games. ``spin=None`` (v0) leaves the turning term out altogether, so
+    v0's arithmetic is exactly what it always was.
     """
     r_pos, g_pos = runner_pos, tagger_pos
     r_vel, g_vel = np.zeros_like(r_pos), np.zeros_like(g_pos)
     total = np.zeros(r_pos.shape[:-1])
     for _ in range(horizon):
         r_act = mlp_actions(weights, r_pos)
-        g_act = pursuer_action(g_pos, r_pos)
+        g_act = lm.pursuer_action(g_pos, r_pos)
         r_pos, r_vel = integrate(r_pos, r_vel, action_force(r_act, RUNNER.accel), RUNNER.max_speed)
         g_pos, g_vel = integrate(g_pos, g_vel, action_force(g_act, TAGGER.accel), TAGGER.max_speed)
         total += REWARD_SCALE * distance(r_pos, g_pos) - pull * distance(r_pos, anchors)
+        if spin is not None:
+            # Speed around the anchor: the velocity across the anchor's radius (+ = anticlockwise).
+            rel = r_pos - anchors
+            across = rel[..., 0] * r_vel[..., 1] - rel[..., 1] * r_vel[..., 0]
+            total += spin * across / np.maximum(np.linalg.norm(rel, axis=-1), 0.05)
     return total.mean(axis=-1) / horizon
-
-
-def pull_strengths(args: argparse.Namespace) -> np.ndarray:
-    """Each runner's pull towards its region: a geometric ladder in a seeded random order."""
-    order = np.random.default_rng([args.seed, 1]).permutation(len(ANCHORS))
-    return np.geomspace(args.pull_min, args.pull_max, len(ANCHORS))[order]
 
 
 def centred_ranks(values: np.ndarray) -> np.ndarray:
@@ -171,15 +240,18 @@ def centred_ranks(values: np.ndarray) -> np.ndarray:
     return ranks / (values.shape[-1] - 1) - 0.5
 
 
-def train(args: argparse.Namespace) -> np.ndarray:
-    """Returns the trained flat parameters, shape ``(runners, D)``."""
+def train(
+    args: argparse.Namespace, anchors: np.ndarray, pulls: np.ndarray, spins: np.ndarray | None
+) -> np.ndarray:
+    """Trains one runner per anchor ``(R, 2)`` (pulls and spins ``(R,)``); flat parameters ``(R, D)``."""
     rng = np.random.default_rng(args.seed)
-    runners = len(ANCHORS)
+    runners = len(anchors)
     theta = initial_parameters(rng, runners, args.hidden)
     m, v = np.zeros_like(theta), np.zeros_like(theta)
     beta1, beta2 = 0.9, 0.999
-    anchors = ANCHORS[:, None, None, :]  # (runner, candidate, game, 2)
-    pull = pull_strengths(args)[:, None, None]
+    anchor = anchors[:, None, None, :]  # (runner, candidate, game, 2)
+    pull = pulls[:, None, None]
+    spin = None if spins is None else spins[:, None, None]
     half = args.games // 2
     for step in range(1, args.iterations + 1):
         noise = rng.normal(size=(runners, args.pairs, theta.shape[1]))
@@ -196,8 +268,9 @@ def train(args: argparse.Namespace) -> np.ndarray:
             runner_start,
             tagger_start,
             args.horizon,
-            anchors,
+            anchor,
             pull,
+            spin,
         )
         ranks = centred_ranks(fitness)
         weights = ranks[:, : args.pairs] - ranks[:, args.pairs :]
@@ -211,67 +284,48 @@ def train(args: argparse.Namespace) -> np.ndarray:
     return theta
 
 
-def centre_trajectories(league: RunnerLeague, horizon: int = 50) -> np.ndarray:
-    """Each runner's positions after steps ``1..horizon`` from the centre, ``(runner, horizon, 2)``.
-
-    Runners never see the tagger, so this is their trajectory in every ego episode.
-    """
-    out = np.zeros((league.size, horizon, 2))
-    for i in range(league.size):
-        pos, vel = np.zeros(2), np.zeros(2)
-        for t in range(horizon):
-            force = action_force(league.actions(i, pos[None])[0].astype(np.float64), RUNNER.accel)
-            pos, vel = integrate(pos, vel, force, RUNNER.max_speed)
-            out[i, t] = pos
-    return out
+def to_weights(theta: np.ndarray, hidden: int) -> dict[str, np.ndarray]:
+    return {key: value.astype(np.float32) for key, value in unflatten(theta, hidden).items()}
 
 
-def tagger_returns(paths: np.ndarray) -> dict[str, list[float]]:
-    """Ego returns over the paths' length for three reference taggers, one per runner.
-
-    ``stay_at_centre`` needs no knowledge of the runner; ``go_to_region`` heads for the runner's
-    mean position and hovers there, which needs only the runner's identity (what the function
-    encoder is meant to supply); ``pursuer`` sees the runner throughout, which the ego cannot.
-    """
-    still = -REWARD_SCALE * np.linalg.norm(paths, axis=-1).sum(axis=-1)
-    region, chase = [], []
-    for path in paths:
-        before = np.concatenate([np.zeros((1, 2)), path[:-1]])  # runner position when acting
-        for targets, out in (
-            (np.broadcast_to(path.mean(axis=0), path.shape), region),
-            (before, chase),
-        ):
-            pos, vel, total = np.zeros(2), np.zeros(2), 0.0
-            for target, runner in zip(targets, path, strict=True):
-                force = action_force(pursuer_action(pos, target), TAGGER.accel)
-                pos, vel = integrate(pos, vel, force, TAGGER.max_speed)
-                total -= REWARD_SCALE * float(np.linalg.norm(pos - runner))
-            out.append(total)
-    return {
-        "stay_at_centre": still.round(3).tolist(),
-        "go_to_region": np.round(region, 3).tolist(),
-        "pursuer": np.round(chase, 3).tolist(),
-    }
+# --- writing ---------------------------------------------------------------------------------------
 
 
-def orbit_turns(paths: np.ndarray, settle: int = 10) -> np.ndarray:
-    """Signed turns of each runner around its anchor after step ``settle`` (+ = anticlockwise)."""
-    rel = paths[:, settle:] - ANCHORS[: len(paths), None]
-    angle = np.unwrap(np.arctan2(rel[..., 1], rel[..., 0]), axis=1)
-    return (angle[:, -1] - angle[:, 0]) / (2 * np.pi)
+def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez_compressed`` with a fixed timestamp on every member, so equal arrays give equal bytes."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for key, value in arrays.items():
+            buffer = io.BytesIO()
+            np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            archive.writestr(info, buffer.getvalue())
 
 
-def measure(league: RunnerLeague, seed: int) -> dict:
-    paths = centre_trajectories(league)
+def write(args: argparse.Namespace, arrays: dict[str, np.ndarray], stats: dict) -> None:
+    npz_name, stats_name = PRESETS[args.version]["files"]
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    save_npz(args.out_dir / npz_name, arrays)
+    stats["arguments"] = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    stats["arguments"]["out_dir"] = "fe_envs/assets/tag"
+    stats["arguments"].pop("candidates_cache", None)  # a scratch file, not an input of the result
+    with open(args.out_dir / stats_name, "w") as file:
+        json.dump(stats, file, indent=1)
+        file.write("\n")
+
+
+# --- the two versions ------------------------------------------------------------------------------
+
+
+def measure(league: RunnerLeague, anchors: np.ndarray, seed: int) -> dict:
+    """v0's per-runner measurements (see fe_envs/assets/tag/README.md); v1 adds its own on top."""
+    paths = lm.centre_paths(league)
     states = np.random.default_rng(seed).uniform(-1, 1, (10_000, 2)).astype(np.float32)
     off = ~np.eye(league.size, dtype=bool)
-    fields = np.stack([league.actions(i, states) for i in range(league.size)])
+    fields = lm.action_fields(league, states)
     field_gap = np.linalg.norm(fields[:, None] - fields[None], axis=-1).mean(axis=-1)
     path_gap = np.linalg.norm(paths[:, None] - paths[None], axis=-1).mean(axis=-1)
-    # The arena, the grid of anchors and the fitness are symmetric under the square's rotations
-    # and reflections, so a runner may be a near-copy of a transformed other runner: measure it.
-    images = np.einsum("sab,jtb->sjta", SQUARE_SYMMETRIES, paths)
-    image_gap = np.linalg.norm(paths[None, :, None] - images[:, None], axis=-1).mean(axis=-1)
+    image_gap = lm.path_distances(paths)[1:]  # the 7 symmetries other than the identity
     image_gap[:, ~off] = np.inf  # (symmetry, runner, other runner)
     nearest = image_gap.min(axis=0)
     test, train = list(league.test_ids), list(league.train_ids)
@@ -279,14 +333,14 @@ def measure(league: RunnerLeague, seed: int) -> dict:
         "mean_position": paths.mean(axis=1).round(3).tolist(),
         "final_position": paths[:, -1].round(3).tolist(),
         "mean_speed": (np.linalg.norm(np.diff(paths, axis=1), axis=-1).mean(axis=1) / 0.1).round(3).tolist(),
-        "orbit_turns": orbit_turns(paths).round(2).tolist(),
+        "orbit_turns": lm.orbit_turns(paths, anchors).round(2).tolist(),
         "mean_action": fields.mean(axis=1).round(3).tolist(),
         "min_pairwise_path_gap": float(path_gap[off].min()),
         "min_pairwise_action_gap": float(field_gap[off].min()),
         "test_nearest_train_path_gap": path_gap[np.ix_(test, train)].min(axis=1).round(3).tolist(),
         "nearest_symmetric_image": nearest.argmin(axis=1).tolist(),
         "nearest_symmetric_image_gap": nearest.min(axis=1).round(3).tolist(),
-        "returns": tagger_returns(paths),
+        "returns": lm.tagger_returns(paths),
     }
 
 
@@ -294,7 +348,7 @@ def fmt(values: list[float] | np.ndarray) -> str:
     return "(" + ", ".join(f"{float(v):.2f}" for v in values) + ")"
 
 
-def markdown(stats: dict, league: RunnerLeague) -> str:
+def v0_markdown(stats: dict, league: RunnerLeague) -> str:
     rows = [
         "| runner | split | anchor | pull | mean position | final position | mean speed | mean action "
         "| turns | return: tagger stays | goes to region | pursues |",
@@ -303,7 +357,7 @@ def markdown(stats: dict, league: RunnerLeague) -> str:
     for i in range(league.size):
         split = "test" if i in league.test_ids else "train"
         rows.append(
-            f"| {i} | {split} | {fmt(ANCHORS[i])} | {stats['pull'][i]:.3f} "
+            f"| {i} | {split} | {fmt(V0_ANCHORS[i])} | {stats['pull'][i]:.3f} "
             f"| {fmt(stats['mean_position'][i])} "
             f"| {fmt(stats['final_position'][i])} | {stats['mean_speed'][i]:.2f} "
             f"| {fmt(stats['mean_action'][i])} | {stats['orbit_turns'][i]:+.1f} "
@@ -314,31 +368,25 @@ def markdown(stats: dict, league: RunnerLeague) -> str:
     return "\n".join(rows)
 
 
-def main() -> None:
-    args = parse_args()
+def run_v0(args: argparse.Namespace) -> None:
     start = time.perf_counter()
-    theta = train(args)
+    pulls = v0_pulls(args)
+    weights = to_weights(train(args, V0_ANCHORS, pulls, None), args.hidden)
     seconds = time.perf_counter() - start
-    weights = {key: value.astype(np.float32) for key, value in unflatten(theta, args.hidden).items()}
-    league = RunnerLeague(weights, TRAIN_IDS, TEST_IDS)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(
-        args.out_dir / "runners.npz",
-        **{key: weights[key] for key in LAYER_KEYS},
-        train_ids=TRAIN_IDS,
-        test_ids=TEST_IDS,
-        anchors=ANCHORS.astype(np.float32),
-        pull=pull_strengths(args).astype(np.float32),
+    league = RunnerLeague(weights, V0_TRAIN_IDS, V0_TEST_IDS)
+    arrays = {key: weights[key] for key in LAYER_KEYS}
+    arrays.update(
+        train_ids=V0_TRAIN_IDS,
+        test_ids=V0_TEST_IDS,
+        anchors=V0_ANCHORS.astype(np.float32),
+        pull=pulls.astype(np.float32),
     )
-    stats = measure(league, args.seed)
-    stats["pull"] = pull_strengths(args).round(4).tolist()
+    stats = measure(league, V0_ANCHORS, args.seed)
+    stats["pull"] = pulls.round(4).tolist()
     stats["training_seconds"] = round(seconds, 1)
-    stats["arguments"] = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
-    stats["arguments"]["out_dir"] = "fe_envs/assets/tag"
-    with open(args.out_dir / "league_stats.json", "w") as file:
-        json.dump(stats, file, indent=1)
+    write(args, arrays, stats)
     print(f"trained {league.size} runners in {seconds:.1f} s")
-    print(markdown(stats, league))
+    print(v0_markdown(stats, league))
     for key in (
         "min_pairwise_path_gap",
         "min_pairwise_action_gap",
@@ -347,6 +395,63 @@ def main() -> None:
         "nearest_symmetric_image_gap",
     ):
         print(f"{key}: {stats[key]}")
+
+
+def trained_candidates(args: argparse.Namespace, design: dict) -> dict[str, np.ndarray]:
+    """Trains v1's candidates, or loads them from ``--candidates-cache`` if that file exists.
+
+    The cache lets the selection and statistics be rerun without the half hour of training.
+    """
+    cache = args.candidates_cache
+    if cache is not None and cache.exists():
+        with np.load(cache) as data:
+            return {key: data[key] for key in LAYER_KEYS}
+    weights = to_weights(train(args, design["anchors"], design["pull"], design["spin"]), args.hidden)
+    if cache is not None:
+        save_npz(cache, weights)
+    return weights
+
+
+def run_v1(args: argparse.Namespace) -> None:
+    design = v1_design(args)
+    start, cpu_start = time.perf_counter(), time.process_time()
+    weights = trained_candidates(args, design)
+    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
+    every = np.arange(len(design["pull"]))
+    candidates = RunnerLeague(weights, every, np.array([], dtype=int))
+    grid = lm.symmetric_grid(args.grid)
+    paths = lm.centre_paths(candidates)
+    distances = [lm.path_distances(paths), lm.action_distances(lm.action_fields(candidates, grid), grid)]
+    test = design["test_candidates"]
+    kept = lm.choose_training(distances, design["train_candidates"], test, args.min_train)
+    order = np.concatenate([kept, test])  # league index -> candidate index: training runners first
+    train_ids, test_ids = np.arange(len(kept)), np.arange(len(kept), len(order))
+    league = RunnerLeague({k: w[order] for k, w in weights.items()}, train_ids, test_ids)
+    anchors = design["anchors"][order]
+    arrays = {key: league.weights[key] for key in LAYER_KEYS}
+    arrays.update(
+        train_ids=train_ids,
+        test_ids=test_ids,
+        anchors=anchors.astype(np.float32),
+        pull=design["pull"][order].astype(np.float32),
+        spin=design["spin"][order].astype(np.float32),
+    )
+    stats = lm.v1_stats(league, anchors, design, order, [d[:, order][:, :, order] for d in distances])
+    stats["candidates"] = {
+        "trained": len(every),
+        "training_dropped": len(design["train_candidates"]) - len(kept),
+    }
+    stats["training_seconds"] = round(seconds, 1)
+    stats["training_cpu_seconds"] = round(cpu_seconds, 1)
+    stats["total_seconds"] = round(time.perf_counter() - start, 1)
+    write(args, arrays, stats)
+    print(f"trained {len(every)} candidates in {seconds:.1f} s; kept {len(kept)} training runners")
+    print(lm.v1_markdown(stats))
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    (run_v0 if args.version == "v0" else run_v1)(args)
 
 
 if __name__ == "__main__":
