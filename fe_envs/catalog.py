@@ -173,6 +173,32 @@ FAMILIES: tuple[Family, ...] = (
             "test": (None, {"adversary_set": "test"}),
         },
     ),
+    # League v1 (fe/TagPO-v1): the same game against a league large enough to test runners never trained
+    # against. Its own family: another league size (info["task"]) and its own encoder; v0 is as it was.
+    Family(
+        name="tag_po_v1",
+        entry_point="fe_envs.envs.tag:TagPOEnv",
+        registrations=(Registration("fe/TagPO-v1", 50, {"league_version": "v1"}),),
+        n=2,
+        m=5,
+        task_dim=145,
+        # More basis functions and functions than v0's: ~100 training runners to span, not 11.
+        recipe=Recipe(
+            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 32, "hidden_size": 256, "n_layers": 3},
+            n_functions=400,
+            n_points=2000,
+            n_steps=1000,
+            n_examples=200,
+            n_queries=800,
+            test_env_kwargs={"adversary_set": "test"},
+            n_test_functions=48,
+        ),
+        train_kwargs={"adversary_set": "train"},
+        eval_splits={
+            "train": (None, {"adversary_set": "train"}),
+            "test": (None, {"adversary_set": "test"}),
+        },
+    ),
     Family(
         name="ms_pacman_goal",
         entry_point="fe_envs.envs.ms_pacman_goal:MsPacmanGoalEnv",

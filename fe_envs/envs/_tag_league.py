@@ -1,8 +1,9 @@
 """The shipped runner league: small MLP policies evaluated in numpy.
 
 A runner sees only its own 2-D position and answers with a deterministic action in ``[0, 1]^5``.
-The weights live in ``fe_envs/assets/tag/runners.npz`` (made by ``scripts/train_league.py``; see
-``fe_envs/assets/tag/README.md``). No torch is needed here, so forked vector-env workers are safe.
+The weights live in ``fe_envs/assets/tag/runners.npz`` (league v0, of ``fe/TagPO-v0``) and
+``runners_v1.npz`` (league v1, of ``fe/TagPO-v1``), made by ``scripts/train_league.py``; see
+``fe_envs/assets/tag/README.md``. No torch is needed here, so forked vector-env workers are safe.
 """
 
 from __future__ import annotations
@@ -103,12 +104,32 @@ def _read_only(array: np.ndarray) -> np.ndarray:
     return array
 
 
-def default_league_path() -> Path:
-    """Path of the shipped league file."""
-    return Path(str(resources.files("fe_envs") / "assets" / "tag" / "runners.npz"))
+LEAGUE_FILES: dict[str, str] = {"v0": "runners.npz", "v1": "runners_v1.npz"}
+"""League version -> its file in ``fe_envs/assets/tag``."""
+
+
+def league_path(version: str = "v0") -> Path:
+    """Path of the shipped league file of ``version`` (a key of `LEAGUE_FILES`).
+
+    Raises:
+        ValueError: If ``version`` is not a shipped league.
+    """
+    if version not in LEAGUE_FILES:
+        raise ValueError(f"expected a league version in {tuple(LEAGUE_FILES)}, received {version!r}")
+    return Path(str(resources.files("fe_envs") / "assets" / "tag" / LEAGUE_FILES[version]))
 
 
 @functools.cache
+def load_league(version: str = "v0") -> RunnerLeague:
+    """The shipped league ``version``, loaded once per process (its arrays are read-only)."""
+    return RunnerLeague.from_file(league_path(version))
+
+
+def default_league_path() -> Path:
+    """Path of the league v0 file (``fe/TagPO-v0``'s)."""
+    return league_path("v0")
+
+
 def default_league() -> RunnerLeague:
-    """The shipped league, loaded once per process (its arrays are read-only)."""
-    return RunnerLeague.from_file(default_league_path())
+    """League v0, the one ``fe/TagPO-v0`` plays (see `load_league` for the others)."""
+    return load_league("v0")

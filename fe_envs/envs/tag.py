@@ -1,8 +1,8 @@
 """Partially observable tag against a league of runners (the paper's multi-agent experiment).
 
 Two views of one game: `TagParallelEnv`, the PettingZoo game in which both players learn, and
-`TagPOEnv` (`fe/TagPO-v0`), the Gymnasium view of the ego tagger against a frozen runner drawn
-from the shipped league at every reset.
+`TagPOEnv` (`fe/TagPO-v0`, `fe/TagPO-v1`), the Gymnasium view of the ego tagger against a frozen
+runner drawn from a shipped league at every reset.
 
 Example:
     >>> import gymnasium as gym
@@ -37,15 +37,18 @@ from fe_envs.envs._contract import (
     spawn_generators,
 )
 from fe_envs.envs._render import HumanWindow
-from fe_envs.envs._tag_league import default_league
+from fe_envs.envs._tag_league import LEAGUE_FILES, load_league
 from fe_envs.envs._tag_parallel import RENDER_MODES, TagParallelEnv, env, parallel_env
 from fe_envs.envs._tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, validate_action
 from fe_envs.envs._tag_render import PATH_LENGTH, RENDER_FPS, draw_frame
 
-__all__ = ["ADVERSARY_SETS", "TagParallelEnv", "TagPOEnv", "env", "parallel_env"]
+__all__ = ["ADVERSARY_SETS", "LEAGUE_VERSIONS", "TagParallelEnv", "TagPOEnv", "env", "parallel_env"]
 
 ADVERSARY_SETS = ("train", "test", "all")
 """Values of `adversary_set`: the league's training runners, its held-out runners, or both."""
+LEAGUE_VERSIONS = tuple(LEAGUE_FILES)
+"""Values of `league_version`: `"v0"` (`fe/TagPO-v0`) and `"v1"` (`fe/TagPO-v1`)."""
+_ENV_IDS = {"v0": "fe/TagPO-v0", "v1": "fe/TagPO-v1"}
 _RESET_OPTIONS = ("adversary",)
 
 
@@ -59,7 +62,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     runner is a deterministic policy drawn from a league at every reset, so the ego can only do
     well if it identifies the runner from data, which `info["function_data"]` supplies: the
     runner's actions at many positions. Because the runner never sees the tagger either, a given
-    runner traces the same path in every episode. The league is documented in
+    runner traces the same path in every episode. The leagues are documented in
     `fe_envs/assets/tag/README.md`; the two-player game is `TagParallelEnv`.
 
     The physics is a numpy reimplementation of mpe2's `World` integrator (checked against it
@@ -83,7 +86,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     ## Rewards
     Dense, `-0.1 * |tagger - runner|` after each step, with no bonus for a tag. Returns over an
-    episode lie in about `[-12.7, 0]`; the league README lists reference returns per runner.
+    episode lie in about `[-12.7, 0]`; the league README lists reference returns per runner
+    (`league_stats_v1.json` for every runner of league v1).
 
     ## Starting State
     Both players at rest at `(0, 0)`. The runner is drawn uniformly from `adversary_set` with
@@ -94,13 +98,22 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
 
     ## Episode End
     Nothing terminates an episode. The registration truncates it after 50 steps
-    (`max_episode_steps`); the league was trained on 50-step games from the centre and from
+    (`max_episode_steps`); both leagues were trained on 50-step games from the centre and from
     random positions.
 
     ## Perturbing Function
-    What varies is the runner's policy `pi: position (2,) -> action (5,)`, one of 16 league
-    members: 11 for training (`adversary_set="train"`), 5 held out (`"test"`). `info`
-    carries, as fresh float32 arrays:
+    What varies is the runner's policy `pi: position (2,) -> action (5,)`, one member `L` of the
+    league of `league_version`:
+
+    | `league_version` | id | runners | training (`adversary_set="train"`) | held out (`"test"`) | league indices |
+    |---|---|---|---|---|---|
+    | `"v0"` | `fe/TagPO-v0` | 16 | 11 | 5 | held out: 1, 6, 8, 13, 15 |
+    | `"v1"` | `fe/TagPO-v1` | 145 | 121 | 24 | training first, held out last: 121 to 144 |
+
+    v0's runners differ by region (a cell of a 4 x 4 grid) and pull towards it; v1's by a region
+    anywhere in the arena, a pull and a preferred sense of turning, and no held-out runner of v1
+    is close to a training runner or to a rotated or mirrored copy of one (the README's mirror
+    rule). `info` carries, as fresh float32 arrays:
 
     - on reset, `info["function_data"] = {"x": (N, 2), "y": (N, 5)}`: `N` positions uniform
       in `[-1, 1]^2` and the runner's actions there (one batched evaluation). The positions come
@@ -108,8 +121,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
       separate from the one that draws runners, so the sequence of runners does not depend on `N`. Absent when `n_example_points=0`.
     - on every step, `info["function_sample"] = {"x": (2,), "y": (5,)}`: the runner's position
       when it acted and its action.
-    - on reset and step, `info["task"]`: one-hot of the runner's league index, shape `(16,)`,
-      and `info["adversary_id"]`: that index as an `int`.
+    - on reset and step, `info["task"]`: one-hot of the runner's league index, shape `(L,)`
+      (`(16,)` for v0, `(145,)` for v1), and `info["adversary_id"]`: that index as an `int`.
 
     ## Arguments
     | Parameter | Type | Default | Description |
@@ -117,42 +130,64 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     | `adversary_set` | `str` | `"train"` | Runners to draw from: `"train"`, `"test"` or `"all"`. |
     | `n_example_points` | `int` | `10_000` | `N` of `info["function_data"]`; `0` turns it off. |
     | `render_mode` | `str` or `None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture of the arena (walls grey, tagger red, runner blue with its last 20 positions as a line); `"human"`: the same picture in a pygame window, at 10 frames per second. |
+    | `league_version` | `str` | `"v0"` | The league played: `"v0"` or `"v1"` (see the table above). |
 
     ## Registered Configurations
     - `fe/TagPO-v0`: `TagPOEnv()` with `max_episode_steps=50`. Other sets through keyword
       arguments, e.g. `gym.make("fe/TagPO-v0", adversary_set="test")`.
+    - `fe/TagPO-v1`: `TagPOEnv(league_version="v1")` with `max_episode_steps=50`.
 
     ## Version History
     - v0: Initial version: 16-runner league (11 train, 5 test) evolved by
       `scripts/train_league.py`. Later, without changing any rollout of valid inputs: actions
       outside `[0, 1]` are clipped instead of rejected; `render_mode` `"rgb_array"` and `"human"`.
+      Since v1 exists, v0 keeps its league file, runners, split and shipped encoder (`tag_po.pt`):
+      every v0 rollout is what it was; only `gym.make("fe/TagPO-v0")` now logs Gymnasium's
+      deprecation warning that a newer version exists.
+    - v1: league v1 (145 runners: 121 training, 24 held out, chosen so that no held-out runner is
+      a near-copy of a training runner or of its mirror image), large enough to test runners
+      never trained against, with its own encoder (`tag_po_v1.pt`). Same game, physics, spaces
+      and rewards as v0; `info["task"]` has shape `(145,)`.
 
     Args:
         adversary_set: Which runners `reset` draws from.
         n_example_points: Number of (position, action) examples in `info["function_data"]`.
         render_mode: `None`, `"rgb_array"` or `"human"`.
+        league_version: Which shipped league the runners come from.
 
     Raises:
-        ValueError: If `adversary_set` is not one of `ADVERSARY_SETS`, `n_example_points` is
-            not a non-negative integer or `render_mode` is not in `metadata["render_modes"]`.
+        ValueError: If `adversary_set` is not one of `ADVERSARY_SETS`, `league_version` not one
+            of `LEAGUE_VERSIONS`, `n_example_points` is not a non-negative integer or
+            `render_mode` is not in `metadata["render_modes"]`.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(
-        self, adversary_set: str = "train", n_example_points: int = 10_000, render_mode: str | None = None
+        self,
+        adversary_set: str = "train",
+        n_example_points: int = 10_000,
+        render_mode: str | None = None,
+        league_version: str = "v0",
     ) -> None:
         if adversary_set not in ADVERSARY_SETS:
             raise ValueError(f"expected adversary_set in {ADVERSARY_SETS}, received {adversary_set!r}")
+        if league_version not in LEAGUE_VERSIONS:
+            raise ValueError(f"expected league_version in {LEAGUE_VERSIONS}, received {league_version!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"expected render_mode in {(None, *RENDER_MODES)}, received {render_mode!r}")
         EzPickle.__init__(
-            self, adversary_set=adversary_set, n_example_points=n_example_points, render_mode=render_mode
+            self,
+            adversary_set=adversary_set,
+            n_example_points=n_example_points,
+            render_mode=render_mode,
+            league_version=league_version,
         )
         self.adversary_set = adversary_set
+        self.league_version = league_version
         self.n_example_points = check_n_example_points(n_example_points)
         self.render_mode = render_mode
-        self.league = default_league()
+        self.league = load_league(league_version)
         self.adversary_ids: tuple[int, ...] = {
             "train": self.league.train_ids,
             "test": self.league.test_ids,
@@ -167,7 +202,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._example_rng: np.random.Generator | None = None
         # The runner's latest positions, kept only when rendering.
         self._runner_path: deque[np.ndarray] = deque(maxlen=PATH_LENGTH)
-        self._window = HumanWindow("fe/TagPO-v0", RENDER_FPS, scale=2)  # opens on the first frame
+        self._window = HumanWindow(_ENV_IDS[league_version], RENDER_FPS, scale=2)  # opens on the first frame
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -235,7 +270,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """
         if self.render_mode is None:
             gym.logger.warn(
-                'render() needs a render_mode, e.g. gym.make("fe/TagPO-v0", render_mode="rgb_array")'
+                f'render() needs a render_mode, e.g. gym.make("{_ENV_IDS[self.league_version]}", '
+                'render_mode="rgb_array")'
             )
             return None
         frame = draw_frame(self._game.pos[0], self._game.pos[1], self._runner_path)

@@ -64,10 +64,17 @@ def adversary_sequence(env: gym.Env, seed: int, resets: int = 8) -> list[int]:
 
 
 def test_check_env_passes_without_warnings() -> None:
+    # Made outside the check: since fe/TagPO-v1 exists, gym.make of v0 warns that v0 is out of date.
+    env = gym.make(ENV_ID, n_example_points=50).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(gym.make(ENV_ID, n_example_points=50).unwrapped)
+        check_env(env)
     assert [str(w.message) for w in caught] == []
+
+
+def test_making_v0_warns_that_v1_exists() -> None:
+    with pytest.warns(DeprecationWarning, match=r"fe/TagPO-v0 is out of date.*`v1`"):
+        gym.make(ENV_ID, n_example_points=0)
 
 
 def test_registration_truncates_after_50_steps() -> None:

@@ -1,0 +1,147 @@
+"""Tests of league v1 (``fe/TagPO-v1``) and of the script that makes the leagues.
+
+The registry-wide tests (``tests/envs/test_registry.py``: check_env, determinism, pickling, sync and async
+vector envs) cover ``fe/TagPO-v1`` through the catalog; v0's own tests are in ``test_tag.py``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import fe_envs  # noqa: F401  (registers fe/TagPO-v1)
+from fe_envs.catalog import family_of
+from fe_envs.envs._tag_league import league_path, load_league
+from fe_envs.envs.tag import TagPOEnv
+
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+V1 = load_league("v1")
+V1_STATS = json.loads((league_path("v1").parent / "league_stats_v1.json").read_text())
+
+
+def load_script(name: str):
+    """Imports ``scripts/<name>.py`` as a module (scripts/ is not a package)."""
+    sys.path.insert(0, str(SCRIPTS))
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+measures = load_script("league_measures")
+TINY = ["--iterations", "2", "--pairs", "2", "--games", "2", "--horizon", "4", "--hidden", "4"]
+TINY += ["--train-candidates", "40", "--min-train", "4", "--test-orbits", "1", "--grid", "8"]
+
+
+# --- the generator ---------------------------------------------------------------------------------
+
+
+def test_generator_is_deterministic_and_its_split_is_disjoint(tmp_path: Path) -> None:
+    script = load_script("train_league")
+    outputs = []
+    for run in ("a", "b"):
+        script.main(["--version", "v1", "--out-dir", str(tmp_path / run), *TINY])
+        stats = json.loads((tmp_path / run / "league_stats_v1.json").read_text())
+        for timing in ("training_seconds", "training_cpu_seconds", "total_seconds"):
+            stats.pop(timing)
+        outputs.append(((tmp_path / run / "runners_v1.npz").read_bytes(), stats))
+    assert outputs[0][0] == outputs[1][0]  # the same bytes, not merely the same arrays
+    assert outputs[0][1] == outputs[1][1]
+    with np.load(tmp_path / "a" / "runners_v1.npz") as data:
+        train, test = set(data["train_ids"].tolist()), set(data["test_ids"].tolist())
+        size = len(data["w1"])
+    assert len(test) == 8 and len(train) >= 2 and not train & test
+    assert train | test == set(range(size))
+    rule = outputs[0][1]["mirror_rule"]
+    assert rule["path"]["holds"] and rule["action"]["holds"]
+
+
+def test_choose_training_drops_the_runners_that_break_the_mirror_rule() -> None:
+    # Points on a line; runner 0 is held out and runner 1 sits on its mirror image (-x for x).
+    x = np.array([0.5, -0.52, 2.0, 3.0, 4.0, 5.0])
+    plain = np.abs(x[:, None] - x[None])
+    mirrored = np.abs(x[:, None] + x[None])
+    by_symmetry = np.stack([plain, mirrored])
+    kept = measures.choose_training([by_symmetry], np.arange(1, 6), np.array([0]), minimum=3)
+    assert kept.tolist() == [2, 3, 4, 5]
+    rule = measures.mirror_rule(by_symmetry, kept, np.array([0]))
+    assert rule["holds"] and rule["threshold_median_nearest_training"] == 1.0
+    assert not measures.mirror_rule(by_symmetry, np.arange(1, 6), np.array([0]))["holds"]
+    with pytest.raises(RuntimeError, match="fewer than 5 training runners"):
+        measures.choose_training([by_symmetry], np.arange(1, 6), np.array([0]), minimum=5)
+
+
+def test_images_of_a_runner_are_exact_under_the_square_symmetries() -> None:
+    grid = measures.symmetric_grid(8)
+    for symmetry in measures.SYMMETRIES:
+        assert np.allclose(grid[measures.grid_permutation(grid, symmetry)], grid @ symmetry)
+    # A field and its own image under every symmetry are at distance 0 from one another.
+    fields = V1.actions(0, grid)[None]
+    images = measures.action_distances(np.concatenate([fields, fields]), grid)
+    assert images[0, 0, 1] == 0.0 and images[1:, 0, 1].min() > 0.05  # a runner is not its own rotation
+
+
+# --- the shipped league v1 -------------------------------------------------------------------------
+
+
+def test_v1_league_is_large_and_its_split_is_disjoint() -> None:
+    train, test = set(V1.train_ids), set(V1.test_ids)
+    assert len(train) >= 96 and len(test) >= 24 and not train & test
+    assert train | test == set(range(V1.size))
+    assert V1.size == family_of("fe/TagPO-v1").task_dim == len(V1_STATS["per_runner"]["pull"])
+
+
+def test_shipped_v1_league_satisfies_the_mirror_rule() -> None:
+    train, test = np.array(V1.train_ids), np.array(V1.test_ids)
+    paths = measures.centre_paths(V1)
+    grid = measures.symmetric_grid(V1_STATS["arguments"]["grid"])
+    distances = {
+        "path": measures.path_distances(paths),
+        "action": measures.action_distances(measures.action_fields(V1, grid), grid),
+    }
+    for name, by_symmetry in distances.items():
+        rule = measures.mirror_rule(by_symmetry, train, test)
+        assert rule["holds"], (name, rule)
+        # The README's figures are these (recomputed from the shipped weights).
+        assert rule == V1_STATS["mirror_rule"][name]
+
+
+def test_v1_league_produces_the_documented_actions() -> None:
+    x = np.array([[0.0, 0.0], [0.5, -0.5]], dtype=np.float32)
+    actions = V1.actions(0, x)
+    assert actions.shape == (2, 5) and actions.dtype == np.float32
+    # Pinned from the shipped file (fe_envs/assets/tag/README.md): runner 0, anchored at (-0.67, -0.16),
+    # pushes towards -x and -y from the centre. Retraining league v1 changes it.
+    np.testing.assert_allclose(actions[0], [0.512876, 0.000176, 0.999333, 0.017095, 0.980386], atol=1e-5)
+    np.testing.assert_array_equal(actions, V1.actions(0, x))  # deterministic
+
+
+# --- fe/TagPO-v1 -----------------------------------------------------------------------------------
+
+
+def test_v1_env_plays_league_v1_and_v0_keeps_its_league() -> None:
+    env = gym.make("fe/TagPO-v1", n_example_points=32)
+    _, info = env.reset(seed=0)
+    assert env.unwrapped.league is V1 and info["task"].shape == (V1.size,)
+    assert info["adversary_id"] in V1.train_ids and info["task"][info["adversary_id"]] == 1.0
+    np.testing.assert_array_equal(
+        info["function_data"]["y"], V1.actions(info["adversary_id"], info["function_data"]["x"])
+    )
+    seen = set()
+    test_env = TagPOEnv("test", n_example_points=0, league_version="v1")
+    for seed in range(300):
+        seen.add(test_env.reset(seed=seed)[1]["adversary_id"])
+    assert seen == set(V1.test_ids)
+    assert TagPOEnv(n_example_points=0).league.size == 16  # the default stays v0
+    assert gym.make("fe/TagPO-v0").unwrapped.league.size == 16
+
+
+def test_bad_league_version_raises() -> None:
+    with pytest.raises(ValueError, match=r"expected league_version in \('v0', 'v1'\), received 'v2'"):
+        TagPOEnv(league_version="v2")
