@@ -182,12 +182,13 @@ FAMILIES: tuple[Family, ...] = (
         n=2,
         m=5,
         task_dim=145,
-        # More basis functions and functions than v0's: ~100 training runners to span, not 11.
+        # 121 training runners to span, not 11: more basis functions, functions and steps than v0's (32 basis
+        # functions, 1000 steps were worse on training and held-out runners alike: assets/encoders/README.md).
         recipe=Recipe(
-            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 32, "hidden_size": 256, "n_layers": 3},
+            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 64, "hidden_size": 256, "n_layers": 3},
             n_functions=400,
             n_points=2000,
-            n_steps=1000,
+            n_steps=2000,
             n_examples=200,
             n_queries=800,
             test_env_kwargs={"adversary_set": "test"},

@@ -145,3 +145,16 @@ def test_v1_env_plays_league_v1_and_v0_keeps_its_league() -> None:
 def test_bad_league_version_raises() -> None:
     with pytest.raises(ValueError, match=r"expected league_version in \('v0', 'v1'\), received 'v2'"):
         TagPOEnv(league_version="v2")
+
+
+@pytest.mark.parametrize("env_id", ["fe/TagPO-v0", "fe/TagPO-v1"])
+def test_encoder_cards_report_the_training_runners_mse_they_have(env_id: str) -> None:
+    from fe_envs.encoder import FunctionEncoder
+    from fe_envs.wrappers.pretrained import pretrained_path
+
+    path = Path(pretrained_path(env_id))
+    card = json.loads(path.with_suffix(".json").read_text())
+    split_mse = load_script("tag_encoder_split_mse")
+    mse = split_mse.training_runners_mse(env_id, FunctionEncoder.load(path), card)
+    assert mse == pytest.approx(card["training_runners_mse"], rel=1e-4)
+    assert card["held_out_over_training"] == pytest.approx(card["held_out_mse"] / mse, rel=1e-4)
