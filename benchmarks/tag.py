@@ -4,21 +4,24 @@ Usage:
     python -m benchmarks.tag [--scale tiny|cpu|paper] [--seeds N] [--jobs 2] [--out-dir benchmarks/results]
                              [--work-dir DIR] [--replot RESULT.json]
 
-Runs ``agents/ppo_continuous.py`` on fe/TagPO-v0 with the paper's hyperparameters (the tag command line of
-docs/agents.md: lr 1e-4, γ 0.9, λ 0.95, vf 0.25, ent 0, 4×128 tanh, context again at the last hidden
-layer, 10 envs × 200 steps, 4 minibatches, no normalisation, a constant learning rate and an unclipped
-value loss) once per context and seed, as niced
-subprocesses with one torch thread, at most ``--jobs`` at a time. Each run evaluates its greedy policy
-(the Gaussian mean) every ``eval_every`` updates against the training runners (``train``) and the
-held-out runners (``test``); the agent's JSON summary holds those evaluations, and this script reads
-the final one and the curve from it. Only the number of steps, the evaluation schedule and the number
-of seeds change with ``--scale``.
+Runs ``agents/ppo_continuous.py`` on fe/TagPO-v1 (league v1: 121 training and 24 held-out runners)
+with the paper's hyperparameters (the tag command line of docs/agents.md: lr 1e-4, γ 0.9, λ 0.95,
+vf 0.25, ent 0, 4×128 tanh, context again at the last hidden layer, 10 envs × 200 steps, 4
+minibatches, no normalisation, a constant learning rate and an unclipped value loss) once per context
+and seed, as niced subprocesses with one torch thread, at most ``--jobs`` at a time. Each run
+evaluates its deterministic policy (the Gaussian mean) every ``eval_every`` updates against every
+training runner (``train``) and every held-out runner (``test``), ``eval_rounds`` episodes each with
+fixed reset seeds, and the reference taggers on exactly those episodes; this script reads the final
+evaluation and the curve from the agent's JSON summary. Only the number of steps, the evaluation
+schedule and the number of seeds change with ``--scale``. A study can be spread over several
+sittings, as benchmarks.pacman's (finished runs kept in ``<out-dir>/finished/tag<suffix>/``,
+``--max-new-runs``, resumed checkpoints, partial results marked).
 
 Outputs, in ``--out-dir``: tag.json, tag.png (evaluation return against steps, median over seeds with
 the min–max range shaded, one panel per split) and tag.md (the table, the command, the paper's
 numbers). File names get ``_<scale>`` except at ``--scale cpu``, so that only the default run writes
-the canonical files. The runs' TensorBoard logs and summaries go to ``--work-dir`` (default: a
-temporary folder, deleted at the end); a finished run found there with the same command line is reused.
+the canonical files. The runs' TensorBoard logs and checkpoints go to ``--work-dir`` (default: a
+temporary folder, deleted at the end).
 ``--replot`` redraws the figure and the table of a result file without running anything.
 
 JSON keys (tag.json):
@@ -30,7 +33,9 @@ JSON keys (tag.json):
     variants: {name: {label, args (the variant's own flags), steps, wall_time_s, sps (per seed),
         wall_time_summary, final: {split: {metric: per-seed list, <metric>_summary: {median, min, max}}},
         curve: {steps, <split>: {metric: seeds × steps}}}}
-    reference: returns of hand-made taggers against the same league (fe_envs/assets/tag/README.md)
+    complete, missing: whether every run of the study is in, and the runs that are not
+    reference: {tagger: {split: {per_seed, return_summary}}}: the hand-made taggers of
+        fe_envs/assets/tag/README.md on exactly the final evaluation's episodes
     paper: the paper's numbers, for comparison
 """
 
@@ -55,7 +60,7 @@ from benchmarks._output import command, machine, write_json, write_text
 from benchmarks._report import fmt_summary, plot_curves, results_table
 from benchmarks._timing import summary
 
-ENV_ID = "fe/TagPO-v0"
+ENV_ID = "fe/TagPO-v1"
 TAG_AGENT = [
     "agents/ppo_continuous.py", "--env-id", ENV_ID,
     "--num-envs", "10", "--num-steps", "200", "--num-minibatches", "4", "--learning-rate", "1e-4",
@@ -88,7 +93,7 @@ class Scale:
 
 
 SCALES = {
-    "tiny": Scale(total_timesteps=2_000, eval_every=1, eval_episodes=8, eval_rounds=1, seeds=2),
+    "tiny": Scale(total_timesteps=2_000, eval_every=1, eval_episodes=16, eval_rounds=1, seeds=2),
     "cpu": Scale(total_timesteps=1_000_000, eval_every=25, eval_episodes=16, eval_rounds=2, seeds=3),
     "paper": Scale(total_timesteps=1_000_000, eval_every=25, eval_episodes=16, eval_rounds=2, seeds=5),
 }

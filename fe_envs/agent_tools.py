@@ -688,7 +688,7 @@ def runner_evaluations(
     """For the tag family: one ``RunnerEvaluation`` per evaluation split, ``args.eval_rounds`` episodes
     per runner, ``args.eval_episodes`` envs stepped together; None for any other family."""
     family = family_of(args.env_id)
-    if family.name != "tag_po":
+    if family.entry_point != "fe_envs.envs.tag:TagPOEnv":  # every league version
         return None
     out = {}
     for name, (split_id, kwargs) in family.eval_splits.items():

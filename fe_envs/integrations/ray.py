@@ -60,7 +60,9 @@ from fe_envs.wrappers.context import CONTEXTS
 SPLITS: dict[str, tuple[str, dict[str, Any]]] = {
     "fe/HalfCheetahHiP-v0": ("ranges", {"train": "train", "ood": "ood"}),
     "fe/TagPO-v0": ("adversary_set", {"train": "train", "test": "test", "all": "all"}),
+    "fe/TagPO-v1": ("adversary_set", {"train": "train", "test": "test", "all": "all"}),
     "fe/MsPacmanGoal-v0": ("goal_set", {"train": "train", "test": "test", "all": "all"}),
+    "fe/MsPacmanGoal-v1": ("goal_set", {"train": "train", "test": "test", "all": "all"}),
 }
 ENV_CONFIG_KEYS = (
     "context",
@@ -160,10 +162,22 @@ def ms_pacman_goal_env(env_config: Mapping[str, Any] | None = None) -> gym.Env:
     return make_env("fe/MsPacmanGoal-v0", env_config)
 
 
+def tag_po_v1_env(env_config: Mapping[str, Any] | None = None) -> gym.Env:
+    """RLlib env creator for fe/TagPO-v1 (league v1; ``split`` as ``tag_po_env``)."""
+    return make_env("fe/TagPO-v1", env_config)
+
+
+def ms_pacman_goal_v1_env(env_config: Mapping[str, Any] | None = None) -> gym.Env:
+    """RLlib env creator for fe/MsPacmanGoal-v1 (capture never pays; ``split`` as ``ms_pacman_goal_env``)."""
+    return make_env("fe/MsPacmanGoal-v1", env_config)
+
+
 CREATORS: dict[str, Callable[[Mapping[str, Any] | None], gym.Env]] = {
     "fe/HalfCheetahHiP-v0": half_cheetah_hip_env,
     "fe/TagPO-v0": tag_po_env,
+    "fe/TagPO-v1": tag_po_v1_env,
     "fe/MsPacmanGoal-v0": ms_pacman_goal_env,
+    "fe/MsPacmanGoal-v1": ms_pacman_goal_v1_env,
 }
 
 
