@@ -90,7 +90,7 @@ def run_agents(
                 tail = Path(log.name).read_text()[-3000:]
                 raise RuntimeError(f"{variant} seed {seed} failed (exit {process.returncode}):\n{tail}")
             result = json.loads(partial.read_text())
-            write_text(summary_path, json.dumps(result, indent=1) + "\n")
+            write_text(summary_path, json.dumps(result, separators=(",", ":")) + "\n")  # kept in git: compact
             write_text(summary_path.with_suffix(".cmd"), line)
             summaries.setdefault(variant, {})[seed] = result
             wall = result["wall_time_s"]
