@@ -131,9 +131,14 @@ METRICS = {"success_rate": ("success", 2), "final_distance": ("distance (px)", 1
 
 def budget_flags(scale: Scale, dqn: bool) -> list[str]:
     """The scale's flags for one agent (``dqn``: agents/dqn.py, else agents/her_dqn.py)."""
-    flags = ["--obs-type", "pixels"] if scale.obs_type == "pixels" else ["--obs-type", "ram"]
-    if dqn and scale.obs_type == "pixels":
-        flags = list(PIXELS)
+    flags = ["--obs-type", "ram"]
+    if scale.obs_type == "pixels":
+        # Frames are big: a 50k buffer (2.8 GB), and HER's is not put into its checkpoints.
+        flags = (
+            list(PIXELS)
+            if dqn
+            else ["--obs-type", "pixels", "--buffer-size", "50000", "--no-save-replay-buffer"]
+        )
     flags += ["--total-timesteps", str(scale.total_timesteps), "--learning-starts",
               str(scale.learning_starts), "--eval-every", str(scale.eval_every),
               "--eval-episodes", str(scale.eval_episodes)]  # fmt: skip

@@ -90,12 +90,14 @@ def test_pacman_tiny(tmp_path):
 
 
 @pytest.mark.slow
-def test_pacman_paper_scale_runs_on_frames_with_the_nature_cnn(tmp_path):
-    """--scale paper is a GPU's job; here its FE command runs for a few steps with the budget overridden."""
+@pytest.mark.parametrize("variant", ["fe", "her"])
+def test_pacman_paper_scale_runs_on_frames_with_the_nature_cnn(tmp_path, variant):
+    """--scale paper is a GPU's job; here its commands run for a few steps with the budget overridden."""
     from benchmarks.pacman import PIXELS, SCALES, VARIANTS, variant_command
 
-    cmd = variant_command(VARIANTS["fe"], SCALES["paper"])
-    assert all(flag in cmd for flag in PIXELS) and "250000" in cmd
+    cmd = variant_command(VARIANTS[variant], SCALES["paper"])
+    assert ["--obs-type", "pixels"] == cmd[cmd.index("--obs-type") : cmd.index("--obs-type") + 2]
+    assert "250000" in cmd and (variant != "fe" or all(flag in cmd for flag in PIXELS))
     tiny = ["--total-timesteps", "40", "--learning-starts", "20", "--buffer-size", "200", "--eval-every", "0"]
     tiny += ["--max-episode-steps", "5", "--gradient-steps", "2", "--train-frequency", "10"]
     summary_path = tmp_path / "summary.json"
@@ -108,5 +110,5 @@ def test_pacman_paper_scale_runs_on_frames_with_the_nature_cnn(tmp_path):
     )
     assert completed.returncode == 0, completed.stderr[-3000:]
     summary = json.loads(summary_path.read_text())
-    assert summary["global_step"] == 40
-    assert summary["args"]["obs_type"] == "pixels" and summary["args"]["hidden_size"] == 512
+    assert summary["global_step"] == 40 and summary["args"]["obs_type"] == "pixels"
+    assert set(summary["eval"]) == {"train", "test"}
