@@ -100,7 +100,10 @@ class Args(RunArgs):
     n_layers: int = 2
     """number of hidden layers of the state embedding, after the features"""
     late_size: int = 64
-    """width of the last hidden layer, where the context enters (once per (transition, goal) pair)"""
+    """width of the layers where the context enters (once per (transition, goal) pair)"""
+    late_layers: int = 1
+    """layers from the one where the context enters to the head: 1 is z = relu(W h(s) + U c) alone; each
+    more adds a late_size x late_size layer per (transition, goal) pair, so state and goal mix deeper"""
 
     eval_every: int = 10_000
     """evaluate on the held-out splits every this many timesteps (0: only at the end); goal envs:
@@ -186,6 +189,14 @@ class Agent(nn.Module):
         self.n_actions, self.n_features = n_actions, 1 + ctx_dim
         outputs = n_actions * (self.n_features if self.psi else 1)
         self.head = layer_init(nn.Linear(args.late_size, outputs), std=1.0)
+        if args.late_layers < 1:
+            raise ValueError(f"expected --late-layers >= 1, received {args.late_layers}")
+        mixing = [
+            m
+            for _ in range(args.late_layers - 1)
+            for m in (layer_init(nn.Linear(args.late_size, args.late_size)), nn.ReLU())
+        ]
+        self.late = nn.Sequential(*mixing)
 
     def embed(self, obs: torch.Tensor) -> torch.Tensor:
         """(B, late_size): the state's part of the last hidden layer, before the context is added."""
@@ -194,7 +205,7 @@ class Agent(nn.Module):
     def q(self, h: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
         """Q of embedded states h (B, L) under contexts ctx (B or 1, K, C): (B, K, actions)."""
         z = h[:, None, :] if self.late_ctx is None else h[:, None, :] + self.late_ctx(ctx)
-        z = torch.relu(z)
+        z = self.late(torch.relu(z))
         if not self.psi:
             return self.head(z)
         # Q_a = Σ_f ψ_{a,f} c~_f with ψ = W z + b, summed in the other order: M_a(c) = Σ_f W_{a,f,:} c~_f

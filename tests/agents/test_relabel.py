@@ -150,19 +150,23 @@ def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
     assert tools.evaluation_goals("fe/TagPO-v0") is None
 
 
-def test_the_late_context_q_network_gives_the_papers_psi_head_for_shared_and_own_contexts() -> None:
+@pytest.mark.parametrize("late_layers", [1, 3])
+def test_the_late_context_q_network_gives_the_papers_psi_head_for_shared_and_own_contexts(
+    late_layers,
+) -> None:
     from benchmarks.pacman_relabel_speed import load_dqn
 
     dqn = load_dqn()
     torch.manual_seed(0)
-    args = dqn.Args(head="psi", hidden_size=16, late_size=8)
+    args = dqn.Args(head="psi", hidden_size=16, late_size=8, late_layers=late_layers)
     agent = dqn.Agent(gym.spaces.Box(0, 255, (128,), np.uint8), 3, 5, args)
+    assert len(agent.late) == 2 * (late_layers - 1)  # (Linear, ReLU) per layer after the first
     obs, goals = torch.randint(0, 256, (6, 128), dtype=torch.uint8), torch.randn(4, 3)
     h = agent.embed(obs)
     shared = agent.q(h, goals[None])  # (6, 4, 5): every state under every goal
-    # ψ written out: Q(s, a, c) = Σ_f ψ_{a,f}(s, c) c~_f, with ψ = head(relu(W h + U c)), c~ = (1, c).
+    # ψ written out: Q(s, a, c) = Σ_f ψ_{a,f}(s, c) c~_f, ψ = head(late(relu(W h + U c))), c~ = (1, c).
     for k, goal in enumerate(goals):
-        psi = agent.head(torch.relu(h + agent.late_ctx(goal))).view(6, 5, 4)
+        psi = agent.head(agent.late(torch.relu(h + agent.late_ctx(goal)))).view(6, 5, 4)
         expected = torch.einsum("baf,f->ba", psi, torch.cat([torch.ones(1), goal]))
         torch.testing.assert_close(shared[:, k], expected)
         torch.testing.assert_close(agent(obs, goal.expand(6, 3)), expected)  # one context per state
@@ -182,3 +186,11 @@ def test_the_relabelling_speed_benchmark_runs(tmp_path) -> None:
     assert set(result["updates_per_s"]) == {"off", "K=1", "K=8", "K=40"}
     assert all(rate > 0 for rate in result["updates_per_s"].values())
     assert result["estimate_250k_seed"]["total_min"] > 0
+
+
+def test_late_layers_below_one_is_a_clear_error() -> None:
+    from benchmarks.pacman_relabel_speed import load_dqn
+
+    dqn = load_dqn()
+    with pytest.raises(ValueError, match="--late-layers >= 1, received 0"):
+        dqn.Agent(gym.spaces.Box(0, 255, (128,), np.uint8), 3, 5, dqn.Args(late_layers=0))
