@@ -79,6 +79,9 @@ class Args(RunArgs):
     """the batch size of sample from the replay memory"""
     max_grad_norm: float = 10.0
     """the maximum norm for the gradient clipping"""
+    loss: Literal["mse", "huber"] = "mse"
+    """the TD loss: squared error (the paper's), or Huber (squared below 1, linear above: Nature DQN's,
+    Stable-Baselines3's), which bounds the pull of large TD errors"""
     exploration: Literal["epsilon", "boltzmann"] = "epsilon"
     """epsilon-greedy with a linear schedule, or Boltzmann (softmax of Q / temperature, the paper's)"""
     start_e: float = 1.0
@@ -231,7 +234,7 @@ def linear_schedule(start_e: float, end_e: float, duration: int, t: int) -> floa
 def td_loss(
     q_network: Agent, target_network: Agent, data: dict, relabel, args: Args, rng: np.random.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The mean squared TD error over every (transition, goal) pair of a batch.
+    """The mean TD loss (``--loss``) over every (transition, goal) pair of a batch.
 
     With ``relabel`` (a ``GoalRelabeller``), K goals drawn from the training goals for the whole batch
     replace each transition's own: reward, termination and context are recomputed per pair. Without
@@ -259,7 +262,8 @@ def td_loss(
         td_target = rewards + args.gamma * next_value * (1 - terminated)
     q = q_network.q(q_network.embed(data["obs"]), ctx)
     chosen = q.gather(2, data["actions"][:, None, None].expand(-1, q.shape[1], 1)).squeeze(2)
-    return F.mse_loss(chosen, td_target), chosen
+    loss = F.mse_loss if args.loss == "mse" else F.smooth_l1_loss
+    return loss(chosen, td_target), chosen
 
 
 def greedy(q_network: Agent, dims, device: torch.device):

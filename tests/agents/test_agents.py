@@ -132,7 +132,7 @@ def test_ppo_seeded_run_is_reproducible(tmp_path):
         ("ram", "fe", ["--head", "psi", "--exploration", "boltzmann"]),
         ("ram", "fe", ["--context-source", "online", "--relabel-goals", "0"]),
         ("ram", "fe", ["--head", "psi", "--relabel-goals", "8", "--target", "max"]),
-        ("ram", "oracle", ["--relabel-goals", "0", "--target-update", "gradient-step"]),
+        ("ram", "oracle", ["--relabel-goals", "0", "--target-update", "gradient-step", "--loss", "huber"]),
         ("pixels", "none", []),
         ("pixels", "fe", ["--head", "psi"]),
         ("pixels", "oracle", []),
