@@ -28,6 +28,7 @@ def run_agents(
     jobs: int,
     finished_dir: Path | None = None,
     max_new: int | None = None,
+    only: set[str] | None = None,
 ) -> dict:
     """Runs ``python <cmd> --seed S`` for every (variant, seed, cmd), ``jobs`` at a time, resumably.
 
@@ -37,7 +38,8 @@ def run_agents(
       the same command line (``python <cmd> --seed S``, no paths) is finished and not run again;
     - every run checkpoints (``--save-model``) into ``work_dir/runs/<variant>__<seed>``; a run stopped
       there continues from its latest checkpoint (``--resume``) instead of starting afresh;
-    - ``max_new`` starts at most that many unfinished runs this sitting, in ``jobs_spec`` order.
+    - ``max_new`` starts at most that many unfinished runs this sitting, in ``jobs_spec`` order, and
+      ``only`` (variant names) starts only those variants' runs; finished runs of any variant are read.
 
     Each process is niced and limited to one thread. Returns {variant: {seed: summary}} for the runs
     that are finished; the caller says which are missing.
@@ -56,6 +58,8 @@ def run_agents(
             print(f"finished before: {variant} seed {seed} ({summary_path})", flush=True)
         else:
             pending.append((variant, seed, cmd, summary_path, line))
+    if only is not None:
+        pending = [job for job in pending if job[0] in only]
     if max_new is not None:
         pending = pending[:max_new]
     running: list[tuple[str, int, subprocess.Popen, Path, Path, str, Any]] = []
@@ -169,6 +173,9 @@ def main_arguments(description: str, scales: list[str]) -> argparse.ArgumentPars
     )
     parser.add_argument(
         "--max-new-runs", type=int, default=None, help="start at most this many unfinished runs this sitting"
+    )
+    parser.add_argument(
+        "--only", default=None, metavar="A,B", help="start only these variants' runs this sitting"
     )
     return parser
 

@@ -7,8 +7,9 @@ Usage:
 Runs ``agents/dqn.py`` on fe/MsPacmanGoal-v1 with the paper's DQN protocol (its defaults for this env:
 lr 5e-4, γ 0.9, batch 128, cycles of 100 steps + 40 gradient steps + one soft target update τ 0.05,
 Boltzmann TD target and exploration at temperature 0.1, every sampled transition relabelled with 40
-training goals) once per variant and seed, as niced subprocesses with one torch thread, at most
-``--jobs`` at a time:
+training goals) and one change of ours, the Huber TD loss (``--loss huber``): with the paper's squared
+loss the Q-values diverged on RAM (``fe_mse``, ``oracle_mse``: one seed each, the record). Each variant
+and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a time:
 
 - ``none``: no task information (plain head).
 - ``oracle``: the scaled true goal appended, the paper's ψ head; relabelled like the others. It sees
@@ -17,7 +18,8 @@ training goals) once per variant and seed, as niced subprocesses with one torch 
   Q(s, a, c) = Σ_k ψ_{a,k}(s, c) c̃_k (the paper's DQN + FE).
 - ``fe_plain``: the same encoding, Q from the concatenation (our ablation of the ψ head; the paper's
   "FE ablation" replaced the encoder's basis by an MLP reward model, which is not built here).
-- ``her``: ``agents/her_dqn.py``, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
+- ``fe_mse``, ``oracle_mse``: ``fe`` and ``oracle`` with the paper's squared TD loss, one seed.
+- ``her``: ``agents/her_dqn.py, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
   view (``GoalObservationWrapper``), Boltzmann exploration as above: it sees the goal, as the paper's
   DQN + HER did (its other differences from the paper's baseline: agents/her_dqn.py).
 
@@ -62,7 +64,10 @@ from benchmarks._output import command, machine, write_json, write_text
 from benchmarks._report import plot_curves, results_table
 
 ENV_ID = "fe/MsPacmanGoal-v1"
-DQN = ["agents/dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
+# The paper's DQN, squared TD loss included: on RAM its Q-values diverge (docs/results.md).
+PAPER_DQN = ["agents/dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
+# Ours: the same with the Huber TD loss (Nature DQN's), which stays stable.
+DQN = [*PAPER_DQN, "--loss", "huber"]
 HER = ["agents/her_dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
 PIXELS = ["--obs-type", "pixels", "--buffer-size", "50000", "--hidden-size", "512", "--n-layers", "1"]
 FE = ["--context", "fe", "--n-example-points", "400"]
@@ -77,16 +82,30 @@ class Variant:
     """the variant's own flags"""
     main: bool = False
     """the paper's method: the scale's ``main_seeds`` seeds instead of its ``seeds``"""
+    seeds: int | None = None
+    """a fixed number of seeds (a diagnostic), whatever the scale or --seeds say"""
 
 
 VARIANTS: dict[str, Variant] = {
-    "fe": Variant("DQN + FE, ψ head (paper's method)", DQN, FE + ["--head", "psi"], main=True),
-    "oracle": Variant(
-        "DQN + true goal, ψ head (sees the goal)", DQN, ["--context", "oracle", "--head", "psi"]
-    ),
+    "fe": Variant(
+        "DQN + FE, ψ head, Huber loss (the paper's method, our loss)", DQN, FE + ["--head", "psi"], main=True
+    ),  # fmt: skip
     "her": Variant("DQN + HER (sees the goal)", HER, []),
-    "fe_plain": Variant("DQN + FE, plain head (ablation)", DQN, FE + ["--head", "plain"]),
-    "none": Variant("DQN (no context)", DQN, ["--context", "none", "--head", "plain"]),
+    "oracle": Variant(
+        "DQN + true goal, ψ head, Huber loss (sees the goal)", DQN, ["--context", "oracle", "--head", "psi"]
+    ),
+    "fe_plain": Variant("DQN + FE, plain head, Huber loss (ablation)", DQN, FE + ["--head", "plain"]),
+    "none": Variant("DQN (no context), Huber loss", DQN, ["--context", "none", "--head", "plain"]),
+    # The paper's settings exactly (squared TD loss): one seed each, the record of their divergence.
+    "fe_mse": Variant(
+        "DQN + FE, ψ head, squared loss (the paper's settings)", PAPER_DQN, FE + ["--head", "psi"], seeds=1
+    ),  # fmt: skip
+    "oracle_mse": Variant(
+        "DQN + true goal, ψ head, squared loss (the paper's settings)",
+        PAPER_DQN,
+        ["--context", "oracle", "--head", "psi"],
+        seeds=1,
+    ),  # fmt: skip
 }
 
 
@@ -150,11 +169,12 @@ def budget_flags(scale: Scale, dqn: bool) -> list[str]:
 
 
 def variant_command(variant: Variant, scale: Scale) -> list[str]:
-    return variant.agent + budget_flags(scale, variant.agent is DQN) + variant.flags
+    return variant.agent + budget_flags(scale, variant.agent is not HER) + variant.flags
 
 
 def variant_seeds(variant: Variant, scale: Scale, seeds: int | None) -> list[int]:
-    return list(range(1, (seeds or (scale.main_seeds if variant.main else scale.seeds)) + 1))
+    count = variant.seeds or seeds or (scale.main_seeds if variant.main else scale.seeds)
+    return list(range(1, count + 1))
 
 
 def jobs_spec(scale: Scale, seeds: int | None) -> list[tuple[str, int, list[str]]]:
@@ -195,11 +215,18 @@ def main() -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     work_dir, temporary = work_folder(args.work_dir)
     spec = jobs_spec(scale, args.seeds)
+    only = set(args.only.split(",")) if args.only else None
+    if only is not None and only - set(VARIANTS):
+        parser.error(
+            f"--only: unknown variant(s) {sorted(only - set(VARIANTS))}; choose from {list(VARIANTS)}"
+        )
 
     load_start = os.getloadavg()
     start = time.time()
     finished = out_dir / "finished" / f"pacman{suffix}"
-    summaries = run_agents(spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs)
+    summaries = run_agents(
+        spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs, only=only
+    )
     wall = time.time() - start
 
     missing = missing_runs(spec, summaries)

@@ -140,7 +140,14 @@ def main() -> None:
     start = time.time()
     spec = [(name, seed, agent_cmd + extra) for seed in seeds for name, (_, extra) in TAG_VARIANTS.items()]
     finished = out_dir / "finished" / f"tag{suffix}"
-    summaries = run_agents(spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs)
+    only = set(args.only.split(",")) if args.only else None
+    if only is not None and only - set(TAG_VARIANTS):
+        raise SystemExit(
+            f"--only: unknown variant(s) {sorted(only - set(TAG_VARIANTS))}; choose from {list(TAG_VARIANTS)}"
+        )
+    summaries = run_agents(
+        spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs, only=only
+    )
     wall = time.time() - start
 
     missing = missing_runs(spec, summaries)
