@@ -19,7 +19,7 @@ and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a ti
 - ``fe_plain``: the same encoding, Q from the concatenation (our ablation of the ψ head; the paper's
   "FE ablation" replaced the encoder's basis by an MLP reward model, which is not built here).
 - ``fe_mse``, ``oracle_mse``: ``fe`` and ``oracle`` with the paper's squared TD loss, one seed.
-- ``her``: ``agents/her_dqn.py, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
+- ``her``: ``agents/her_dqn.py``, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
   view (``GoalObservationWrapper``), Boltzmann exploration as above: it sees the goal, as the paper's
   DQN + HER did (its other differences from the paper's baseline: agents/her_dqn.py).
 
