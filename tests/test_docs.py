@@ -97,6 +97,10 @@ def sysid_time_ratio(a: str, b: str) -> float:
     return models[a]["time_ratio_to_mlp"]["median"] / models[b]["time_ratio_to_mlp"]["median"]
 
 
+def pacman_success(variant: str, split: str) -> float:
+    return result("pacman.json")["variants"][variant]["final"][split]["success_rate_summary"]["median"]
+
+
 def tag_test_return(variant: str) -> float:
     return result("tag.json")["variants"][variant]["final"]["test"]["return_summary"]["median"]
 
@@ -126,14 +130,13 @@ FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
     ("README.md", ", none {})", lambda: tag_test_return("none"), ".2f"),
     (
         "README.md",
-        "Ms. Pac-Man at {} % of the paper's budget",
-        lambda: (
-            100
-            * result("pacman.json")["variants"]["fe_psi"]["steps"]
-            / result("pacman.json")["paper"]["steps"]
-        ),
-        ".0f",
+        "DQN + FE reaches {} success on training goals",
+        lambda: pacman_success("fe", "train"),
+        ".2f",
     ),
+    ("README.md", "and {} on held-out goals", lambda: pacman_success("fe", "test"), ".2f"),
+    ("README.md", "(DQN + HER, which sees the goal: {} /", lambda: pacman_success("her", "train"), ".2f"),
+    ("README.md", "/ {}; the paper: 0.92", lambda: pacman_success("her", "test"), ".2f"),
     (
         "docs/results.md",
         "| FE (inner product) / transformer MSE | 0.80 (−19.7 %) | **{}**",
