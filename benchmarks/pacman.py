@@ -307,10 +307,9 @@ Every run (`python -m benchmarks.pacman` adds `--torch-threads 1 --save-model` a
 {commands}
 ```
 
-Last sitting: `{meta["command"]}`, {meta["wall_s"] / 60:.1f} min on a shared {meta["cpu_count"]}-core CPU \
-machine ({meta.get("cpu", "unknown CPU")}), {meta["jobs"]} run(s) at a time, `nice 10`, one torch \
-thread each; load average {meta["load_average_start"][0]:.1f} at the start, \
-{meta["load_average_end"][0]:.1f} at the end; {min(sps):.0f}–{max(sps):.0f} steps/s per run.
+Each run: a niced process with one torch thread on a shared {meta["cpu_count"]}-core CPU machine \
+({meta.get("cpu", "unknown CPU")}), {min(sps):.0f}–{max(sps):.0f} steps/s (its wall time is in the table; \
+the machine's load varied). These files were last written by `{meta["command"]}`.
 
 ## Against the paper
 
