@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -231,7 +231,8 @@ def load_resumed(args: Any) -> tuple[torch.device, dict | None, int]:
     """``(device, checkpoint, iterations done)``: the checkpoint of ``--resume`` (checked against
     ``args``), or None and 0 for a fresh run."""
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device) if args.resume else None
+    defaults = {f.name: f.default for f in fields(args) if f.default is not MISSING}
+    resumed = ckpt.load_checkpoint(args.resume, asdict(args), device, defaults) if args.resume else None
     return device, resumed, resumed["iteration"] if resumed else 0
 
 

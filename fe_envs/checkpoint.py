@@ -205,12 +205,20 @@ def save_checkpoint(
         torch.save(state, tmp)
 
 
+_NO_DEFAULT = object()
+
+
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def load_checkpoint(path: str | os.PathLike, args: dict, device: torch.device | str = "cpu") -> dict:
+def load_checkpoint(
+    path: str | os.PathLike, args: dict, device: torch.device | str = "cpu", defaults: dict | None = None
+) -> dict:
     """Reads a checkpoint safely (``weights_only=True``: no pickled code runs) and checks it fits ``args``.
+
+    An argument the checkpoint does not know (added to the agent after it was written) fits if it has
+    its default in ``defaults``: the default is what the old code did.
 
     Raises:
         FileNotFoundError: no file at ``path``.
@@ -226,7 +234,11 @@ def load_checkpoint(path: str | os.PathLike, args: dict, device: torch.device | 
     differ = [
         f"{_flag(key)} {state['args'].get(key)!r} (checkpoint) vs {value!r} (now)"
         for key, value in args.items()
-        if key not in MAY_CHANGE_ON_RESUME and state["args"].get(key) != value
+        if key not in MAY_CHANGE_ON_RESUME
+        and state["args"].get(key) != value
+        and not (
+            key not in state["args"] and defaults is not None and defaults.get(key, _NO_DEFAULT) == value
+        )
     ]
     if differ:
         raise ValueError(

@@ -85,6 +85,17 @@ def test_resume_accepts_a_new_budget_but_not_new_hyperparameters(tmp_path):
         ckpt.load_checkpoint(path, {**ARGS, "learning_rate": 0.1})
 
 
+def test_resume_of_a_checkpoint_older_than_a_new_argument_needs_that_argument_at_its_default(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    save(path, *trained(seed=0), np.random.default_rng(0))  # ARGS has no "loss": an older agent
+    defaults = {"loss": "mse"}
+    ckpt.load_checkpoint(path, {**ARGS, "loss": "mse"}, defaults=defaults)  # what the old code did
+    with pytest.raises(ValueError, match=r"--loss None \(checkpoint\) vs 'huber' \(now\)"):
+        ckpt.load_checkpoint(path, {**ARGS, "loss": "huber"}, defaults=defaults)
+    with pytest.raises(ValueError, match="--loss None"):  # without the defaults nothing says so
+        ckpt.load_checkpoint(path, {**ARGS, "loss": "mse"})
+
+
 def test_load_refuses_what_is_not_a_checkpoint(tmp_path):
     with pytest.raises(FileNotFoundError, match="no such file"):
         ckpt.load_checkpoint(tmp_path / "missing.pt", ARGS)
