@@ -46,7 +46,8 @@ class Args(RunArgs):
     """the name of this experiment"""
     checkpoint_every: int = 10_000
     """with --save-model: write `<run_dir>/checkpoint.pt` every this many timesteps (0: only at the end);
-    the replay buffer is not saved: a resumed run refills it for `learning-starts` steps before learning"""
+    it holds the actions taken, not the replay buffer: `--resume` replays them (the envs' time alone),
+    which restores the envs mid-episode and the buffer, so the run goes on as if never stopped"""
 
     env_id: str = "fe/MsPacmanGoal-v1"
     """a catalog id with Discrete actions"""
@@ -283,10 +284,18 @@ if __name__ == "__main__":
     device, resumed, start_iteration = tools.load_resumed(args)
     unit = f"vector step ({args.num_envs} envs)"
     num_iterations = ckpt.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
-    # The replay buffer is not checkpointed (frames: 5.6 GB at 100k): a resumed run refills it with
-    # learning-starts transitions from its own policy before the next gradient step.
+    # A checkpoint holds the actions taken (ckpt.ActionHistory): a resumed run replays them, which puts
+    # the envs and the replay buffer back as they were. One written before that existed holds no actions:
+    # the run goes on with new episodes and refills the buffer for learning-starts steps before learning.
+    exact = resumed is not None and "actions" in resumed["state_dicts"]
     start_step = start_iteration * args.num_envs
-    learning_starts = start_step + args.learning_starts
+    # The step the envs were last reset from nothing: the run's start, or a resume without actions.
+    first_step = (
+        start_step - len(resumed["state_dicts"]["actions"]["actions"]) * args.num_envs
+        if exact
+        else start_step
+    )
+    learning_starts = first_step + args.learning_starts
     if num_iterations * args.num_envs <= learning_starts:
         where = f"--learning-starts {args.learning_starts}"
         if resumed:  # the replay buffer refills first
@@ -320,10 +329,11 @@ if __name__ == "__main__":
         args, run.encoder, lambda o: tools.split_obs(tools.stack_observations([o]), *dims)[1][0], device
     )
 
-    # A resumed run continues every state but the environments' (new episodes, from a seed of their own)
-    # and the replay buffer's (refilled, above).
     stateful = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}
+    if exact:
+        stateful["actions"] = ckpt.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
+    history = stateful.setdefault("actions", ckpt.ActionHistory(envs.action_space, env_seed))
     next_eval = (global_step // args.eval_every + 1) * args.eval_every if args.eval_every else 0
 
     def run_evaluation() -> dict:
@@ -338,8 +348,28 @@ if __name__ == "__main__":
         for target_param, q_param in zip(target_network.parameters(), q_network.parameters(), strict=True):
             target_param.data.copy_(args.tau * q_param.data + (1.0 - args.tau) * target_param.data)
 
-    obs, _ = envs.reset(seed=env_seed)
-    envs.action_space.seed(env_seed)
+    def store(obs, actions, next_obs, rewards, terminations, truncations, infos) -> None:
+        """Adds one vector step's transitions to the replay buffer (the loop's, or a resume's replay)."""
+        # Under SAME_STEP autoreset `next_obs` already starts the next episode where one ended; the
+        # transition's real next observation is infos["final_obs"].
+        base, ctx = tools.split_obs(obs, *dims)
+        next_base, next_ctx = (np.array(a) for a in tools.split_obs(next_obs, *dims))
+        for i in np.flatnonzero(infos.get("_final_obs", [])):
+            last = infos["final_obs"][i]
+            last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
+            next_base[i], next_ctx[i] = (a[0] for a in tools.split_obs(last, *dims))
+        # Only termination is stored as the end of the return; truncations bootstrap (below).
+        # What relabelling needs: her position after the step and whether she was caught on it.
+        no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))
+        position, caught = tools.step_goal_info(infos) if "caught" in infos else no_goal
+        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
+
+    if exact:
+        print(f"resuming: replaying {len(history):,} vector steps to restore the envs and the replay buffer")
+        obs = history.replay(envs, store)
+    else:
+        obs, _ = envs.reset(seed=env_seed)
+        envs.action_space.seed(env_seed)
     for iteration in range(start_iteration + 1, num_iterations + 1):
         global_step += args.num_envs
         base, ctx = tools.split_obs(obs, *dims)
@@ -374,18 +404,8 @@ if __name__ == "__main__":
             if "is_success" in final:
                 writer.add_scalar("charts/success", float(final["is_success"][i]), global_step)
 
-        # Under SAME_STEP autoreset `next_obs` already starts the next episode where one ended; the
-        # transition's real next observation is infos["final_obs"].
-        next_base, next_ctx = (np.array(a) for a in tools.split_obs(next_obs, *dims))
-        for i in np.flatnonzero(infos.get("_final_obs", [])):
-            last = infos["final_obs"][i]
-            last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
-            next_base[i], next_ctx[i] = (a[0] for a in tools.split_obs(last, *dims))
-        # Only termination is stored as the end of the return; truncations bootstrap (below).
-        # What relabelling needs: her position after the step and whether she was caught on it.
-        no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))
-        position, caught = tools.step_goal_info(infos) if "caught" in infos else no_goal
-        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
+        store(obs, actions, next_obs, rewards, terminations, truncations, infos)
+        history.append(actions)
         obs = next_obs
 
         # A training cycle: --gradient-steps gradient steps, then one soft target update (the paper's).

@@ -270,9 +270,15 @@ if __name__ == "__main__":
     values = torch.zeros((args.num_steps, args.num_envs)).to(device)
     episode_rows = torch.zeros((args.num_steps, args.num_envs), dtype=torch.long)  # transformer: the episode
 
-    # A resumed run starts new episodes (the discounted return restarts with them).
+    # A checkpoint holds the actions taken (ckpt.ActionHistory): a resumed run replays them, which puts
+    # the envs back mid-episode and the discounted return and the current episodes' examples with them.
+    # One written before that existed holds no actions: the run goes on with new episodes.
     stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
+    exact = resumed is not None and "actions" in resumed["state_dicts"]
+    if exact:
+        stateful["actions"] = ckpt.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
+    history = stateful.setdefault("actions", ckpt.ActionHistory(envs.action_space, env_seed))
 
     def observe(raw: np.ndarray) -> torch.Tensor:
         """Updates the normalisation statistics with `raw`, then returns it normalised."""
@@ -289,15 +295,39 @@ if __name__ == "__main__":
             result = {name: tools.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
 
-    next_obs_raw, reset_infos = envs.reset(seed=env_seed)
-    envs.action_space.seed(env_seed)
-    next_obs = observe(next_obs_raw)
     next_done = torch.zeros(args.num_envs).to(device)
     # --context transformer: each episode's examples, and the current episodes' contexts (recomputed
     # when the weights or the episodes change; in the update, again with gradients).
     episodes = contexts.EpisodeContexts(args.num_envs, device)
+    starts: list[dict | None] = [None] * args.num_envs  # --context transformer: each slot's latest reset info
+
+    def note_reset(_obs, infos: dict) -> None:
+        if learned:
+            starts[:] = contexts.vector_reset_infos(infos, range(args.num_envs))
+
+    def replayed_step(_obs, _actions, _next_obs, reward, terminations, truncations, infos) -> None:
+        """What the loop carries from step to step, as it was (the statistics are the checkpoint's)."""
+        episode_over = np.logical_or(terminations, truncations)
+        if args.norm_reward:
+            discounted_return[:] = discounted_return * args.gamma + reward
+            discounted_return[episode_over] = 0.0
+        over = np.flatnonzero(episode_over)
+        if learned and len(over):
+            for i, info in zip(over, contexts.vector_reset_infos(infos, over), strict=True):
+                starts[i] = info
+        next_done[:] = torch.as_tensor(episode_over, dtype=torch.float32)
+
+    if exact:
+        print(f"resuming: replaying {len(history):,} vector steps to restore the envs")
+        last_raw = history.replay(envs, replayed_step, note_reset)
+        next_obs = agent.normalize(torch.as_tensor(last_raw, dtype=torch.float32, device=device))
+    else:
+        next_obs_raw, reset_infos = envs.reset(seed=env_seed)
+        envs.action_space.seed(env_seed)
+        next_obs = observe(next_obs_raw)
+        note_reset(next_obs_raw, reset_infos)
     if learned:
-        for i, info in enumerate(contexts.vector_reset_infos(reset_infos, range(args.num_envs))):
+        for i, info in enumerate(starts):
             episodes.start(i, info)
 
     def current_contexts() -> torch.Tensor | None:
@@ -327,7 +357,9 @@ if __name__ == "__main__":
             actions[step] = action
             logprobs[step] = logprob
 
-            next_obs_raw, reward, terminations, truncations, infos = envs.step(action.cpu().numpy())
+            sent = action.cpu().numpy()
+            next_obs_raw, reward, terminations, truncations, infos = envs.step(sent)
+            history.append(sent)
             episode_over = np.logical_or(terminations, truncations)
             if args.norm_reward:
                 discounted_return = discounted_return * args.gamma + reward

@@ -273,8 +273,9 @@ class Run:
 
         Returns:
             ``(global_step, env_seed)``: the steps already taken, and the seed to reset the envs with.
-            A resumed run continues every state but the environments': they start new episodes from a
-            seed of their own (the interrupted episodes are lost).
+            An agent whose checkpoint holds an ``ActionHistory`` replays it instead (the envs continue
+            mid-episode); for a checkpoint without one, ``env_seed`` starts new episodes from a seed of
+            their own (the interrupted episodes are lost).
         """
         if self.resumed is not None:
             self.log = ckpt.restore(self.resumed, objects, self.rng)

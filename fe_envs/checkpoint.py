@@ -13,9 +13,11 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -77,8 +79,76 @@ def plan_iterations(total_timesteps: int, steps_per_iteration: int, unit: str, d
 
 
 def resume_seed(seed: int, global_step: int) -> int:
-    """The seed a resumed run resets its environments with: new episodes, not a replay of the first ones."""
+    """The seed a resumed run without an ``ActionHistory`` resets its environments with: new episodes,
+    not a replay of the first ones."""
     return int(np.random.SeedSequence([seed, global_step]).generate_state(1)[0])
+
+
+class ActionHistory:
+    """Every action a run has sent to its vector env since its first reset, so that a resumed run
+    continues exactly.
+
+    The environments are deterministic given their reset seed and the actions, so replaying the actions
+    from that reset puts them back in the state they had at the checkpoint, mid-episode, and hands the
+    agent every transition again (a DQN refills its replay buffer from them): a checkpoint of a few bytes
+    per step instead of the environments' and the buffer's state (frames: 5.6 GB). Replaying costs the
+    environments' time alone, no learning.
+
+    ``seed`` is the seed of the reset the actions start from: the run's ``--seed``, or, for a run resumed
+    from a checkpoint without a history, that resume's new-episode seed (``resume_seed``). The vector
+    action space's random stream (uniform warm-up actions, epsilon draws) travels with the actions.
+
+    Args:
+        action_space: the vector env's ``action_space``.
+        seed: the seed the envs were (or are about to be) reset with.
+    """
+
+    def __init__(self, action_space: gym.spaces.Space, seed: int) -> None:
+        self.action_space, self.seed = action_space, seed
+        self.actions: list[np.ndarray] = []
+
+    def append(self, actions: np.ndarray) -> None:
+        """Records one vector step's actions (a copy)."""
+        self.actions.append(np.array(actions))
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def state_dict(self) -> dict:
+        space = self.action_space
+        stacked = np.stack(self.actions) if self.actions else np.zeros((0, *space.shape), space.dtype)
+        return {
+            "actions": torch.as_tensor(stacked),
+            "seed": self.seed,
+            "space_rng": space.np_random.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actions = list(state["actions"].cpu().numpy())
+        self.seed = int(state["seed"])
+        self.action_space.np_random.bit_generator.state = state["space_rng"]
+
+    def replay(
+        self,
+        envs: gym.vector.VectorEnv,
+        on_step: Callable[..., Any],
+        on_reset: Callable[[Any, dict], Any] | None = None,
+    ) -> Any:
+        """Resets ``envs`` with ``seed`` and steps them through every recorded action.
+
+        ``on_reset(obs, infos)`` is called after the reset and ``on_step(obs, actions, next_obs, rewards,
+        terminations, truncations, infos)`` after each vector step, as the run's own loop saw them.
+        Returns the last observation: the run's at the checkpoint. Does not touch the action space's
+        random stream.
+        """
+        obs, infos = envs.reset(seed=self.seed)
+        if on_reset is not None:
+            on_reset(obs, infos)
+        for actions in self.actions:
+            next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+            on_step(obs, actions, next_obs, rewards, terminations, truncations, infos)
+            obs = next_obs
+        return obs
 
 
 @dataclass

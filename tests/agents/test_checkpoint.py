@@ -138,3 +138,31 @@ def test_resume_seed_differs_from_the_run_seed_and_between_checkpoints():
     seeds = {ckpt.resume_seed(1, step) for step in (20, 40, 60)}
     assert len(seeds) == 3 and 1 not in seeds
     assert ckpt.resume_seed(1, 20) == ckpt.resume_seed(1, 20)
+
+
+def test_action_history_survives_a_safe_checkpoint_and_replays_the_envs(tmp_path):
+    import gymnasium as gym
+
+    envs = gym.make_vec("CartPole-v1", num_envs=2, vectorization_mode="sync")
+    envs.action_space.seed(3)
+    history = ckpt.ActionHistory(envs.action_space, seed=7)
+    obs, _ = envs.reset(seed=7)
+    seen = []
+    for _ in range(30):  # episodes end and autoreset on the way
+        actions = envs.action_space.sample()
+        obs, *_ = envs.step(actions)
+        history.append(actions)
+        seen.append(obs)
+    path = tmp_path / "history.pt"
+    torch.save({"history": history.state_dict()}, path)
+    next_draw = envs.action_space.sample()
+
+    replayed = gym.make_vec("CartPole-v1", num_envs=2, vectorization_mode="sync")
+    restored = ckpt.ActionHistory(replayed.action_space, seed=0)
+    restored.load_state_dict(torch.load(path, weights_only=True)["history"])
+    assert (restored.seed, len(restored)) == (7, 30)
+    steps = []
+    last = restored.replay(replayed, lambda _o, _a, next_obs, *_: steps.append(next_obs))
+    np.testing.assert_array_equal(np.stack(steps), np.stack(seen))
+    np.testing.assert_array_equal(last, obs)
+    np.testing.assert_array_equal(replayed.action_space.sample(), next_draw)  # the random stream goes on

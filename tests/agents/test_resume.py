@@ -1,11 +1,13 @@
 """Checkpoints, --resume and the step budget, through the agents' real command lines (one or two updates)."""
 
 import json
+import shutil
 
 import pytest
 import torch
 
 from tests.agents.test_agents import check_run, run_agent, run_cli, tensorboard_scalars
+from tests.agents.test_transformer_context import TINY_TRANSFORMER
 
 PPO = [
     "--env-id", "fe/TagPO-v0", "--context", "none", "--num-envs", "2", "--num-steps", "10",
@@ -57,21 +59,72 @@ def test_ppo_checkpoints_and_resumes_where_it_stopped(tmp_path):
     assert {step for step, _ in scalars["charts/episodic_return"]} == {20, 40}
     resumed = load(run_dir / "checkpoint.pt")
     assert resumed["global_step"] == 40
-    # Normalisation statistics go on from the saved ones: 2 reset observations and 2 x 10 steps more.
+    # Normalisation statistics go on from the saved ones: 2 x 10 steps more (the replay counts nothing twice).
     agent_20, agent_40 = saved["state_dicts"]["agent"], resumed["state_dicts"]["agent"]
-    assert agent_40["obs_rms.count"] - agent_20["obs_rms.count"] == pytest.approx(22)
+    assert agent_40["obs_rms.count"] - agent_20["obs_rms.count"] == pytest.approx(20)
     # One update of two minibatches (lr at most 3e-4) from the saved weights, not from a fresh network.
     for name in ("actor_mean.head.weight", "critic.body.0.weight"):
         assert 0 < (agent_40[name] - agent_20[name]).abs().max().item() < 3e-3, name
 
 
-def test_dqn_resumes_with_the_saved_networks_and_optimiser(tmp_path):
+@pytest.mark.parametrize("context", ["none", "transformer"])
+def test_ppo_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
+    # 15-step episodes: the checkpoint after the first update (20 steps) is mid-episode. No learning-rate
+    # annealing: its schedule depends on --total-timesteps, which the parts differ in.
+    flags = [*PPO, "--context", context, "--max-episode-steps", "15", "--no-anneal-lr", "--eval-every", "0"]
+    if context == "transformer":
+        flags += ["--n-example-points", "20", *TINY_TRANSFORMER]
+    flags += ["--save-model"]
+    whole, _ = run_agent("ppo_continuous.py", tmp_path / "whole", [*flags, "--total-timesteps", "60"])
+    run_agent("ppo_continuous.py", tmp_path / "cut", [*flags, "--total-timesteps", "20"], "first.json")
+    (run_dir,) = (tmp_path / "cut" / "runs").iterdir()
+    resume = ["--total-timesteps", "60", "--resume", str(run_dir / "checkpoint.pt")]
+    second, _ = run_agent("ppo_continuous.py", tmp_path / "cut", [*flags, *resume], "second.json")
+    assert second["resumed_from"]["global_step"] == 20
+    assert second["episodes"] == whole["episodes"] and second["eval"] == whole["eval"]
+    (whole_dir,) = (tmp_path / "whole" / "runs").iterdir()
+    ends = load(whole_dir / "checkpoint.pt"), load(run_dir / "checkpoint.pt")
+    for name in ("agent", "return_rms"):
+        assert_same_tensors(*(end["state_dicts"][name] for end in ends))
+
+
+def test_dqn_resumed_run_is_the_run_that_was_never_stopped(tmp_path):
+    # Boltzmann exploration: an epsilon schedule depends on --total-timesteps, which the parts differ in.
+    flags = [*DQN, "--exploration", "boltzmann", "--eval-every", "0", "--save-model"]
+    whole, _ = run_agent("dqn.py", tmp_path / "whole", [*flags, "--total-timesteps", "42"])
+    # Stopped at 25: mid-episode (10-step episodes), 15 one-step training cycles done.
+    first, _ = run_agent("dqn.py", tmp_path / "cut", [*flags, "--total-timesteps", "25"], "first.json")
+    (run_dir,) = (tmp_path / "cut" / "runs").iterdir()
+    saved = load(run_dir / "checkpoint.pt")
+    assert (saved["global_step"], saved["iteration"]) == (25, 25)
+    assert saved["state_dicts"]["actions"]["actions"].shape == (25, 1)
+    assert_same_tensors(saved["state_dicts"]["q_network"], load(run_dir / "dqn.cleanrl_model"))
+
+    resume = ["--total-timesteps", "42", "--resume", str(run_dir / "checkpoint.pt")]
+    second, _ = run_agent("dqn.py", tmp_path / "cut", [*flags, *resume], "second.json")
+    assert second["resumed_from"]["global_step"] == 25
+    assert second["episodes"] == whole["episodes"]  # the same episodes, the interrupted one included
+    assert second["eval"] == whole["eval"]
+    (whole_dir,) = (tmp_path / "whole" / "runs").iterdir()
+    ends = load(whole_dir / "checkpoint.pt"), load(run_dir / "checkpoint.pt")
+    for name in ("q_network", "target_network"):
+        assert_same_tensors(*(end["state_dicts"][name] for end in ends))
+    adam = [[s["exp_avg"] for s in end["state_dicts"]["optimizer"]["state"].values()] for end in ends]
+    assert all(torch.equal(a, b) for a, b in zip(*adam, strict=True))
+    assert torch.equal(*(end["state_dicts"]["actions"]["actions"] for end in ends))
+
+
+def test_dqn_resumes_a_checkpoint_without_actions_with_new_episodes(tmp_path):
+    # Checkpoints written before the action history: the networks and optimiser go on, the envs start new
+    # episodes and the replay buffer refills for --learning-starts steps before learning.
     flags = [*DQN, "--total-timesteps", "30", "--eval-every", "20", "--checkpoint-every", "20"]
     first, _ = run_agent("dqn.py", tmp_path, [*flags, "--save-model"], "first.json")
     (run_dir,) = (tmp_path / "runs").iterdir()
     saved = load(run_dir / "checkpoint.pt")
     assert (saved["global_step"], saved["iteration"]) == (30, 30)  # the end overwrote step 20's
-    assert_same_tensors(saved["state_dicts"]["q_network"], load(run_dir / "dqn.cleanrl_model"))
+    del saved["state_dicts"]["actions"]
+    torch.save(saved, run_dir / "checkpoint.pt")
+    shutil.copytree(tmp_path, tmp_path.parent / "direct")
 
     # Resumed at 30, the buffer refills until 40 (learning-starts 10); steps 41 and 42 are one-step
     # training cycles, each ending with a soft target update (tau 0.05) from the saved target network.
@@ -81,6 +134,7 @@ def test_dqn_resumes_with_the_saved_networks_and_optimiser(tmp_path):
     assert [h["global_step"] for h in second["eval_history"]] == [20, 30, 42]
     resumed = load(run_dir / "checkpoint.pt")
     assert resumed["global_step"] == 42
+    assert resumed["state_dicts"]["actions"]["actions"].shape == (12, 1)  # from here on, recorded
     for name, before in saved["state_dicts"]["target_network"].items():
         after = resumed["state_dicts"]["target_network"][name]
         online = saved["state_dicts"]["q_network"][name]
@@ -93,6 +147,19 @@ def test_dqn_resumes_with_the_saved_networks_and_optimiser(tmp_path):
     for name, before in saved["state_dicts"]["q_network"].items():
         change = (resumed["state_dicts"]["q_network"][name] - before).abs().max().item()
         assert 0 < change < 5e-3, (name, change)
+
+    # From here on the run is exact again: resumed at 42 and run to 50, it is the run resumed at 30 and
+    # run to 50 at once (the history replays from that resume's new episodes).
+    again = [*DQN, "--total-timesteps", "50", "--eval-every", "0", "--save-model", "--resume"]
+    again.append(str(run_dir / "checkpoint.pt"))
+    third, _ = run_agent("dqn.py", tmp_path, again, "3.json")
+    direct = tmp_path.parent / "direct"
+    (direct_dir,) = (direct / "runs").iterdir()
+    at_once = [*again[:-1], str(direct_dir / "checkpoint.pt")]
+    fourth, _ = run_agent("dqn.py", direct, at_once, "4.json")
+    assert third["episodes"] == fourth["episodes"] and third["eval"] == fourth["eval"]
+    ends = load(run_dir / "checkpoint.pt"), load(direct_dir / "checkpoint.pt")
+    assert_same_tensors(*(end["state_dicts"]["q_network"] for end in ends))
 
 
 @pytest.mark.parametrize(
