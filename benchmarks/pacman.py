@@ -20,8 +20,10 @@ and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a ti
   "FE ablation" replaced the encoder's basis by an MLP reward model, which is not built here).
 - ``fe_mse``, ``oracle_mse``: ``fe`` and ``oracle`` with the paper's squared TD loss, one seed.
 - ``her``: ``agents/her_dqn.py``, Stable-Baselines3's DQN with ``HerReplayBuffer`` on the goal-observed
-  view (``GoalObservationWrapper``), Boltzmann exploration as above: it sees the goal, as the paper's
-  DQN + HER did (its other differences from the paper's baseline: agents/her_dqn.py).
+  view (``GoalObservationWrapper``), Boltzmann exploration as above, at SB3's default learning rate
+  1e-4: it sees the goal, as the paper's DQN + HER did (its other differences from the paper's
+  baseline: agents/her_dqn.py). ``her_paper_lr``, at the paper's 5e-4, one seed: the record of its
+  divergence (TD loss 0.15 at 6k steps, 2e6 at 250k).
 
 Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``);
 ``paper`` the same on 4 × 84 × 84 frames with the Nature CNN (a GPU's job); ``tiny`` a smoke test.
@@ -90,7 +92,8 @@ VARIANTS: dict[str, Variant] = {
     "fe": Variant(
         "DQN + FE, ψ head, Huber loss (the paper's method, our loss)", DQN, FE + ["--head", "psi"], main=True
     ),  # fmt: skip
-    "her": Variant("DQN + HER (sees the goal)", HER, []),
+    # At the paper's lr (5e-4) SB3's DQN + HER diverges here (her_paper_lr); at SB3's default it learns.
+    "her": Variant("DQN + HER, lr 1e-4 (sees the goal)", HER, ["--learning-rate", "1e-4"]),
     "oracle": Variant(
         "DQN + true goal, ψ head, Huber loss (sees the goal)", DQN, ["--context", "oracle", "--head", "psi"]
     ),
@@ -106,6 +109,7 @@ VARIANTS: dict[str, Variant] = {
         ["--context", "oracle", "--head", "psi"],
         seeds=1,
     ),  # fmt: skip
+    "her_paper_lr": Variant("DQN + HER, the paper's lr 5e-4 (sees the goal)", HER, [], seeds=1),
 }
 
 

@@ -84,7 +84,7 @@ def test_tag_tiny_partial_then_complete(tmp_path):
 @pytest.mark.slow
 def test_pacman_tiny(tmp_path):
     run("pacman", tmp_path)
-    variants = {"none", "oracle", "fe_plain", "fe", "her", "fe_mse", "oracle_mse"}
+    variants = {"none", "oracle", "fe_plain", "fe", "her", "fe_mse", "oracle_mse", "her_paper_lr"}
     payload = check_outputs(tmp_path, "pacman_tiny", variants, ("success_rate", "final_distance", "return"))
     assert payload["complete"] is True
 
