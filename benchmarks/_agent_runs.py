@@ -180,6 +180,17 @@ def main_arguments(description: str, scales: list[str]) -> argparse.ArgumentPars
     return parser
 
 
+def only_variants(parser: argparse.ArgumentParser, only: str | None, variants) -> set[str] | None:
+    """The variant names of ``--only A,B`` (None: all); an unknown name is a usage error that lists them."""
+    if only is None:
+        return None
+    names = set(only.split(","))
+    unknown = sorted(names - set(variants))
+    if unknown:
+        parser.error(f"--only: unknown variant(s) {unknown}; choose from {list(variants)}")
+    return names
+
+
 def work_folder(work_dir: str | None) -> tuple[Path, bool]:
     """The folder for the runs, and whether it is temporary (deleted at the end)."""
     if work_dir is not None:

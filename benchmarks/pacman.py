@@ -58,6 +58,7 @@ from benchmarks._agent_runs import (
     finish,
     main_arguments,
     missing_runs,
+    only_variants,
     run_agents,
     shell_line,
     work_folder,
@@ -219,11 +220,7 @@ def main() -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     work_dir, temporary = work_folder(args.work_dir)
     spec = jobs_spec(scale, args.seeds)
-    only = set(args.only.split(",")) if args.only else None
-    if only is not None and only - set(VARIANTS):
-        parser.error(
-            f"--only: unknown variant(s) {sorted(only - set(VARIANTS))}; choose from {list(VARIANTS)}"
-        )
+    only = only_variants(parser, args.only, VARIANTS)
 
     load_start = os.getloadavg()
     start = time.time()

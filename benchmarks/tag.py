@@ -52,6 +52,7 @@ from benchmarks._agent_runs import (
     finish,
     main_arguments,
     missing_runs,
+    only_variants,
     run_agents,
     shell_line,
     work_folder,
@@ -119,7 +120,8 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
 
 
 def main() -> None:
-    args = main_arguments(__doc__.splitlines()[0], list(SCALES)).parse_args()
+    parser = main_arguments(__doc__.splitlines()[0], list(SCALES))
+    args = parser.parse_args()
     if args.replot:
         payload = json.loads(Path(args.replot).read_text())
         scale_name = payload["meta"]["scale"]
@@ -140,11 +142,7 @@ def main() -> None:
     start = time.time()
     spec = [(name, seed, agent_cmd + extra) for seed in seeds for name, (_, extra) in TAG_VARIANTS.items()]
     finished = out_dir / "finished" / f"tag{suffix}"
-    only = set(args.only.split(",")) if args.only else None
-    if only is not None and only - set(TAG_VARIANTS):
-        raise SystemExit(
-            f"--only: unknown variant(s) {sorted(only - set(TAG_VARIANTS))}; choose from {list(TAG_VARIANTS)}"
-        )
+    only = only_variants(parser, args.only, TAG_VARIANTS)
     summaries = run_agents(
         spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs, only=only
     )

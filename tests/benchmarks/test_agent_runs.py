@@ -1,10 +1,13 @@
 """benchmarks._agent_runs: finished runs are skipped, stopped runs resume from their checkpoint."""
 
+import subprocess
+import sys
 import textwrap
 
 import pytest
 
 from benchmarks._agent_runs import missing_runs, run_agents
+from benchmarks._output import ROOT
 
 # A stand-in agent: the first call writes a checkpoint and dies, as a run stopped midway would; a call
 # with --resume finishes and writes its summary, recording where it resumed from.
@@ -68,3 +71,13 @@ def test_max_new_limits_the_runs_started(tmp_path, agent):
     assert run_agents(spec, tmp_path / "work", jobs=2, max_new=0) == {}
     assert missing_runs(spec, {}) == ["a seed 1", "a seed 2", "b seed 1"]
     assert not (tmp_path / "work" / "runs").exists()
+
+
+@pytest.mark.parametrize("bench", ["pacman", "tag"])
+def test_only_with_an_unknown_variant_is_a_usage_error_naming_the_choices(bench):
+    done = subprocess.run(
+        [sys.executable, "-m", f"benchmarks.{bench}", "--only", "fe,nope"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2  # argparse's usage error, before any run starts
+    assert "--only: unknown variant(s) ['nope']; choose from ['fe'," in done.stderr
