@@ -33,14 +33,17 @@ import tyro
 import fe_envs
 from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
+from fe_envs import contexts
 from fe_envs.agent_tools import RunArgs
+from fe_envs.catalog import family_of
 
 gym.register_envs(fe_envs)
 
 
 @dataclass
-class Args(RunArgs):
-    """DQN for Discrete actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), then DQN's."""
+class Args(contexts.TransformerArgs, RunArgs):
+    """DQN for Discrete actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), the
+    transformer context's (fe_envs.contexts.TransformerArgs), then DQN's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
@@ -169,8 +172,16 @@ class Agent(nn.Module):
     affine image of the raw coefficients). With no context it is plain.
     """
 
-    def __init__(self, base_space: gym.spaces.Box, ctx_dim: int, n_actions: int, args: Args) -> None:
+    def __init__(
+        self,
+        base_space: gym.spaces.Box,
+        ctx_dim: int,
+        n_actions: int,
+        args: Args,
+        context_net: contexts.ExampleSetTransformer | None = None,
+    ) -> None:
         super().__init__()
+        self.context_net = context_net  # --context transformer: c from an example set, trained with Q
         self.scale = 1.0 / 255.0 if base_space.dtype == np.uint8 else 1.0
         if len(base_space.shape) == 3:
             self.features = nn.Sequential(
@@ -245,12 +256,18 @@ def td_loss(
     if relabel is not None:
         goals = torch.as_tensor(rng.integers(0, len(relabel), args.relabel_goals), device=data["obs"].device)
         rewards, terminated, ctx = relabel(data["position"], data["caught"], goals)
-        ctx = next_ctx = ctx[None]  # (1, K, C): a goal's context is the same at s and s'
+        ctx = next_ctx = target_ctx = ctx[None]  # (1, K, C): a goal's context is the same at s and s'
+        if q_network.context_net is not None:  # each network's context of each goal's example set
+            ex_x, ex_y = (examples[goals] for examples in relabel.examples)
+            ctx = next_ctx = q_network.context_net(ex_x, ex_y)[None]  # trained by this loss
+            with torch.no_grad():
+                target_ctx = target_network.context_net(ex_x, ex_y)[None]
     else:
         rewards, terminated = data["rewards"][:, None], data["terminated"][:, None]
         ctx, next_ctx = data["ctx"][:, None], data["next_ctx"][:, None]
+        target_ctx = next_ctx
     with torch.no_grad():
-        next_q = target_network.q(target_network.embed(data["next_obs"]), next_ctx)
+        next_q = target_network.q(target_network.embed(data["next_obs"]), target_ctx)
         if args.target == "boltzmann":  # the expected value under the online network's Boltzmann policy
             online = q_network.q(q_network.embed(data["next_obs"]), next_ctx)
             # softmax by hand: torch.softmax over a last dim of 5 is 3x slower on CPU
@@ -268,12 +285,16 @@ def td_loss(
 
 
 def greedy(q_network: Agent, dims, device: torch.device):
-    """The greedy policy on a batch of observations, for evaluation."""
+    """The greedy policy on a batch of observations (and, for a learned context, the episodes' reset
+    infos), for evaluation."""
 
-    def act(obs) -> np.ndarray:
+    def act(obs, reset_infos: list[dict] | None = None) -> np.ndarray:
         base, ctx = tools.split_obs(obs, *dims)
         with torch.no_grad():
-            q = q_network(torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device))
+            ctx = torch.as_tensor(ctx, device=device)
+            if q_network.context_net is not None:
+                ctx = contexts.contexts_of_infos(q_network.context_net, reset_infos, device)
+            q = q_network(torch.as_tensor(base, device=device), ctx)
         return q.argmax(1).cpu().numpy()
 
     return act
@@ -317,17 +338,31 @@ if __name__ == "__main__":
     )
 
     base_space, dims = tools.observation_layout(envs)
-    ctx_dim = dims[1]
     n_actions = int(envs.single_action_space.n)
-    q_network = Agent(base_space, ctx_dim, n_actions, args).to(device)
-    optimizer = optim.Adam(q_network.parameters(), lr=args.learning_rate)
-    target_network = Agent(base_space, ctx_dim, n_actions, args).to(device)
-    target_network.load_state_dict(q_network.state_dict())
-    rb = ReplayBuffer(args.buffer_size, base_space, ctx_dim)
-    # Each training goal's context, computed once (from the env's own example data, or the goal itself).
+    # Each training goal's context, computed once (from the env's own example data, or the goal itself),
+    # or, --context transformer, each goal's example set, which the networks' transformers read.
     relabel = tools.make_relabeller(
         args, run.encoder, lambda o: tools.split_obs(tools.stack_observations([o]), *dims)[1][0], device
     )
+    learned = args.context == "transformer"
+    if learned and relabel is None:
+        raise ValueError(
+            "--context transformer trains the transformer on relabelled goals' example sets: it needs a "
+            f"goal env and --relabel-goals > 1; received --env-id {args.env_id}, --relabel-goals "
+            f"{args.relabel_goals}"
+        )
+
+    def network() -> Agent:
+        family = family_of(args.env_id)
+        net = contexts.ExampleSetTransformer.from_args(args, family.n, family.m) if learned else None
+        ctx_dim = args.transformer_context_dim if learned else dims[1]
+        return Agent(base_space, ctx_dim, n_actions, args, net).to(device)
+
+    q_network = network()
+    optimizer = optim.Adam(q_network.parameters(), lr=args.learning_rate)
+    target_network = network()
+    target_network.load_state_dict(q_network.state_dict())
+    rb = ReplayBuffer(args.buffer_size, base_space, dims[1])
 
     stateful = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}
     if exact:
@@ -348,8 +383,24 @@ if __name__ == "__main__":
         for target_param, q_param in zip(target_network.parameters(), q_network.parameters(), strict=True):
             target_param.data.copy_(args.tau * q_param.data + (1.0 - args.tau) * target_param.data)
 
-    def store(obs, actions, next_obs, rewards, terminations, truncations, infos) -> None:
-        """Adds one vector step's transitions to the replay buffer (the loop's, or a resume's replay)."""
+    episode_infos: list[dict] = [{}] * args.num_envs  # --context transformer: each env's episode's examples
+
+    def start_episodes(infos: dict, slots) -> None:
+        """Keeps the example sets of the episodes that begin in ``slots`` (a reset's or autoreset's infos)."""
+        if learned and len(slots):
+            for i, info in zip(slots, contexts.vector_reset_infos(infos, slots), strict=True):
+                episode_infos[i] = info
+
+    def acting_context(ctx: np.ndarray) -> torch.Tensor:
+        """The context the policy acts on: the observation's, or the transformer's of each episode."""
+        if learned:
+            return contexts.contexts_of_infos(q_network.context_net, episode_infos, device)
+        return torch.as_tensor(ctx, device=device)
+
+    def after_step(obs, actions, next_obs, rewards, terminations, truncations, infos) -> None:
+        """Keeps what a vector step gives (the loop's own, or a resume's replay): its transitions, in the
+        replay buffer, and the example sets of the episodes that begin (a learned context's)."""
+        start_episodes(infos, np.flatnonzero(np.logical_or(terminations, truncations)))
         # Under SAME_STEP autoreset `next_obs` already starts the next episode where one ended; the
         # transition's real next observation is infos["final_obs"].
         base, ctx = tools.split_obs(obs, *dims)
@@ -364,12 +415,14 @@ if __name__ == "__main__":
         position, caught = tools.step_goal_info(infos) if "caught" in infos else no_goal
         rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
 
+    every_env = list(range(args.num_envs))
     if exact:
         print(f"resuming: replaying {len(history):,} vector steps to restore the envs and the replay buffer")
-        obs = history.replay(envs, store)
+        obs = history.replay(envs, after_step, lambda _obs, infos: start_episodes(infos, every_env))
     else:
-        obs, _ = envs.reset(seed=env_seed)
+        obs, reset_infos = envs.reset(seed=env_seed)
         envs.action_space.seed(env_seed)
+        start_episodes(reset_infos, every_env)
     for iteration in range(start_iteration + 1, num_iterations + 1):
         global_step += args.num_envs
         base, ctx = tools.split_obs(obs, *dims)
@@ -377,9 +430,7 @@ if __name__ == "__main__":
             actions = envs.action_space.sample()
         else:
             with torch.no_grad():
-                q_values = q_network(
-                    torch.as_tensor(base, device=device), torch.as_tensor(ctx, device=device)
-                )
+                q_values = q_network(torch.as_tensor(base, device=device), acting_context(ctx))
             if args.exploration == "boltzmann":
                 actions = (
                     torch.distributions.Categorical(logits=q_values / args.temperature).sample().cpu().numpy()
@@ -404,7 +455,7 @@ if __name__ == "__main__":
             if "is_success" in final:
                 writer.add_scalar("charts/success", float(final["is_success"][i]), global_step)
 
-        store(obs, actions, next_obs, rewards, terminations, truncations, infos)
+        after_step(obs, actions, next_obs, rewards, terminations, truncations, infos)
         history.append(actions)
         obs = next_obs
 

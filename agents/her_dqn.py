@@ -366,7 +366,7 @@ if __name__ == "__main__":
         model.set_random_seed(env_seed)
 
     def run_evaluation(step: int) -> dict:
-        def act(obs) -> np.ndarray:
+        def act(obs, _reset_infos: list[dict]) -> np.ndarray:  # it reads the goal from the observation
             return model.predict(obs, deterministic=True)[0]
 
         seed = args.seed + tools.EVAL_SEED_OFFSET

@@ -37,8 +37,9 @@ gym.register_envs(fe_envs)
 
 
 @dataclass
-class Args(RunArgs):
-    """PPO for Box actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), then PPO's."""
+class Args(contexts.TransformerArgs, RunArgs):
+    """PPO for Box actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), the transformer
+    context's (fe_envs.contexts.TransformerArgs), then PPO's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
@@ -98,14 +99,6 @@ class Args(RunArgs):
     """activation of the hidden layers"""
     context_skip: bool = False
     """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
-    transformer_context_dim: int = 20
-    """--context transformer: size of the context vector (20, as many as the tag encoder's coefficients)"""
-    transformer_d_model: int = 64
-    """--context transformer: width of the embeddings and of attention"""
-    transformer_heads: int = 4
-    """--context transformer: attention heads"""
-    transformer_layers: int = 2
-    """--context transformer: encoder layers"""
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""
@@ -251,11 +244,7 @@ if __name__ == "__main__":
                 f"evaluation (every runner) hands the policy; received --env-id {args.env_id}"
             )
         family = family_of(args.env_id)
-        context_net = contexts.ExampleSetTransformer(
-            family.n, family.m, args.transformer_context_dim, d_model=args.transformer_d_model,
-            n_heads=args.transformer_heads, n_layers=args.transformer_layers,
-            dim_feedforward=2 * args.transformer_d_model,
-        )  # fmt: skip
+        context_net = contexts.ExampleSetTransformer.from_args(args, family.n, family.m)
         ctx_dim = args.transformer_context_dim
     agent = Agent(obs_dim, ctx_dim, action_dim, args, context_net).to(device)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)

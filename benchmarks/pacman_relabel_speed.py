@@ -9,8 +9,11 @@ over every (transition, goal) pair, backward, gradient clipping and an Adam step
 hidden 256 × 2, the context entering at the 64-wide last layer), with K = 1, 8 and 40 goals drawn from
 the 108 training goals per update, and without relabelling (each transition's stored reward and
 context: the K = 1 cost without the relabelling arithmetic). The context has the shipped encoder's 32
-coefficients; its values do not change the cost, so the goals get random ones. Candidates are timed
-interleaved (``benchmarks._timing.wall_and_cpu``), on one torch thread, medians over repetitions.
+coefficients; its values do not change the cost, so the goals get random ones. ``transformer K=40``
+is ``--context transformer`` at K = 40: each network's transformer (the defaults: d_model 64, 4 heads,
+2 layers, 20 outputs) reads the 40 goals' example sets of 196 points (a 14 x 14 grid, the study's),
+with gradients through the online one. Candidates are timed interleaved
+(``benchmarks._timing.wall_and_cpu``), on one torch thread, medians over repetitions.
 
 It also times acting: env steps per second of the agent's loop on one env (the wrapper stack with the
 shipped encoder, a greedy forward pass per step, storing the transition), and from both it estimates
@@ -29,10 +32,12 @@ import torch
 
 from benchmarks import _output, _timing
 from fe_envs import agent_tools as tools
+from fe_envs.contexts import ExampleSetTransformer
 
 ROOT = Path(__file__).resolve().parents[1]
 GOALS = (1, 8, 40)
 CONTEXT_DIM = 32
+TRANSFORMER_EXAMPLES = 196
 
 
 def load_dqn():
@@ -58,10 +63,16 @@ def filled_buffer(dqn, args, rng: np.random.Generator):
 
 
 def updates(dqn, args, relabel, rb, rng, n: int):
-    """A closure running ``n`` of dqn.py's gradient steps."""
+    """A closure running ``n`` of dqn.py's gradient steps (``args.context`` transformer: with one)."""
     base_space = gym.spaces.Box(0, 255, (128,), np.uint8)
-    q_network = dqn.Agent(base_space, CONTEXT_DIM, 5, args)
-    target_network = dqn.Agent(base_space, CONTEXT_DIM, 5, args)
+
+    def network():
+        if args.context != "transformer":
+            return dqn.Agent(base_space, CONTEXT_DIM, 5, args)
+        net = ExampleSetTransformer.from_args(args, 2, 1)
+        return dqn.Agent(base_space, args.transformer_context_dim, 5, args, net)
+
+    q_network, target_network = network(), network()
     target_network.load_state_dict(q_network.state_dict())
     optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate)
     device = torch.device("cpu")
@@ -121,19 +132,28 @@ def main() -> None:
     goals = tools.split_goals(args.env_id, {"goal_set": "train"})
     contexts = rng.standard_normal((len(goals), CONTEXT_DIM)).astype(np.float32)
     relabel = tools.GoalRelabeller(goals, contexts, 20, torch.device("cpu"))
+    examples = (
+        rng.uniform(-1, 1, (len(goals), TRANSFORMER_EXAMPLES, 2)),
+        -rng.random((len(goals), TRANSFORMER_EXAMPLES, 1)),
+    )
+    learned = tools.GoalRelabeller(goals, contexts[:, :0], 20, torch.device("cpu"), examples)
     n, repeats = (2, 2) if cli.quick else (20, 7)
     tasks = {"off": updates(dqn, args, None, rb, rng, n)}
     for k in GOALS:
         tasks[f"K={k}"] = updates(dqn, dqn.Args(**{**vars(args), "relabel_goals": k}), relabel, rb, rng, n)
+    transformer = dqn.Args(**{**vars(args), "context": "transformer"})
+    tasks["transformer K=40"] = updates(dqn, transformer, learned, rb, rng, max(1, n // 10))
     times = _timing.wall_and_cpu(tasks, repeats)
+    done = {name: max(1, n // 10) if name.startswith("transformer") else n for name in tasks}
     rates = {
-        name: {clock: n / _timing.median(values[name]) for clock, values in times.items()} for name in tasks
+        name: {clock: done[name] / _timing.median(values[name]) for clock, values in times.items()}
+        for name in tasks
     }
     acting = acting_rate(dqn, args, 50 if cli.quick else 2_000)
 
     steps, cycle, per_cycle = 250_000, args.train_frequency, args.gradient_steps
     n_updates = (steps - args.learning_starts) // cycle * per_cycle
-    k40 = rates["K=40"]["wall"]
+    k40, learned40 = rates["K=40"]["wall"], rates["transformer K=40"]["wall"]
     result = {
         "description": __doc__.splitlines()[0],
         "command": _output.command("benchmarks.pacman_relabel_speed"),
@@ -151,15 +171,20 @@ def main() -> None:
         },  # fmt: skip
         "updates_per_s": {name: rate["wall"] for name, rate in rates.items()},
         "updates_per_cpu_s": {name: rate["cpu"] for name, rate in rates.items()},
-        "cost_vs_off": _timing.paired_ratios(times["wall"], "off"),
+        "cost_vs_off": {
+            name: ratio * n / done[name]
+            for name, ratio in _timing.paired_ratios(times["wall"], "off").items()
+        },
         "acting_env_steps_per_s": acting,
         "estimate_250k_seed": {
             "gradient_steps": n_updates,
             "training_s": n_updates / k40,
             "acting_s": steps / acting,
             "total_min": (n_updates / k40 + steps / acting) / 60,
+            "transformer_total_min": (n_updates / learned40 + steps / acting) / 60,
             "note": "K = 40, the paper's cadence (40 gradient steps per 100-step cycle after "
-            f"{args.learning_starts} steps), RAM; evaluations not included",
+            f"{args.learning_starts} steps), RAM; evaluations not included; transformer: "
+            "--context transformer, its acting cost taken as the FE's",
         },
         "machine": _output.machine(),
     }

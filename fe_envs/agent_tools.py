@@ -49,7 +49,8 @@ class RunArgs:
     """continue the run in this checkpoint (same arguments; the budget may grow) in its TensorBoard run"""
     context: Literal["none", "fe", "oracle", "transformer"] = "fe"
     """task information in the observation: none, function-encoder coefficients, the true task, or
-    (PPO) a transformer over the reset's examples trained with the RL loss (fe_envs.contexts)"""
+    a transformer over the reset's examples trained with the RL loss (fe_envs.contexts; PPO on tag,
+    DQN on goal envs)"""
     context_source: Literal["examples", "online"] = "examples"
     """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
     encoder_path: str | None = None
@@ -373,22 +374,40 @@ class GoalRelabeller:
     r = -|p - g|_1 + 1[success] - 1[caught] (1 + capture_steps |p - g|_1), success = Chebyshev distance
     <= 6 px and not caught. A goal's context depends on the goal alone, so it is computed once per goal
     (``from_env``: the function-encoder coefficients of the env's own example data, or the oracle's
-    scaled goal) and looked up.
+    scaled goal) and looked up. A learned context (``--context transformer``) is a function of the
+    goal's example set instead, which ``examples`` keeps for the agent's network to read.
 
     Args:
         goals: (G, 2) goals in pixels.
         contexts: (G, C) the context of each goal (C = 0 for no context).
         capture_steps: the env's ``capture_steps``.
         device: where the returned tensors live.
+        examples: None, or each goal's example set from a reset: x (G, e, n), y (G, e, m).
     """
 
-    def __init__(self, goals: np.ndarray, contexts: np.ndarray, capture_steps: int, device: torch.device):
+    def __init__(
+        self,
+        goals: np.ndarray,
+        contexts: np.ndarray,
+        capture_steps: int,
+        device: torch.device,
+        examples: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
         from fe_envs.envs._pacman_goals import POSITION_SCALE
 
         if goals.ndim != 2 or goals.shape[1] != 2 or len(contexts) != len(goals):
             raise ValueError(
                 f"expected goals (G, 2) and contexts (G, C); received {goals.shape} and {contexts.shape}"
             )
+        if examples is not None and not (len(examples[0]) == len(examples[1]) == len(goals)):
+            raise ValueError(
+                f"expected one example set per goal ({len(goals)}); received {[len(e) for e in examples]}"
+            )
+        self.examples = (
+            None
+            if examples is None
+            else tuple(torch.as_tensor(e, dtype=torch.float32, device=device) for e in examples)
+        )
         self.goals = torch.as_tensor(goals, dtype=torch.float64, device=device)
         # The env's task: the goal scaled, in float32, as info["task"] holds it.
         self.tasks = torch.as_tensor((goals * POSITION_SCALE).astype(np.float32), device=device).double()
@@ -400,14 +419,20 @@ class GoalRelabeller:
         cls, env: gym.Env, goals: np.ndarray, context_of: Callable[[Any], np.ndarray], device: torch.device
     ) -> GoalRelabeller:
         """Resets ``env`` (the agent's wrapper stack) once per goal and reads each goal's context from the
-        first observation with ``context_of(obs) -> (C,)``; the env is closed afterwards."""
-        contexts = []
+        first observation with ``context_of(obs) -> (C,)``, and its example set from the reset's info
+        where it has one (``function_data``); the env is closed afterwards."""
+        from fe_envs.contexts import examples_of
+
+        contexts, examples = [], []
         for goal in goals:
-            obs, _ = env.reset(options={"goal": (float(goal[0]), float(goal[1]))})
+            obs, info = env.reset(options={"goal": (float(goal[0]), float(goal[1]))})
             contexts.append(np.asarray(context_of(obs), np.float32))
+            if "function_data" in info:
+                examples.append(examples_of(info))
         capture_steps = int(env.unwrapped.capture_steps)
         env.close()
-        return cls(np.asarray(goals, np.float64), np.stack(contexts), capture_steps, device)
+        sets = (np.stack([x for x, _ in examples]), np.stack([y for _, y in examples])) if examples else None
+        return cls(np.asarray(goals, np.float64), np.stack(contexts), capture_steps, device, sets)
 
     def __len__(self) -> int:
         return len(self.goals)
@@ -465,9 +490,10 @@ class GoalEvaluation:
         self.envs = [thunk() for _ in range(min(n_envs, len(goals)))]
         self.episodes: list[dict[str, Any]] = []
 
-    def run(self, act: Callable[[Any], np.ndarray], seed: int) -> dict[str, float]:
-        """One episode per goal, acting with ``act(batch of observations)``; each env is first reset
-        with ``seed + i`` (sticky actions, if any, draw from it).
+    def run(self, act: Callable[[Any, list[dict]], np.ndarray], seed: int) -> dict[str, float]:
+        """One episode per goal, acting with ``act(batch of observations, the episodes' reset infos)``
+        (the infos hold the example data a learned context reads); each env is first reset with
+        ``seed + i`` (sticky actions, if any, draw from it).
 
         Returns:
             The mean and std of the returns, the mean length, the success rate and the mean final
@@ -476,6 +502,7 @@ class GoalEvaluation:
         queue = iter(range(len(self.goals)))
         slots: list[list | None] = [None] * len(self.envs)
         obs: list[Any] = [None] * len(self.envs)
+        reset_infos: list[dict] = [{}] * len(self.envs)
         done: dict[int, dict[str, Any]] = {}
 
         def start(j: int, reset_seed: int | None) -> None:
@@ -483,12 +510,12 @@ class GoalEvaluation:
             slots[j] = None if i is None else [i, 0.0, 0]
             if i is not None:
                 goal = (float(self.goals[i, 0]), float(self.goals[i, 1]))
-                obs[j], _ = self.envs[j].reset(seed=reset_seed, options={"goal": goal})
+                obs[j], reset_infos[j] = self.envs[j].reset(seed=reset_seed, options={"goal": goal})
 
         for j in range(len(self.envs)):
             start(j, seed + j)
         while active := [j for j in range(len(self.envs)) if slots[j] is not None]:
-            actions = act(stack_observations([obs[j] for j in active]))
+            actions = act(stack_observations([obs[j] for j in active]), [reset_infos[j] for j in active])
             for action, j in zip(actions, active, strict=True):
                 obs[j], reward, terminated, truncated, info = self.envs[j].step(int(action))
                 slots[j][1] += float(reward)

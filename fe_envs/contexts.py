@@ -14,6 +14,7 @@ c context dim.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,20 @@ import torch
 TRANSFORMER_EXAMPLES = 200
 """Example points per reset for ``--context transformer`` unless ``--n-example-points`` says otherwise
 (the paper's transformers were limited to 200 examples by memory)."""
+
+
+@dataclass
+class TransformerArgs:
+    """The agents' ``--context transformer`` options (PPO's and DQN's ``Args`` inherit them)."""
+
+    transformer_context_dim: int = 20
+    """--context transformer: size of the context vector (20, as many as the tag encoder's coefficients)"""
+    transformer_d_model: int = 64
+    """--context transformer: width of the embeddings and of attention"""
+    transformer_heads: int = 4
+    """--context transformer: attention heads"""
+    transformer_layers: int = 2
+    """--context transformer: encoder layers"""
 
 
 class ExampleSetTransformer(torch.nn.Module):
@@ -69,6 +84,16 @@ class ExampleSetTransformer(torch.nn.Module):
             layer, n_layers, norm=torch.nn.LayerNorm(d_model), enable_nested_tensor=False
         )
         self.head = torch.nn.Linear(d_model, context_dim)
+
+    @classmethod
+    def from_args(cls, args: TransformerArgs, input_dim: int, output_dim: int) -> ExampleSetTransformer:
+        """The transformer ``args`` describe, for example pairs of dims ``input_dim`` -> ``output_dim``
+        (a family's n and m); its feed-forward blocks are twice ``d_model`` wide."""
+        return cls(
+            input_dim, output_dim, args.transformer_context_dim, d_model=args.transformer_d_model,
+            n_heads=args.transformer_heads, n_layers=args.transformer_layers,
+            dim_feedforward=2 * args.transformer_d_model,
+        )  # fmt: skip
 
     def forward(self, ex_x: torch.Tensor, ex_y: torch.Tensor) -> torch.Tensor:
         """The context (f, c) of each example set."""

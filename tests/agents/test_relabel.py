@@ -95,6 +95,21 @@ def test_fe_coefficients_are_computed_once_per_goal_from_the_env_example_data() 
     assert len(np.unique(relabel.contexts.numpy().round(5), axis=0)) == 108  # one per goal, all different
 
 
+def test_a_learned_context_gets_each_goals_example_set_from_the_env() -> None:
+    relabel = tools.make_relabeller(agent_args(context="transformer"), None, context_of, CPU)
+    ex_x, ex_y = relabel.examples
+    assert relabel.contexts.shape == (108, 0) and ex_x.shape == (108, 16, 2) and ex_y.shape == (108, 16, 1)
+    goals = tools.split_goals(
+        "fe/MsPacmanGoal-v1", fe_envs.catalog.family_of("fe/MsPacmanGoal-v1").train_kwargs
+    )
+    env = gym.make("fe/MsPacmanGoal-v1", obs_type="ram", n_example_points=16)
+    for i in (0, 50, 107):
+        _, info = env.reset(options={"goal": (float(goals[i][0]), float(goals[i][1]))})
+        np.testing.assert_array_equal(ex_x[i].numpy(), info["function_data"]["x"])
+        np.testing.assert_array_equal(ex_y[i].numpy(), info["function_data"]["y"])  # that goal's rewards
+    env.close()
+
+
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
@@ -130,7 +145,8 @@ def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
     evaluations = tools.goal_evaluations(agent_args(context="oracle", max_episode_steps=4), None)
     calls = []
 
-    def act(obs):
+    def act(obs, reset_infos):
+        assert len(reset_infos) == len(obs) and all("task" in info for info in reset_infos)
         calls.append(len(obs))
         return np.full(len(obs), 1)
 
@@ -183,9 +199,11 @@ def test_the_relabelling_speed_benchmark_runs(tmp_path) -> None:
     done = subprocess.run(command, cwd=root, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(out.read_text())
-    assert set(result["updates_per_s"]) == {"off", "K=1", "K=8", "K=40"}
+    assert set(result["updates_per_s"]) == {"off", "K=1", "K=8", "K=40", "transformer K=40"}
     assert all(rate > 0 for rate in result["updates_per_s"].values())
-    assert result["estimate_250k_seed"]["total_min"] > 0
+    assert set(result["cost_vs_off"]) == set(result["updates_per_s"]) - {"off"}
+    estimate = result["estimate_250k_seed"]
+    assert estimate["transformer_total_min"] > estimate["total_min"] > 0
 
 
 def test_late_layers_below_one_is_a_clear_error() -> None:

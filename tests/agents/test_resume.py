@@ -88,9 +88,13 @@ def test_ppo_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
         assert_same_tensors(*(end["state_dicts"][name] for end in ends))
 
 
-def test_dqn_resumed_run_is_the_run_that_was_never_stopped(tmp_path):
+@pytest.mark.parametrize("context", ["none", "transformer"])
+def test_dqn_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
     # Boltzmann exploration: an epsilon schedule depends on --total-timesteps, which the parts differ in.
     flags = [*DQN, "--exploration", "boltzmann", "--eval-every", "0", "--save-model"]
+    if context == "transformer":  # the current episodes' example sets come back with the replay
+        flags += ["--env-id", "fe/MsPacmanGoal-v1", "--context", "transformer", "--n-example-points", "16"]
+        flags += ["--relabel-goals", "4", *TINY_TRANSFORMER]
     whole, _ = run_agent("dqn.py", tmp_path / "whole", [*flags, "--total-timesteps", "42"])
     # Stopped at 25: mid-episode (10-step episodes), 15 one-step training cycles done.
     first, _ = run_agent("dqn.py", tmp_path / "cut", [*flags, "--total-timesteps", "25"], "first.json")

@@ -122,3 +122,34 @@ def test_ppo_transformer_run_resumes(tmp_path):
     )
     check_run(summary, scalars, {"train", "test"}, steps=40)
     assert summary["resumed_from"]["global_step"] == 20
+
+
+DQN_TRANSFORMER = [
+    "--env-id", "fe/MsPacmanGoal-v1", "--obs-type", "ram", "--context", "transformer", "--head", "psi",
+    "--n-example-points", "16", "--relabel-goals", "4", *TINY_TRANSFORMER,
+]  # fmt: skip
+
+
+def test_dqn_transformer_cli_trains_the_transformer_on_relabelled_goals(tmp_path):
+    from tests.agents.test_agents import DQN_TINY
+
+    flags = [*DQN_TRANSFORMER, *DQN_TINY, "--save-model"]
+    summary, scalars = run_agent("dqn.py", tmp_path / "trained", flags)
+    check_run(summary, scalars, {"train", "test"}, steps=30)
+    assert summary["args"]["context"] == "transformer"
+    # The same seed without learning keeps the initial weights: the TD loss moved the transformer's.
+    run_agent("dqn.py", tmp_path / "frozen", [*flags, "--learning-rate", "0"])
+    trained, frozen = (
+        torch.load(next((tmp_path / d / "runs").glob("*/*.cleanrl_model"))) for d in ("trained", "frozen")
+    )
+    keys = [k for k in trained if k.startswith("context_net.")]
+    assert keys
+    assert any(not torch.equal(trained[k], frozen[k]) for k in keys)
+
+
+def test_dqn_transformer_needs_relabelled_goals(tmp_path):
+    from tests.agents.test_agents import DQN_TINY, run_cli
+
+    done = run_cli("dqn.py", tmp_path, [*DQN_TRANSFORMER, *DQN_TINY, "--relabel-goals", "0"])
+    assert done.returncode != 0
+    assert "--context transformer trains the transformer on relabelled goals' example sets" in done.stderr
