@@ -25,6 +25,11 @@ and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a ti
   baseline: agents/her_dqn.py). ``her_paper_lr``, at the paper's 5e-4, one seed: the record of its
   divergence (TD loss 0.15 at 6k steps, 2e6 at 250k).
 
+- ``transformer``: a transformer over the goal's 196 example points (a 14 × 14 grid) in place of the
+  encoder, trained by the TD loss (``--context transformer``; the paper's DQN + Trans), ψ head. At
+  ``paper`` (and ``tiny``) scale only: on this CPU a gradient step costs 36 times the FE's, about 5 h
+  a seed (benchmarks/results/pacman_relabel_speed.json).
+
 Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``);
 ``paper`` the same on 4 × 84 × 84 frames with the Nature CNN (a GPU's job); ``tiny`` a smoke test.
 Each run evaluates its greedy policy on every training goal (108, ``train``) and every held-out goal
@@ -87,6 +92,8 @@ class Variant:
     """the paper's method: the scale's ``main_seeds`` seeds instead of its ``seeds``"""
     seeds: int | None = None
     """a fixed number of seeds (a diagnostic), whatever the scale or --seeds say"""
+    scales: tuple[str, ...] | None = None
+    """the scales that run it (None: every scale)"""
 
 
 VARIANTS: dict[str, Variant] = {
@@ -111,6 +118,13 @@ VARIANTS: dict[str, Variant] = {
         seeds=1,
     ),  # fmt: skip
     "her_paper_lr": Variant("DQN + HER, the paper's lr 5e-4 (sees the goal)", HER, [], seeds=1),
+    # A GPU's job: 5 gradient steps/s on one CPU thread, about 5 h a seed (pacman_relabel_speed.json).
+    "transformer": Variant(
+        "DQN + transformer context, ψ head, Huber loss (the paper's DQN + Trans)",
+        DQN,
+        ["--context", "transformer", "--n-example-points", "196", "--head", "psi"],
+        scales=("tiny", "paper"),
+    ),
 }
 
 
@@ -182,14 +196,20 @@ def variant_seeds(variant: Variant, scale: Scale, seeds: int | None) -> list[int
     return list(range(1, count + 1))
 
 
-def jobs_spec(scale: Scale, seeds: int | None) -> list[tuple[str, int, list[str]]]:
-    """Every (variant, seed, command), seed by seed, so that a partial study has balanced seeds."""
-    per_variant = {name: variant_seeds(v, scale, seeds) for name, v in VARIANTS.items()}
+def scale_variants(scale_name: str) -> dict[str, Variant]:
+    """The variants the scale runs."""
+    return {name: v for name, v in VARIANTS.items() if v.scales is None or scale_name in v.scales}
+
+
+def jobs_spec(scale_name: str, seeds: int | None) -> list[tuple[str, int, list[str]]]:
+    """Every (variant, seed, command) of a scale, seed by seed, so that a partial study has balanced seeds."""
+    scale, variants = SCALES[scale_name], scale_variants(scale_name)
+    per_variant = {name: variant_seeds(v, scale, seeds) for name, v in variants.items()}
     top = max(len(s) for s in per_variant.values())
     return [
-        (name, seed, variant_command(VARIANTS[name], scale))
+        (name, seed, variant_command(variants[name], scale))
         for seed in range(1, top + 1)
-        for name in VARIANTS
+        for name in variants
         if seed in per_variant[name]
     ]
 
@@ -219,8 +239,8 @@ def main() -> None:
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     work_dir, temporary = work_folder(args.work_dir)
-    spec = jobs_spec(scale, args.seeds)
-    only = only_variants(parser, args.only, VARIANTS)
+    spec = jobs_spec(args.scale, args.seeds)
+    only = only_variants(parser, args.only, scale_variants(args.scale))
 
     load_start = os.getloadavg()
     start = time.time()
@@ -232,7 +252,7 @@ def main() -> None:
 
     missing = missing_runs(spec, summaries)
     variants = {}
-    for name, variant in VARIANTS.items():
+    for name, variant in scale_variants(args.scale).items():
         if summaries.get(name):
             variants[name] = collect_variant(summaries[name], ["train", "test"], list(METRICS), variant.label,
                                              variant.flags)  # fmt: skip

@@ -84,13 +84,23 @@ def test_tag_tiny_partial_then_complete(tmp_path):
 @pytest.mark.slow
 def test_pacman_tiny(tmp_path):
     run("pacman", tmp_path)
-    variants = {"none", "oracle", "fe_plain", "fe", "her", "fe_mse", "oracle_mse", "her_paper_lr"}
+    variants = {
+        "none",
+        "oracle",
+        "fe_plain",
+        "fe",
+        "her",
+        "fe_mse",
+        "oracle_mse",
+        "her_paper_lr",
+        "transformer",
+    }
     payload = check_outputs(tmp_path, "pacman_tiny", variants, ("success_rate", "final_distance", "return"))
     assert payload["complete"] is True
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", ["fe", "her"])
+@pytest.mark.parametrize("variant", ["fe", "her", "transformer"])
 def test_pacman_paper_scale_runs_on_frames_with_the_nature_cnn(tmp_path, variant):
     """--scale paper is a GPU's job; here its commands run for a few steps with the budget overridden."""
     from benchmarks.pacman import PIXELS, SCALES, VARIANTS, variant_command
@@ -112,3 +122,14 @@ def test_pacman_paper_scale_runs_on_frames_with_the_nature_cnn(tmp_path, variant
     summary = json.loads(summary_path.read_text())
     assert summary["global_step"] == 40 and summary["args"]["obs_type"] == "pixels"
     assert set(summary["eval"]) == {"train", "test"}
+
+
+def test_the_pacman_transformer_runs_only_where_its_cost_is_affordable():
+    from benchmarks.pacman import jobs_spec
+
+    def variants(scale: str) -> set[str]:
+        return {name for name, _, _ in jobs_spec(scale, None)}
+
+    assert "transformer" in variants("paper") and "transformer" in variants("tiny")
+    assert "transformer" not in variants("cpu")  # about 5 h a seed on one CPU thread
+    assert {"fe", "her", "oracle", "fe_plain", "none"} <= variants("cpu")
