@@ -57,7 +57,8 @@ class Args(contexts.TransformerArgs, RunArgs):
     obs_type: Literal["ram", "pixels"] = "ram"
     """fe/MsPacmanGoal only: the 128-byte RAM (MLP) or 4 stacked 84x84 frames (Nature CNN)"""
     n_example_points: int | None = None
-    """fe with examples: example points per reset (a square for Ms. Pac-Man's grid; default: the env's)"""
+    """fe with examples, transformer: example points per reset (a square for Ms. Pac-Man's grid; default:
+    the env's for fe, 196 for transformer)"""
     head: Literal["plain", "psi"] = "plain"
     """plain: Q(s, c) from the concatenation; psi: Q(s, a, c) = sum_k psi_{a,k}(s, c) c~_k, c~ = (1, c)"""
 
@@ -383,19 +384,26 @@ if __name__ == "__main__":
         for target_param, q_param in zip(target_network.parameters(), q_network.parameters(), strict=True):
             target_param.data.copy_(args.tau * q_param.data + (1.0 - args.tau) * target_param.data)
 
-    episode_infos: list[dict] = [{}] * args.num_envs  # --context transformer: each env's episode's examples
+    # --context transformer: each env's episode's examples, and their contexts under the current weights
+    # (computed again when an episode begins or a training cycle changed the weights).
+    episode_infos: list[dict] = [{}] * args.num_envs
+    episode_contexts: list[torch.Tensor | None] = [None]
 
     def start_episodes(infos: dict, slots) -> None:
         """Keeps the example sets of the episodes that begin in ``slots`` (a reset's or autoreset's infos)."""
         if learned and len(slots):
             for i, info in zip(slots, contexts.vector_reset_infos(infos, slots), strict=True):
                 episode_infos[i] = info
+            episode_contexts[0] = None
 
     def acting_context(ctx: np.ndarray) -> torch.Tensor:
         """The context the policy acts on: the observation's, or the transformer's of each episode."""
-        if learned:
-            return contexts.contexts_of_infos(q_network.context_net, episode_infos, device)
-        return torch.as_tensor(ctx, device=device)
+        if not learned:
+            return torch.as_tensor(ctx, device=device)
+        if episode_contexts[0] is None:
+            with torch.no_grad():
+                episode_contexts[0] = contexts.contexts_of_infos(q_network.context_net, episode_infos, device)
+        return episode_contexts[0]
 
     def after_step(obs, actions, next_obs, rewards, terminations, truncations, infos) -> None:
         """Keeps what a vector step gives (the loop's own, or a resume's replay): its transitions, in the
@@ -473,6 +481,7 @@ if __name__ == "__main__":
                     soft_update_target()
             if args.target_update == "cycle":
                 soft_update_target()
+            episode_contexts[0] = None  # the weights moved
             if iteration % 100 < args.train_frequency:  # about every 100 iterations
                 writer.add_scalar("losses/td_loss", loss.item(), global_step)
                 writer.add_scalar("losses/q_values", chosen.mean().item(), global_step)

@@ -27,8 +27,8 @@ and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a ti
 
 - ``transformer``: a transformer over the goal's 196 example points (a 14 × 14 grid) in place of the
   encoder, trained by the TD loss (``--context transformer``; the paper's DQN + Trans), ψ head. At
-  ``paper`` (and ``tiny``) scale only: on this CPU a gradient step costs 36 times the FE's, about 5 h
-  a seed (benchmarks/results/pacman_relabel_speed.json).
+  ``paper`` (and ``tiny``) scale only: on this CPU a gradient step costs 26 times the FE's, about 5 h
+  a seed on RAM (benchmarks/results/pacman_relabel_speed.json).
 
 Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``);
 ``paper`` the same on 4 × 84 × 84 frames with the Nature CNN (a GPU's job); ``tiny`` a smoke test.
@@ -118,7 +118,7 @@ VARIANTS: dict[str, Variant] = {
         seeds=1,
     ),  # fmt: skip
     "her_paper_lr": Variant("DQN + HER, the paper's lr 5e-4 (sees the goal)", HER, [], seeds=1),
-    # A GPU's job: 5 gradient steps/s on one CPU thread, about 5 h a seed (pacman_relabel_speed.json).
+    # A GPU's job: 5 gradient steps/s on one CPU thread, about 5 h a seed on RAM (pacman_relabel_speed.json).
     "transformer": Variant(
         "DQN + transformer context, ψ head, Huber loss (the paper's DQN + Trans)",
         DQN,
@@ -240,6 +240,9 @@ def main() -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     work_dir, temporary = work_folder(args.work_dir)
     spec = jobs_spec(args.scale, args.seeds)
+    elsewhere = {name: v.scales for name, v in VARIANTS.items() if name not in scale_variants(args.scale)}
+    for name in set(args.only.split(",")) & set(elsewhere) if args.only else ():
+        parser.error(f"--only: {name} runs at --scale {' or '.join(elsewhere[name])} only, not {args.scale}")
     only = only_variants(parser, args.only, scale_variants(args.scale))
 
     load_start = os.getloadavg()

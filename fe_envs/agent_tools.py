@@ -8,6 +8,7 @@ summary are ``fe_envs.checkpoint``'s; ``Run`` ties them together for one process
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -77,14 +78,16 @@ def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, A
 
     Example data is only read at reset, by the encoder or the transformer, so it is turned off
     (``n_example_points=0``) unless the context is ``fe`` from examples or ``transformer`` (default
-    ``fe_envs.contexts.TRANSFORMER_EXAMPLES`` points); ``--n-example-points`` and ``--max-episode-steps``
-    apply where given, and the family's ``agent_options`` (e.g. ``obs_type``) are taken from ``args``.
+    ``fe_envs.contexts.TRANSFORMER_EXAMPLES`` points, rounded down to a square where the family needs
+    one: 196 on Ms. Pac-Man's grid); ``--n-example-points`` and ``--max-episode-steps`` apply where
+    given, and the family's ``agent_options`` (e.g. ``obs_type``) are taken from ``args``.
     """
     family = family_of(env_id)
     out = dict(kwargs)
     out.update({name: getattr(args, name) for name in family.agent_options if hasattr(args, name)})
     if args.context == "transformer":
-        out["n_example_points"] = args.n_example_points or TRANSFORMER_EXAMPLES
+        default = math.isqrt(TRANSFORMER_EXAMPLES) ** 2 if family.square_examples else TRANSFORMER_EXAMPLES
+        out["n_example_points"] = default if args.n_example_points is None else args.n_example_points
     elif not (args.context == "fe" and args.context_source == "examples"):
         out["n_example_points"] = 0
     elif args.n_example_points is not None:

@@ -85,6 +85,7 @@ class Family:
         agent_options: ``Args`` fields of the agents forwarded as ``gym.make`` arguments of the same
             name (e.g. DQN's ``obs_type`` for Ms. Pac-Man).
         vector_entry_point: ``"module:Class"`` of a batched vector env for ``gym.make_vec``, or None.
+        square_examples: ``n_example_points`` must be a square (Ms. Pac-Man's grid of example points).
     """
 
     name: str
@@ -100,6 +101,7 @@ class Family:
     fast_kwargs: Mapping[str, Any] = field(default_factory=dict)
     agent_options: tuple[str, ...] = ()
     vector_entry_point: str | None = None
+    square_examples: bool = False
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -230,6 +232,7 @@ FAMILIES: tuple[Family, ...] = (
         },
         fast_kwargs={"obs_type": "ram", "function_data": "random"},
         agent_options=("obs_type",),
+        square_examples=True,
     ),
     Family(
         name="pendulum_hip",

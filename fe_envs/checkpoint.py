@@ -92,7 +92,7 @@ class ActionHistory:
     from that reset puts them back in the state they had at the checkpoint, mid-episode, and hands the
     agent every transition again (a DQN refills its replay buffer from them): a checkpoint of a few bytes
     per step instead of the environments' and the buffer's state (frames: 5.6 GB). Replaying costs the
-    environments' time alone, no learning.
+    environments' time alone, no learning, but every step since the first reset: minutes at 1M steps.
 
     ``seed`` is the seed of the reset the actions start from: the run's ``--seed``, or, for a run resumed
     from a checkpoint without a history, that resume's new-episode seed (``resume_seed``). The vector
@@ -105,26 +105,36 @@ class ActionHistory:
 
     def __init__(self, action_space: gym.spaces.Space, seed: int) -> None:
         self.action_space, self.seed = action_space, seed
-        self.actions: list[np.ndarray] = []
+        self._actions = np.zeros((1024, *action_space.shape), action_space.dtype)
+        self._n = 0
+
+    @property
+    def actions(self) -> np.ndarray:
+        """(steps, *action_space.shape): every vector step's actions, in order (a view)."""
+        return self._actions[: self._n]
 
     def append(self, actions: np.ndarray) -> None:
-        """Records one vector step's actions (a copy)."""
-        self.actions.append(np.array(actions))
+        """Records one vector step's actions (copied; the storage doubles when full)."""
+        if self._n == len(self._actions):
+            self._actions = np.concatenate([self._actions, np.zeros_like(self._actions)])
+        self._actions[self._n] = actions
+        self._n += 1
 
     def __len__(self) -> int:
-        return len(self.actions)
+        return self._n
 
     def state_dict(self) -> dict:
-        space = self.action_space
-        stacked = np.stack(self.actions) if self.actions else np.zeros((0, *space.shape), space.dtype)
         return {
-            "actions": torch.as_tensor(stacked),
+            "actions": torch.from_numpy(self.actions.copy()),
             "seed": self.seed,
-            "space_rng": space.np_random.bit_generator.state,
+            "space_rng": self.action_space.np_random.bit_generator.state,
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.actions = list(state["actions"].cpu().numpy())
+        actions = state["actions"].cpu().numpy()
+        self._actions = np.zeros((max(1024, 2 * len(actions)), *actions.shape[1:]), actions.dtype)
+        self._actions[: len(actions)] = actions
+        self._n = len(actions)
         self.seed = int(state["seed"])
         self.action_space.np_random.bit_generator.state = state["space_rng"]
 

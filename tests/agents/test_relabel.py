@@ -212,3 +212,14 @@ def test_late_layers_below_one_is_a_clear_error() -> None:
     dqn = load_dqn()
     with pytest.raises(ValueError, match="--late-layers >= 1, received 0"):
         dqn.Agent(gym.spaces.Box(0, 255, (128,), np.uint8), 3, 5, dqn.Args(late_layers=0))
+
+
+def test_the_transformers_default_example_count_fits_the_family() -> None:
+    pacman = tools.env_kwargs(
+        agent_args(context="transformer", n_example_points=None), "fe/MsPacmanGoal-v1", {}
+    )
+    assert pacman["n_example_points"] == 196  # 14 x 14: Ms. Pac-Man's grid needs a square
+    tag = tools.env_kwargs(agent_args(context="transformer", n_example_points=None), "fe/TagPO-v1", {})
+    assert tag["n_example_points"] == 200
+    given = tools.env_kwargs(agent_args(context="transformer", n_example_points=0), "fe/TagPO-v1", {})
+    assert given["n_example_points"] == 0  # given, even when 0

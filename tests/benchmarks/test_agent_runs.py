@@ -81,3 +81,12 @@ def test_only_with_an_unknown_variant_is_a_usage_error_naming_the_choices(bench)
     )  # fmt: skip
     assert done.returncode == 2  # argparse's usage error, before any run starts
     assert "--only: unknown variant(s) ['nope']; choose from ['fe'," in done.stderr
+
+
+def test_only_with_a_variant_of_another_scale_says_which_scales_run_it():
+    done = subprocess.run(
+        [sys.executable, "-m", "benchmarks.pacman", "--only", "transformer"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert "--only: transformer runs at --scale tiny or paper only, not cpu" in done.stderr
