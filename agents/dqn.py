@@ -31,9 +31,9 @@ import torch.optim as optim
 import tyro
 
 import fe_envs
+from fe_envs import agent_goals, contexts
 from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
-from fe_envs import contexts
 from fe_envs.agent_tools import RunArgs
 from fe_envs.catalog import family_of
 
@@ -330,7 +330,7 @@ if __name__ == "__main__":
     rng, writer = run.rng, run.writer  # rng: replay samples and epsilon draws
 
     # Goal envs: every goal of every split once per evaluation (None: seeded episodes, eval_envs).
-    goal_evals = tools.goal_evaluations(args, run.encoder)
+    goal_evals = agent_goals.goal_evaluations(args, run.encoder)
     envs, eval_envs = tools.make_run_envs(
         args, run.encoder, with_eval=goal_evals is None, run_dir=run.run_dir
     )
@@ -342,7 +342,7 @@ if __name__ == "__main__":
     n_actions = int(envs.single_action_space.n)
     # Each training goal's context, computed once (from the env's own example data, or the goal itself),
     # or, --context transformer, each goal's example set, which the networks' transformers read.
-    relabel = tools.make_relabeller(
+    relabel = agent_goals.make_relabeller(
         args, run.encoder, lambda o: tools.split_obs(tools.stack_observations([o]), *dims)[1][0], device
     )
     learned = args.context == "transformer"
@@ -420,7 +420,7 @@ if __name__ == "__main__":
         # Only termination is stored as the end of the return; truncations bootstrap (below).
         # What relabelling needs: her position after the step and whether she was caught on it.
         no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))
-        position, caught = tools.step_goal_info(infos) if "caught" in infos else no_goal
+        position, caught = agent_goals.step_goal_info(infos) if "caught" in infos else no_goal
         rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
 
     every_env = list(range(args.num_envs))

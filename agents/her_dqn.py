@@ -45,6 +45,7 @@ from stable_baselines3.common.torch_layers import CombinedExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fe_envs
+from fe_envs import agent_goals
 from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
 from fe_envs.agent_tools import RunArgs
@@ -183,7 +184,7 @@ class BoltzmannDQN(DQN):
 def check_goal_env(env_id: str) -> None:
     """Refuses an env without goals: HER needs achieved and desired goals and the env's reward for them."""
     family = family_of(env_id)
-    if tools.evaluation_goals(env_id) is None:
+    if agent_goals.evaluation_goals(env_id) is None:
         raise ValueError(
             f"her_dqn.py needs a goal env (achieved and desired goals, e.g. fe/MsPacmanGoal-v1); received "
             f"--env-id {env_id} (family {family.name!r}, which has no goal set)"
@@ -344,9 +345,9 @@ if __name__ == "__main__":
     video_dir = os.path.join(run.run_dir, "videos") if args.capture_video else None
     # SB3's own wrappers, shown: Monitor (episode statistics in info["episode"]), then its vector env.
     venv = DummyVecEnv([lambda: Monitor(make_env(args.env_id, args, family.train_kwargs, video_dir)())])
-    goals = tools.evaluation_goals(args.env_id)
+    goals = agent_goals.evaluation_goals(args.env_id)
     goal_evals = {
-        name: tools.GoalEvaluation(
+        name: agent_goals.GoalEvaluation(
             make_env(split_id or args.env_id, args, kwargs), goals[name], args.eval_episodes
         )
         for name, (split_id, kwargs) in family.eval_splits.items()

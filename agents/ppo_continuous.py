@@ -27,9 +27,9 @@ import tyro
 from torch.distributions.normal import Normal
 
 import fe_envs
+from fe_envs import agent_runners, contexts
 from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
-from fe_envs import contexts
 from fe_envs.agent_tools import RunArgs
 from fe_envs.catalog import family_of
 
@@ -226,7 +226,7 @@ if __name__ == "__main__":
     rng, writer = run.rng, run.writer  # rng: the minibatch order
 
     # Tag: every runner of each split, equally often, on fixed episodes; other envs: one vector env per split.
-    runner_evals = tools.runner_evaluations(args, run.encoder, rescale_actions)
+    runner_evals = agent_runners.runner_evaluations(args, run.encoder, rescale_actions)
     envs, eval_envs = tools.make_run_envs(
         args, run.encoder, rescale_actions, with_eval=runner_evals is None, run_dir=run.run_dir
     )

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from benchmarks import _output, _timing
+from fe_envs import agent_goals
 from fe_envs import agent_tools as tools
 from fe_envs.contexts import ExampleSetTransformer
 
@@ -52,7 +53,7 @@ def filled_buffer(dqn, args, rng: np.random.Generator):
     """A replay buffer of 10,000 transitions: random RAM and contexts, positions at maze goals."""
     space = gym.spaces.Box(0, 255, (128,), np.uint8)
     rb = dqn.ReplayBuffer(10_000, space, CONTEXT_DIM)
-    goals = tools.split_goals(args.env_id, {"goal_set": "all"})
+    goals = agent_goals.split_goals(args.env_id, {"goal_set": "all"})
     n = rb.size
     ram = rng.integers(0, 256, (n, 128), dtype=np.uint8)
     ctx = rng.standard_normal((n, CONTEXT_DIM)).astype(np.float32)
@@ -106,7 +107,7 @@ def acting_rate(dqn, args, n_steps: int) -> float:
             actions = act(obs)
             next_obs, rewards, terminations, _, infos = envs.step(actions)
             base, ctx = tools.split_obs(obs, 128, ctx_dim)
-            position, caught = tools.step_goal_info(infos)
+            position, caught = agent_goals.step_goal_info(infos)
             rb.add(base, ctx, base, ctx, actions, rewards, terminations, position, caught)
             obs = next_obs
 
@@ -129,14 +130,14 @@ def main() -> None:
     args = dqn.Args(obs_type="ram", context="fe", head="psi")
     rng = np.random.default_rng(0)
     rb = filled_buffer(dqn, args, rng)
-    goals = tools.split_goals(args.env_id, {"goal_set": "train"})
+    goals = agent_goals.split_goals(args.env_id, {"goal_set": "train"})
     contexts = rng.standard_normal((len(goals), CONTEXT_DIM)).astype(np.float32)
-    relabel = tools.GoalRelabeller(goals, contexts, 20, torch.device("cpu"))
+    relabel = agent_goals.GoalRelabeller(goals, contexts, 20, torch.device("cpu"))
     examples = (
         rng.uniform(-1, 1, (len(goals), TRANSFORMER_EXAMPLES, 2)),
         -rng.random((len(goals), TRANSFORMER_EXAMPLES, 1)),
     )
-    learned = tools.GoalRelabeller(goals, contexts[:, :0], 20, torch.device("cpu"), examples)
+    learned = agent_goals.GoalRelabeller(goals, contexts[:, :0], 20, torch.device("cpu"), examples)
     n, repeats = (2, 2) if cli.quick else (20, 7)
     tasks = {"off": updates(dqn, args, None, rb, rng, n)}
     for k in GOALS:

@@ -10,7 +10,11 @@ collection seed 0, held-out collection seed 1), then reports, as one JSON line:
   (``scripts/tag_encoder_split_mse.training_runners_mse``);
 - ``held_out_over_training``: their ratio, and the training seconds.
 
-``--baseline`` measures the shipped encoder instead of training one. Each result is appended to
+``--baseline`` measures the shipped encoder instead of training one. ``--pca`` trains nothing either: it
+reports the error of the best k-dimensional linear span of the training runners' own action functions
+(their top-k principal directions, uncentred, in the shipped encoder's normalised units, on 4000 uniform
+positions) on the training and on the held-out runners, the floor that any k-basis encoder whose span
+lies in the training runners' would meet. Each result is appended to
 ``OUT/results.json`` and each trained encoder is written under ``OUT/<name>/`` (default ``OUT``:
 ``/tmp/enc_trials``); nothing is written into the repository.
 
@@ -18,6 +22,7 @@ Usage::
 
     OMP_NUM_THREADS=1 nice -n 10 python scripts/tag_encoder_trials.py --n-basis 128
     OMP_NUM_THREADS=1 python scripts/tag_encoder_trials.py --baseline
+    python scripts/tag_encoder_trials.py --pca
 """
 
 from __future__ import annotations
@@ -31,11 +36,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from fe_envs import train_encoder
 from fe_envs.catalog import Recipe
 from fe_envs.encoder import FunctionEncoder
+from fe_envs.envs._tag_league import load_league
 from fe_envs.wrappers.pretrained import PRETRAINED, pretrained_path
 
 ENV_ID = "fe/TagPO-v1"
@@ -124,9 +131,43 @@ def run_baseline() -> dict[str, Any]:
     }
 
 
+def _residual_mse(functions: np.ndarray, span: np.ndarray) -> float:
+    """Mean square of ``functions`` (f, d·m) off the span of the orthonormal rows of ``span`` (k, d·m)."""
+    return float(np.mean((functions - functions @ span.T @ span) ** 2))
+
+
+def pca_floor(ks: tuple[int, ...] = (32, 48, 64, 96, 121), n_points: int = 4000) -> dict[str, Any]:
+    """Mean squared error of the runners' actions (normalised) outside the training runners' top-k span.
+
+    Each runner i's action function on ``n_points`` uniform positions of [-1, 1]^2, divided by the shipped
+    encoder's ``y_scale``, is one vector of length 5 · ``n_points``; the top-k right singular vectors of the
+    121 training runners' vectors span the best k-dimensional subspace for them (Eckart–Young).
+    """
+    league = load_league("v1")
+    y_scale = FunctionEncoder.load(pretrained_path(ENV_ID)).y_scale.numpy()
+    x = np.random.default_rng(0).uniform(-1.0, 1.0, (n_points, 2)).astype(np.float32)
+
+    def functions(ids: tuple[int, ...]) -> np.ndarray:  # (f, d·m)
+        return np.stack([league.actions(i, x) / y_scale for i in ids]).reshape(len(ids), -1)
+
+    train, test = functions(league.train_ids), functions(league.test_ids)
+    _, _, directions = np.linalg.svd(train, full_matrices=False)
+    rows = {
+        str(k): {
+            "training_runners": _residual_mse(train, directions[:k]),
+            "held_out": _residual_mse(test, directions[:k]),
+        }
+        for k in ks
+    }
+    return {"name": "pca_floor", "n_points": n_points, "by_k": rows}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--baseline", action="store_true", help="measure the shipped encoder, train nothing")
+    parser.add_argument(
+        "--pca", action="store_true", help="the training runners' top-k span's error, train nothing"
+    )
     parser.add_argument("--n-basis", type=int, default=None)
     parser.add_argument("--regularization", type=float, default=None)
     parser.add_argument("--n-functions", type=int, default=None)
@@ -147,13 +188,18 @@ def main() -> None:
         )
         if value is not None
     }
-    if args.baseline == bool(changes):
-        parser.error("give --baseline or at least one recipe change, not both or neither")
+    if args.baseline + args.pca + bool(changes) != 1:
+        parser.error("give --baseline, --pca or recipe changes (one of the three)")
     args.out.mkdir(parents=True, exist_ok=True)
     name = "_".join(f"{k}{v}" for k, v in changes.items()) + (
         "" if args.scale == 1.0 else f"_scale{args.scale}"
     )
-    result = run_baseline() if args.baseline else run_trial(changes, args.out, name, args.scale)
+    if args.pca:
+        result = pca_floor()
+    elif args.baseline:
+        result = run_baseline()
+    else:
+        result = run_trial(changes, args.out, name, args.scale)
     print(json.dumps(result))
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else []
