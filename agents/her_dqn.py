@@ -15,10 +15,11 @@ cycles' gradient steps); time-outs bootstrap, captures and successes end the ret
 `handle_timeout_termination`). HER: 4 relabelled goals per real one, "future" strategy (SB3's
 defaults), relabelling rewards only: an episode that ended for its own goal stays ended.
 What SB3's DQN does differently from the paper's (and from agents/dqn.py): the TD target is the target
-network's max (not the Boltzmann expectation), the loss is Huber (not squared), exploration is
-epsilon-greedy by default (`--exploration boltzmann`: the paper's softmax of Q / temperature, by the
-small subclass below), evaluation is greedy (the paper's was Boltzmann), and the policy's random draws
-come from SB3's global numpy and torch generators, seeded by `--seed`.
+network's max by default (`--target boltzmann`: the paper's expectation under the Boltzmann policy, by
+the small subclass below), the loss is Huber (not squared), exploration is epsilon-greedy by default
+(`--exploration boltzmann`: the paper's softmax of Q / temperature, the same subclass), evaluation is
+greedy (the paper's was Boltzmann), and the policy's random draws come from SB3's global numpy and
+torch generators, seeded by `--seed`.
 
 Checkpoints (`--save-model`): `<run_dir>/checkpoint.pt` holds the run's log and arguments and SB3's model
 and replay buffer (`SB3State`); `--resume` it to go on to the same or a larger budget. The networks,
@@ -37,6 +38,7 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.nn.functional as F
 import tyro
 from stable_baselines3 import DQN, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -101,7 +103,10 @@ class Args(RunArgs):
     exploration_fraction: float = 0.2
     """epsilon-greedy: the fraction of `total-timesteps` it takes from start-e to go end-e"""
     temperature: float = 0.1
-    """Boltzmann exploration: the temperature"""
+    """Boltzmann exploration and the Boltzmann TD target: the temperature"""
+    target: Literal["max", "boltzmann"] = "max"
+    """TD target: max_a Q_target(s', a) (SB3's), or sum_a softmax(Q(s', a) / temperature) Q_target(s', a)
+    (the paper's, agents/dqn.py's default)"""
     learning_starts: int = 5_000
     """timestep to start learning (actions are uniform until then)"""
     train_frequency: int = 100
@@ -166,19 +171,50 @@ class RAMExtractor(CombinedExtractor):
 
 
 class BoltzmannDQN(DQN):
-    """SB3's DQN exploring with the Boltzmann policy: a ~ softmax(Q(s, ·) / temperature) (the paper's);
-    deterministic actions stay greedy. ``temperature`` is an attribute, saved with the model."""
+    """SB3's DQN with the paper's Boltzmann choices as options: exploring with a ~ softmax(Q(s, ·) / T)
+    (``boltzmann_exploration``; deterministic actions stay greedy) and the TD target's value of s' as
+    the expectation of the target network's values under the online network's Boltzmann policy
+    (``boltzmann_target``, as agents/dqn.py's ``--target boltzmann``) instead of their max. The
+    attributes are saved with the model."""
 
     temperature: float = 0.1
+    boltzmann_exploration: bool = True
+    boltzmann_target: bool = False
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
-        if deterministic:
-            return self.policy.predict(observation, state, episode_start, deterministic=True)
+        if deterministic or not self.boltzmann_exploration:
+            return super().predict(observation, state, episode_start, deterministic)
         obs, vectorized = self.policy.obs_to_tensor(observation)
         with torch.no_grad():
             q_values = self.q_net(obs)
         actions = torch.distributions.Categorical(logits=q_values / self.temperature).sample().cpu().numpy()
         return (actions if vectorized else actions[0]), state
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's gradient steps (Huber loss, gradient clipping), with the Boltzmann target if asked."""
+        if not self.boltzmann_target:
+            return super().train(gradient_steps, batch_size)
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        losses = []
+        for _ in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            with torch.no_grad():
+                weights = torch.softmax(self.q_net(batch.next_observations) / self.temperature, dim=1)
+                next_value = (weights * self.q_net_target(batch.next_observations)).sum(1, keepdim=True)
+                discounts = getattr(batch, "discounts", None)  # n-step buffers' gamma ** n
+                discounts = self.gamma if discounts is None else discounts
+                target = batch.rewards + (1 - batch.dones) * discounts * next_value
+            chosen = self.q_net(batch.observations).gather(1, batch.actions.long())
+            loss = F.smooth_l1_loss(chosen, target)
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+            losses.append(loss.item())
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(np.mean(losses)))
 
 
 def check_goal_env(env_id: str) -> None:
@@ -197,7 +233,7 @@ def new_model(args: Args, venv: DummyVecEnv, device: torch.device) -> DQN:
     if args.obs_type == "ram":
         policy_kwargs["features_extractor_class"] = RAMExtractor
     boltzmann = args.exploration == "boltzmann"
-    model = (BoltzmannDQN if boltzmann else DQN)(
+    model = (BoltzmannDQN if boltzmann or args.target == "boltzmann" else DQN)(
         "MultiInputPolicy",
         venv,
         learning_rate=args.learning_rate,
@@ -226,8 +262,10 @@ def new_model(args: Args, venv: DummyVecEnv, device: torch.device) -> DQN:
         device=device,
         verbose=0,
     )
-    if boltzmann:
+    if isinstance(model, BoltzmannDQN):
         model.temperature = args.temperature
+        model.boltzmann_exploration = boltzmann
+        model.boltzmann_target = args.target == "boltzmann"
     return model
 
 

@@ -129,3 +129,38 @@ def test_boltzmann_exploration_samples_the_softmax_of_q():
     model.save(file)
     file.seek(0)
     assert her.BoltzmannDQN.load(file, env=venv).temperature == 0.2
+
+
+def test_the_boltzmann_target_is_the_expectation_under_the_online_policy():
+    her = her_module()
+    flags = [*TINY, "--target", "boltzmann", "--temperature", "0.5", "--learning-starts", "60"]
+    args = tyro.cli(her.Args, args=flags)
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([her.make_env(args.env_id, args, {"goal_set": "train"})])
+    model = her.new_model(args, venv, torch.device("cpu"))
+    assert isinstance(model, her.BoltzmannDQN) and model.boltzmann_target
+    assert not model.boltzmann_exploration  # epsilon-greedy, as asked
+    model.learn(80)  # fills the buffer past learning-starts
+    torch.manual_seed(0)
+    state = {k: v.clone() for k, v in model.q_net.state_dict().items()}
+    batch = model.replay_buffer.sample(16)
+    # The loss the subclass minimises, written out from its definition.
+    with torch.no_grad():
+        pi = torch.softmax(model.q_net(batch.next_observations) / 0.5, dim=1)
+        value = (pi * model.q_net_target(batch.next_observations)).sum(1, keepdim=True)
+        target = batch.rewards + (1 - batch.dones) * model.gamma * value
+        max_target = (
+            batch.rewards
+            + (1 - batch.dones)
+            * model.gamma
+            * model.q_net_target(batch.next_observations).max(1, keepdim=True).values
+        )
+    assert not torch.allclose(target, max_target)  # the two targets differ on this batch
+    model.replay_buffer.sample = lambda *_, **__: batch  # the same batch for the step under test
+    model.train(gradient_steps=1, batch_size=16)
+    expected = torch.nn.functional.smooth_l1_loss(
+        torch.func.functional_call(model.q_net, state, (batch.observations,)).gather(1, batch.actions.long()),
+        target,
+    )
+    assert model.logger.name_to_value["train/loss"] == pytest.approx(expected.item(), rel=1e-5)
