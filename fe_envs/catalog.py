@@ -184,11 +184,12 @@ FAMILIES: tuple[Family, ...] = (
         n=2,
         m=5,
         task_dim=145,
-        # 121 training runners to span, not 11: more basis functions, functions and steps than v0's (32 basis
-        # functions, 1000 steps were worse on training and held-out runners alike: assets/encoders/README.md).
+        # 121 training runners to span, not 11: more basis functions, functions and steps than v0's. Held-out
+        # MSE falls with the basis size (32: 0.064, 64: 0.033, 128: 0.015, 256 with 800 functions: 0.0058;
+        # assets/encoders/README.md, benchmarks/results/tag_encoder_trials.json).
         recipe=Recipe(
-            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 64, "hidden_size": 256, "n_layers": 3},
-            n_functions=400,
+            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 256, "hidden_size": 256, "n_layers": 3},
+            n_functions=800,
             n_points=2000,
             n_steps=2000,
             n_examples=200,
