@@ -75,6 +75,18 @@ def test_ppo_loss_reaches_the_transformer():
         assert parameter.grad is not None and parameter.grad.abs().sum() > 0, name
 
 
+def assert_training_moved_the_transformer(script: str, tmp_path, flags: list[str]) -> None:
+    """The same seed without learning (lr 0) keeps the initial weights: the run saved in
+    ``tmp_path / "trained"`` has moved some of its transformer's."""
+    run_agent(script, tmp_path / "frozen", [*flags, "--learning-rate", "0"])
+    trained, frozen = (
+        torch.load(next((tmp_path / d / "runs").glob("*/*.cleanrl_model"))) for d in ("trained", "frozen")
+    )
+    keys = [k for k in trained if k.startswith("context_net.")]
+    assert keys
+    assert any(not torch.equal(trained[k], frozen[k]) for k in keys)
+
+
 def test_ppo_transformer_cli_logs_a_return_and_trains_the_transformer(tmp_path):
     flags = [
         "--env-id",
@@ -90,14 +102,7 @@ def test_ppo_transformer_cli_logs_a_return_and_trains_the_transformer(tmp_path):
     check_run(summary, scalars, {"train", "test"}, steps=40)
     assert summary["args"]["context"] == "transformer"
     assert {"reference/region", "return/runner_1"} <= set(summary["eval"]["test"])
-    # The same seed without learning keeps the initial weights: training moved the transformer's.
-    run_agent("ppo_continuous.py", tmp_path / "frozen", [*flags, "--learning-rate", "0"])
-    trained, frozen = (
-        torch.load(next((tmp_path / d / "runs").glob("*/*.cleanrl_model"))) for d in ("trained", "frozen")
-    )
-    keys = [k for k in trained if k.startswith("context_net.")]
-    assert keys
-    assert any(not torch.equal(trained[k], frozen[k]) for k in keys)
+    assert_training_moved_the_transformer("ppo_continuous.py", tmp_path, flags)
 
 
 def test_transformer_context_needs_an_evaluation_with_examples(tmp_path):
@@ -137,14 +142,7 @@ def test_dqn_transformer_cli_trains_the_transformer_on_relabelled_goals(tmp_path
     summary, scalars = run_agent("dqn.py", tmp_path / "trained", flags)
     check_run(summary, scalars, {"train", "test"}, steps=30)
     assert summary["args"]["context"] == "transformer"
-    # The same seed without learning keeps the initial weights: the TD loss moved the transformer's.
-    run_agent("dqn.py", tmp_path / "frozen", [*flags, "--learning-rate", "0"])
-    trained, frozen = (
-        torch.load(next((tmp_path / d / "runs").glob("*/*.cleanrl_model"))) for d in ("trained", "frozen")
-    )
-    keys = [k for k in trained if k.startswith("context_net.")]
-    assert keys
-    assert any(not torch.equal(trained[k], frozen[k]) for k in keys)
+    assert_training_moved_the_transformer("dqn.py", tmp_path, flags)
 
 
 def test_dqn_transformer_needs_relabelled_goals(tmp_path):
