@@ -2,7 +2,7 @@
 
 Usage:
     python -m benchmarks.sysid [--scale cpu|paper|tiny] [--device cpu|cuda] [--seeds 3] [--steps N]
-                                 [--ablation basis|examples] [--models mlp,transformer,...]
+                                 [--points D] [--ablation basis|examples] [--models mlp,transformer,...]
                                  [--out-dir benchmarks/results] [--threads 1] [--replot RESULT.json]
                                  [--cache-dir runs/sysid_cache] [--train-seeds 0,1]
 
@@ -40,7 +40,10 @@ Learning curves (held-out MSE on ``curve_functions`` functions at steps 1, 2, 5,
 steps with its end (under 5% gain: converged). The rollout (``benchmarks.sysid.rollout``) steps every
 trained model forward ``rollout_horizon`` steps from held-out states with the true actions.
 
-Trained models are cached per (scale, model, seed, steps) in ``--cache-dir`` and loaded instead of
+``--points D`` collects D shared inputs per function instead of the scale's (the paper had 200,000, the
+cpu scale has 2,000): the test of whether a model's error at new states comes from having seen too few.
+
+Trained models are cached per (scale, points, model, seed, steps) in ``--cache-dir`` and loaded instead of
 retrained, so an interrupted run resumes and the seeds can train in parallel processes:
 ``--train-seeds 0``, ``--train-seeds 1``, ... fill the cache, then one run without it collects them.
 
@@ -51,8 +54,8 @@ at CPU scale, a tenth of the main run).
 
 Outputs, in ``--out-dir``: sysid.json, sysid.png (MSE against step: median, shaded min–max) and sysid.md
 (the table); ablation_basis.json/.png and ablation_examples.json/.png. File names get ``_<scale>`` except
-at ``--scale cpu``, ``_<N>steps`` with ``--steps`` and the model names with ``--models``, so that only
-the default run writes the canonical files.
+at ``--scale cpu``, ``_<N>steps`` with ``--steps``, ``_<D>points`` with ``--points`` and the model names
+with ``--models``, so that only the default run writes the canonical files.
 
 JSON keys (sysid.json):
     meta: date, python, platform, cpu, cpu_count, numpy, torch, torch_threads, device, scale, n_steps,

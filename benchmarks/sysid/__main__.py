@@ -28,6 +28,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seeds", type=int, default=3, help="number of seeds (0, 1, ...)")
     parser.add_argument("--steps", type=int, default=None, help="override the scale's number of steps")
     parser.add_argument(
+        "--points",
+        type=int,
+        default=None,
+        help="override the scale's number of shared (state, action) inputs per function (the paper had "
+        "200,000; the cpu scale 2,000)",
+    )
+    parser.add_argument(
         "--ablation",
         choices=sorted(ABLATIONS),
         default=None,
@@ -71,11 +78,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"unknown model(s) {sorted(unknown)}; choose from {list(LABELS)}")
     torch.set_num_threads(args.threads)
     scale = SCALES[args.scale]
+    if args.points is not None:
+        needed = scale.eval_examples + scale.eval_queries
+        if args.points < needed:
+            parser.error(
+                f"--points must be at least {needed} at --scale {args.scale} (its evaluation draws "
+                f"{scale.eval_examples} examples and {scale.eval_queries} queries from the inputs); "
+                f"got {args.points}"
+            )
+        scale = dataclasses.replace(scale, n_points=args.points)
+    points_tag = f"_{args.points}points" if args.points is not None else ""
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     seeds = list(range(args.seeds))
     data, collect_s = load_data(scale, args.device)
     n_steps = args.steps or (scale.ablation_steps if args.ablation else scale.n_steps)
-    cache = RunCache(args.cache_dir or None, args.scale)
+    cache = RunCache(args.cache_dir or None, args.scale + points_tag)
     if args.train_seeds is not None:
         if args.ablation:
             parser.error("--train-seeds trains the comparison's models, not an ablation")
@@ -89,6 +106,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         result = run_main(data, scale, seeds, args.device, n_steps, names, cache)
     # Only the default run of a scale writes the canonical file names; variants say what they changed.
     suffix = ("" if args.scale == "cpu" else f"_{args.scale}") + (f"_{n_steps}steps" if args.steps else "")
+    suffix += points_tag
     suffix += "" if args.ablation or names == list(LABELS) else "_" + "-".join(names)
     stem = os.path.join(args.out_dir, (f"ablation_{args.ablation}" if args.ablation else "sysid") + suffix)
     meta = {

@@ -1,6 +1,7 @@
 """Trained models of finished runs, kept so that a run resumes and later analyses need no retraining.
 
-One entry per (scale, model, seed, steps): ``<scale>_<model>_seed<seed>_<steps>steps.pt`` holds the
+One entry per (scale, model, seed, steps): ``<scale>_<model>_seed<seed>_<steps>steps.pt`` (the scale
+named ``<scale>_<D>points`` when ``--points`` changed its inputs) holds the
 module's ``state_dict`` and the training record (per-step times, the learning curve, the final MSE).
 The key names no code revision: clear the folder after changing a model or the training loop.
 """

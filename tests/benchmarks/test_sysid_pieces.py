@@ -1,5 +1,11 @@
 """The pieces behind benchmarks.sysid's new figures: orthonormal initialisation, convergence, the probe."""
 
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -158,3 +164,31 @@ def test_new_state_queries_are_states_no_model_trained_on_with_the_true_deltas()
         truth = env.simulate_transitions(x.double().numpy())
         np.testing.assert_allclose(y[i].numpy(), truth, rtol=1e-3, atol=1e-4)
     env.close()
+
+
+def test_new_state_queries_refuse_a_dataset_that_covers_the_whole_pool():
+    from benchmarks.sysid.config import SCALES, load_data
+    from benchmarks.sysid.training import new_state_queries
+    from fe_envs.envs.half_cheetah_hip import load_state_pool
+
+    scale = SCALES["tiny"]
+    data, _ = load_data(scale, "cpu")
+    qpos, qvel = load_state_pool()
+    states = torch.as_tensor(np.concatenate([qpos[:, 1:], qvel], axis=1), dtype=data.x.dtype)
+    covering = dataclasses.replace(data, x=torch.cat([states, torch.zeros(len(states), 6)], dim=1))
+    with pytest.raises(ValueError, match="cover every state of the shipped pool"):
+        new_state_queries(covering, scale)
+
+
+def test_points_changes_the_inputs_and_names_the_files(tmp_path):
+    root = Path(__file__).resolve().parents[2]
+    command = [sys.executable, "-m", "benchmarks.sysid", "--scale", "tiny", "--out-dir", str(tmp_path)]
+    too_few = subprocess.run(command + ["--points", "150"], cwd=root, capture_output=True, text=True)
+    assert too_few.returncode == 2 and "--points must be at least 200" in too_few.stderr
+    assert "got 150" in too_few.stderr
+    args = ["--points", "250", "--seeds", "1", "--models", "fe_least_squares", "--cache-dir", str(tmp_path)]
+    done = subprocess.run(command + args, cwd=root, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    payload = json.loads((tmp_path / "sysid_tiny_250points_mlp-fe_least_squares.json").read_text())
+    assert payload["data"]["points_per_function"] == 250 and payload["scale"]["n_points"] == 250
+    assert sorted(p.name for p in tmp_path.glob("*.pt"))[0].startswith("tiny_250points_")
