@@ -99,6 +99,9 @@ class Args(contexts.TransformerArgs, RunArgs):
     """activation of the hidden layers"""
     context_skip: bool = False
     """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
+    context_noise: float = 0.0
+    """--context fe|oracle: shift each training episode's (standardised) context by Gaussian noise of this
+    std, fixed for the episode (fe_envs.contexts.ContextNoise; evaluations see the true context)"""
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""
@@ -268,6 +271,9 @@ if __name__ == "__main__":
         stateful["actions"] = ckpt.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
     history = stateful.setdefault("actions", ckpt.ActionHistory(envs.action_space, env_seed))
+    noise = contexts.ContextNoise(
+        args.num_envs, obs_dim, 0 if learned else ctx_dim, args.context_noise, args.seed, device
+    )
 
     def observe(raw: np.ndarray) -> torch.Tensor:
         """Updates the normalisation statistics with `raw`, then returns it normalised."""
@@ -301,6 +307,7 @@ if __name__ == "__main__":
             discounted_return[:] = discounted_return * args.gamma + reward
             discounted_return[episode_over] = 0.0
         over = np.flatnonzero(episode_over)
+        noise.start(over)
         if learned and len(over):
             for i, info in zip(over, contexts.vector_reset_infos(infos, over), strict=True):
                 starts[i] = info
@@ -309,11 +316,11 @@ if __name__ == "__main__":
     if exact:
         print(f"resuming: replaying {len(history):,} vector steps to restore the envs")
         last_raw = history.replay(envs, replayed_step, note_reset)
-        next_obs = agent.normalize(torch.as_tensor(last_raw, dtype=torch.float32, device=device))
+        next_obs = noise(agent.normalize(torch.as_tensor(last_raw, dtype=torch.float32, device=device)))
     else:
         next_obs_raw, reset_infos = envs.reset(seed=env_seed)
         envs.action_space.seed(env_seed)
-        next_obs = observe(next_obs_raw)
+        next_obs = noise(observe(next_obs_raw))
         note_reset(next_obs_raw, reset_infos)
     if learned:
         for i, info in enumerate(starts):
@@ -367,9 +374,8 @@ if __name__ == "__main__":
                     np.asarray(infos["final_obs"][i], np.float32)[None], device=device
                 )
                 with torch.no_grad():
-                    x = agent.inputs(
-                        agent.normalize(final_obs), None if context is None else context[i : i + 1]
-                    )
+                    final_x = noise(agent.normalize(final_obs), [i])  # the ended episode's shift
+                    x = agent.inputs(final_x, None if context is None else context[i : i + 1])
                     reward[i] += args.gamma * agent.get_value(x).item()
             rewards[step] = reward
             if (
@@ -382,7 +388,8 @@ if __name__ == "__main__":
                 ):
                     episodes.start(int(i), info)
                 context = current_contexts()
-            next_obs = observe(next_obs_raw)
+            noise.start(np.flatnonzero(episode_over))
+            next_obs = noise(observe(next_obs_raw))
             next_done = torch.as_tensor(episode_over, dtype=torch.float32, device=device)
 
         # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)
