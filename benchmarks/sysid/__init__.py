@@ -41,7 +41,7 @@ steps with its end (under 5% gain: converged). The rollout (``benchmarks.sysid.r
 trained model forward ``rollout_horizon`` steps from held-out states with the true actions.
 
 ``--points D`` collects D shared inputs per function instead of the scale's (the paper had 200,000, the
-cpu scale has 2,000): the test of whether a model's error at new states comes from having seen too few.
+cpu scale has 20,000): the test of whether a model's error at new states comes from having seen too few.
 
 Trained models are cached per (scale, points, model, seed, steps) in ``--cache-dir`` and loaded instead of
 retrained, so an interrupted run resumes and the seeds can train in parallel processes:

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         type=int,
         default=None,
         help="override the scale's number of shared (state, action) inputs per function (the paper had "
-        "200,000; the cpu scale 2,000)",
+        "200,000; the cpu scale 20,000)",
     )
     parser.add_argument(
         "--ablation",
@@ -87,12 +87,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 f"got {args.points}"
             )
         scale = dataclasses.replace(scale, n_points=args.points)
-    points_tag = f"_{args.points}points" if args.points is not None else ""
+    points_tag = f"_{args.points}points" if args.points is not None else ""  # in the file names
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     seeds = list(range(args.seeds))
     data, collect_s = load_data(scale, args.device)
     n_steps = args.steps or (scale.ablation_steps if args.ablation else scale.n_steps)
-    cache = RunCache(args.cache_dir or None, args.scale + points_tag)
+    cache = RunCache(args.cache_dir or None, f"{args.scale}_{scale.n_points}points")
     if args.train_seeds is not None:
         if args.ablation:
             parser.error("--train-seeds trains the comparison's models, not an ablation")

@@ -1,8 +1,8 @@
 """Trained models of finished runs, kept so that a run resumes and later analyses need no retraining.
 
-One entry per (scale, model, seed, steps): ``<scale>_<model>_seed<seed>_<steps>steps.pt`` (the scale
-named ``<scale>_<D>points`` when ``--points`` changed its inputs) holds the
-module's ``state_dict`` and the training record (per-step times, the learning curve, the final MSE).
+One entry per (scale, inputs, model, seed, steps), ``<scale>_<D>points_<model>_seed<seed>_<steps>steps.pt``
+with D the shared inputs per function, holds the module's ``state_dict`` and the training record
+(per-step times, the learning curve, the final MSE).
 The key names no code revision: clear the folder after changing a model or the training loop.
 """
 

@@ -106,12 +106,14 @@ SCALES = {
         rollout_functions=2,
         rollout_starts=2,
     ),
-    # Sized for two shared CPU cores (about 15 minutes on an idle machine).
+    # Sized for two shared CPU cores (about 15 minutes on an idle machine). 20,000 shared inputs: with
+    # 2,000 (the first cpu scale) every FE fitted its inputs and lost its lead at states off them (docs/
+    # results.md); a step's cost does not depend on the count, only collection does (about 2 min).
     "cpu": Scale(
         n_functions=150,
         test_fraction=1 / 3,
         n_ood=50,
-        n_points=2000,
+        n_points=20_000,
         n_basis=32,
         fe_hidden=256,
         n_layers=4,
