@@ -100,8 +100,9 @@ class Args(contexts.TransformerArgs, RunArgs):
     context_skip: bool = False
     """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
     context_noise: float = 0.0
-    """--context fe|oracle: shift each training episode's (standardised) context by Gaussian noise of this
-    std, fixed for the episode (fe_envs.contexts.ContextNoise; evaluations see the true context)"""
+    """--context fe|oracle: shift each training episode's context (as the policy sees it: FE coefficients
+    are standardised) by Gaussian noise of this std, fixed for the episode (fe_envs.contexts.ContextNoise;
+    evaluations see the true context)"""
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""

@@ -76,6 +76,12 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
     "oracle": ("PPO + one-hot runner id", ["--context", "oracle"]),
     "none": ("PPO (no context)", ["--context", "none"]),
     "transformer": ("PPO + transformer context", ["--context", "transformer", "--n-example-points", "200"]),
+    # Ours: each training episode's coefficients shifted by N(0, 0.5²) per (standardised) dimension, against
+    # the policy memorising the 121 training runners' coefficient vectors (fe_envs.contexts.ContextNoise).
+    "fe_noise": (
+        "PPO + FE, context noise 0.5 (ours)",
+        ["--context", "fe", "--n-example-points", "200", "--context-noise", "0.5"],
+    ),
 }
 
 

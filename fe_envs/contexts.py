@@ -9,6 +9,9 @@ the agent's, so the policy's loss trains it end to end.
 
 Shape letters as in ``fe_envs.encoder``: f example sets (episodes), e examples, n input dim, m output dim,
 c context dim.
+
+``ContextNoise`` is the other thing here: a regulariser for the contexts the wrappers append
+(``--context-noise``).
 """
 
 from __future__ import annotations
@@ -180,10 +183,11 @@ class ContextNoise:
 
     A policy trained on a few hundred tasks can memorise each task's exact context vector and then act
     badly on the vectors of tasks it never saw. Shifting every training episode's context by its own draw
-    (in units of each context dimension's running std, since the agents standardise observations) keeps
-    only what survives the shift: with isotropic noise of std ``sigma``, the directions along which
-    training tasks differ by much more than ``sigma`` (the leading principal components of the contexts).
-    Evaluations see the true contexts.
+    leaves the policy only what survives the shift: with isotropic noise of std ``sigma``, the directions
+    along which training tasks differ by much more than ``sigma`` (the leading principal components).
+    The shift is in the units the policy sees: FunctionEncodingWrapper standardises the coefficients
+    (``normalize=True``, per dimension over the encoder's training functions), and the agents' running
+    statistics, where on, standardise every input. Evaluations see the true contexts.
 
     The draw of slot ``i``'s ``k``-th episode depends only on ``(seed, i, k)``, so a resumed run that
     replays its steps gets the same shifts, and no global generator is used.
