@@ -49,8 +49,8 @@ retrained, so an interrupted run resumes and the seeds can train in parallel pro
 
 ``--ablation basis`` trains FE variants for several numbers of basis functions, ``--ablation examples``
 for several numbers of example points (used for training and evaluation alike), each beside the
-transformer, for ``ablation_steps`` (the paper ablated after half its steps: 500 at ``--scale paper``; 100
-at CPU scale, a tenth of the main run).
+transformer, for ``ablation_steps`` (the paper ablated after half its steps: 500 at ``--scale paper`` and
+at CPU scale).
 
 Outputs, in ``--out-dir``: sysid.json, sysid.png (MSE against step: median, shaded min–max) and sysid.md
 (the table); ablation_basis.json/.png and ablation_examples.json/.png. File names get ``_<scale>`` except

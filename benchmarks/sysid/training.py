@@ -297,8 +297,8 @@ def run_main(
 
 
 # The models each ablation trains. The paper ablated its FE (inner product) and FE + MLP after half its
-# steps; at CPU scale the inner-product basis has not yet learned to use examples by then (see the main
-# run's curves), so both ablations train the least-squares FE and FE + MLP.
+# steps; at CPU scale the inner product has 3x least squares' error by then (the main run's curves), so
+# both ablations train the least-squares FE and FE + MLP, the FEs that work here.
 ABLATIONS = {"basis": ("fe_least_squares", "fe_mlp"), "examples": ("fe_least_squares", "fe_mlp")}
 
 
