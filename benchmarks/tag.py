@@ -79,10 +79,18 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
     # Ours: each training episode's coefficients shifted by N(0, 0.5²) per (standardised) dimension, against
     # the policy memorising the 121 training runners' coefficient vectors (fe_envs.contexts.ContextNoise).
     "fe_noise": (
-        "PPO + FE, context noise 0.5 (ours)",
+        "PPO + FE, context noise 0.5 (ours, one seed)",
         ["--context", "fe", "--n-example-points", "200", "--context-noise", "0.5"],
     ),
 }
+# Records: variants run at the cpu scale only, at this many seeds whatever --seeds says (a lever tried and
+# reported; fe_noise's first seed did not help on held-out runners, docs/results.md).
+TAG_RECORD_SEEDS = {"fe_noise": 1}
+
+
+def scale_variants(scale_name: str) -> dict[str, tuple[str, list[str]]]:
+    """The variants the scale runs (records at the cpu scale only)."""
+    return {n: v for n, v in TAG_VARIANTS.items() if n not in TAG_RECORD_SEEDS or scale_name == "cpu"}
 
 
 @dataclass(frozen=True)
@@ -146,9 +154,15 @@ def main() -> None:
 
     load_start = os.getloadavg()
     start = time.time()
-    spec = [(name, seed, agent_cmd + extra) for seed in seeds for name, (_, extra) in TAG_VARIANTS.items()]
+    variants_run = scale_variants(args.scale)
+    spec = [
+        (name, seed, agent_cmd + extra)
+        for seed in seeds
+        for name, (_, extra) in variants_run.items()
+        if seed <= TAG_RECORD_SEEDS.get(name, seed)
+    ]
     finished = out_dir / "finished" / f"tag{suffix}"
-    only = only_variants(parser, args.only, TAG_VARIANTS)
+    only = only_variants(parser, args.only, variants_run)
     summaries = run_agents(
         spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs, only=only
     )
@@ -157,7 +171,7 @@ def main() -> None:
     missing = missing_runs(spec, summaries)
     splits, metrics = ["train", "test"], ["return"]
     variants = {}
-    for name, (label, extra) in TAG_VARIANTS.items():
+    for name, (label, extra) in variants_run.items():
         if summaries.get(name):
             variants[name] = collect_variant(summaries[name], splits, metrics, label, extra)
             variants[name]["seeds"] = sorted(summaries[name])

@@ -22,7 +22,7 @@ def run(module: str, out_dir: Path, *args: str) -> None:
         cwd=ROOT,
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=1200,  # a hang guard: eight tiny runs take 4-5 min alone, 10+ on a machine shared by jobs
     )
     assert completed.returncode == 0, (completed.stdout + completed.stderr)[-3000:]
 
@@ -64,16 +64,16 @@ def test_tag_tiny_partial_then_complete(tmp_path):
     out = tmp_path / "out"
     run("tag", out, "--work-dir", str(tmp_path / "work"), "--max-new-runs", "1")
     partial = json.loads((out / "tag_tiny.json").read_text())
-    assert partial["complete"] is False and len(partial["missing"]) == 9
+    assert partial["complete"] is False and len(partial["missing"]) == 7
     assert set(partial["variants"]) == {"fe"} and partial["variants"]["fe"]["seeds"] == [1]
     finished = out / "finished" / "tag_tiny"
     stamp = (finished / "fe__1.json").stat().st_mtime_ns
 
     run("tag", out, "--work-dir", str(tmp_path / "work"))
-    payload = check_outputs(out, "tag_tiny", {"none", "oracle", "fe", "transformer", "fe_noise"}, ("return",))
+    payload = check_outputs(out, "tag_tiny", {"none", "oracle", "fe", "transformer"}, ("return",))
     assert payload["complete"] is True and payload["missing"] == []
     assert (finished / "fe__1.json").stat().st_mtime_ns == stamp  # reused, not run again
-    assert len(list(finished.glob("*.json"))) == 10
+    assert len(list(finished.glob("*.json"))) == 8
     # The references were played on the same episodes by every variant of a seed (else it raises).
     for by_split in payload["reference"].values():
         assert set(by_split) == set(SPLITS)
@@ -133,3 +133,12 @@ def test_the_pacman_transformer_runs_only_where_its_cost_is_affordable():
     assert "transformer" in variants("paper") and "transformer" in variants("tiny")
     assert "transformer" not in variants("cpu")  # about 5 h a seed on one CPU thread
     assert {"fe", "her", "oracle", "fe_plain", "none"} <= variants("cpu")
+
+
+def test_the_tag_records_run_at_the_cpu_scale_only():
+    from benchmarks.tag import TAG_RECORD_SEEDS, TAG_VARIANTS, scale_variants
+
+    assert set(scale_variants("cpu")) == set(TAG_VARIANTS)
+    for scale in ("tiny", "paper"):
+        assert set(scale_variants(scale)) == set(TAG_VARIANTS) - set(TAG_RECORD_SEEDS)
+    assert {"none", "oracle", "fe", "transformer"} <= set(scale_variants("paper"))
