@@ -212,15 +212,14 @@ class ContextNoise:
                 f"of obs_dim={obs_dim} (use --context fe or oracle)"
             )
         self.sigma, self.seed, self.ctx_dim = float(sigma), int(seed), int(ctx_dim)
-        self.episodes = np.zeros(n_envs, dtype=np.int64)  # episodes each slot has finished
+        self.episodes = np.full(n_envs, -1, dtype=np.int64)  # each slot's current episode, from 0
         self.shift = torch.zeros((n_envs, obs_dim), device=device)
-        self.start(range(n_envs), first=True)
+        self.start(range(n_envs))
 
-    def start(self, slots: Sequence[int], first: bool = False) -> None:
-        """New episodes in ``slots`` (after the ones there ended, unless ``first``): new shifts."""
+    def start(self, slots: Sequence[int]) -> None:
+        """New episodes in ``slots``: new shifts."""
         for i in slots:
-            if not first:
-                self.episodes[i] += 1
+            self.episodes[i] += 1
             if self.sigma:
                 draw = np.random.default_rng([self.seed, int(i), int(self.episodes[i])]).standard_normal(
                     self.ctx_dim

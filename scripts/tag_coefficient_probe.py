@@ -28,6 +28,7 @@ import numpy as np
 
 import fe_envs  # noqa: F401  (registers the environments)
 from fe_envs.atomic import atomic_path
+from fe_envs.envs._tag_league import league_path
 from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
 
 RIDGES = (0.01, 1.0, 10.0, 100.0, 1000.0)
@@ -71,7 +72,7 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="write the result here as JSON")
     args = parser.parse_args()
     start = time.time()
-    league = np.load(fe_envs.__path__[0] + "/assets/tag/runners_v1.npz")
+    league = np.load(league_path("v1"))
     train_ids, test_ids, anchors = league["train_ids"], league["test_ids"], league["anchors"]
     ids, coef = coefficients(args.n_example_points, args.episodes)
     train, test = np.isin(ids, train_ids), np.isin(ids, test_ids)
