@@ -71,6 +71,10 @@ class Args(contexts.TransformerArgs, RunArgs):
     """the lambda for the general advantage estimation"""
     num_minibatches: int = 32
     """the number of mini-batches"""
+    episode_minibatches: bool = False
+    """deal whole episodes, not single steps, into the mini-batches (fe_envs.contexts.episode_minibatches):
+    --context transformer then runs its transformer on a mini-batch's own episodes only (4x fewer example
+    sets on tag's benchmark)"""
     update_epochs: int = 10
     """the K epochs to update the policy"""
     norm_adv: bool = True
@@ -420,13 +424,18 @@ if __name__ == "__main__":
         b_rows = episode_rows.reshape(-1)
 
         b_inds = np.arange(args.batch_size)
+        b_episodes = contexts.step_episodes(dones.cpu().numpy()) if args.episode_minibatches else None
         clipfracs = []
         for _epoch in range(args.update_epochs):
-            rng.shuffle(b_inds)
-            for start in range(0, args.batch_size, args.minibatch_size):
-                end = start + args.minibatch_size
-                mb_inds = b_inds[start:end]
-
+            if args.episode_minibatches:
+                minibatches = contexts.episode_minibatches(b_episodes, args.num_minibatches, rng)
+            else:
+                rng.shuffle(b_inds)
+                minibatches = [
+                    b_inds[start : start + args.minibatch_size]
+                    for start in range(0, args.batch_size, args.minibatch_size)
+                ]
+            for mb_inds in minibatches:
                 # --context transformer: the contexts again, with gradients, so that the loss trains it
                 mb_context = episodes.contexts(agent.context_net, b_rows[mb_inds]) if learned else None
                 _, newlogprob, entropy, newvalue = agent.get_action_and_value(

@@ -75,7 +75,12 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
     "fe": ("PPO + FE (paper's method)", ["--context", "fe", "--n-example-points", "200"]),
     "oracle": ("PPO + one-hot runner id", ["--context", "oracle"]),
     "none": ("PPO (no context)", ["--context", "none"]),
-    "transformer": ("PPO + transformer context", ["--context", "transformer", "--n-example-points", "200"]),
+    # Mini-batches of whole episodes: each then needs the transformer on its own episodes' example sets,
+    # not on nearly all 40 of the rollout's (about 3x the env steps/s); the other variants keep random steps.
+    "transformer": (
+        "PPO + transformer context",
+        ["--context", "transformer", "--n-example-points", "200", "--episode-minibatches"],
+    ),
     # Ours: each training episode's coefficients shifted by N(0, 0.5²) per (standardised) dimension, against
     # the policy memorising the 121 training runners' coefficient vectors (fe_envs.contexts.ContextNoise).
     "fe_noise": (
@@ -278,7 +283,7 @@ Every run:
 
 ```bash
 {payload["agent_command"]} --seed S --context none|oracle|fe|transformer
-# fe and transformer: --n-example-points 200
+# fe and transformer: --n-example-points 200; transformer: --episode-minibatches
 ```
 
 Each run: a niced process with one torch thread on a shared {meta["cpu_count"]}-core CPU machine \
@@ -286,7 +291,7 @@ Each run: a niced process with one torch thread on a shared {meta["cpu_count"]}-
 the machine's load varied). These files were last written by `{meta["command"]}`. The \
 `oracle` context is the one-hot runner id (the paper's OHE); a held-out runner's id was never seen in \
 training. `fe` uses the shipped tag encoder (`{encoder}`); `transformer` is trained with the RL loss \
-(fe_envs.contexts).
+(fe_envs.contexts), its mini-batches made of whole episodes (the others' of random steps).
 
 Reference taggers on exactly the final evaluation's episodes (median [min, max] over seeds):
 

@@ -170,6 +170,43 @@ class EpisodeContexts:
         return net(ex_x, ex_y)[inverse]
 
 
+def step_episodes(first_steps: np.ndarray) -> np.ndarray:
+    """Which episode each step of a rollout belongs to, as one id per step (T * N,) in row-major order.
+
+    ``first_steps`` (T, N) is nonzero where slot ``j``'s step ``t`` is the first of a new episode (PPO's
+    ``dones``: the previous step ended one). Ids are distinct across slots.
+    """
+    first_steps = np.asarray(first_steps)
+    if first_steps.ndim != 2:
+        raise ValueError(f"expected first_steps of shape (T, N), received shape {first_steps.shape}")
+    t, n = first_steps.shape
+    return (np.cumsum(first_steps != 0, axis=0) * n + np.arange(n)).reshape(t * n)
+
+
+def episode_minibatches(rows: np.ndarray, n_minibatches: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """A rollout's step indices in ``n_minibatches`` minibatches of whole episodes.
+
+    ``rows`` (B,) names each step's episode. The episodes are shuffled by ``rng`` and dealt into
+    ``n_minibatches`` groups of as equal a count as they divide (fewer groups if there are fewer episodes),
+    so every step lands in exactly one minibatch with the rest of its episode. With ``--context
+    transformer`` a minibatch then needs the transformer on its own episodes' examples only, not on nearly
+    every episode of the rollout, as random steps do (cleanrl's recurrent PPO minibatches whole env
+    trajectories for the same reason).
+
+    Raises:
+        ValueError: ``rows`` is not a 1-D integer array, or ``n_minibatches`` < 1.
+    """
+    rows = np.asarray(rows)
+    if rows.ndim != 1 or not np.issubdtype(rows.dtype, np.integer):
+        raise ValueError(f"expected rows as a 1-D integer array, received {rows.dtype} of shape {rows.shape}")
+    if n_minibatches < 1:
+        raise ValueError(f"expected n_minibatches >= 1, received {n_minibatches}")
+    episodes = np.unique(rows)
+    rng.shuffle(episodes)
+    groups = np.array_split(episodes, min(n_minibatches, len(episodes)))
+    return [np.flatnonzero(np.isin(rows, group)) for group in groups if len(group)]
+
+
 def contexts_of_infos(net: ExampleSetTransformer, infos: Sequence[Mapping[str, Any]], device) -> torch.Tensor:
     """The context (B, c) of single-env reset infos (an evaluation's episodes)."""
     pairs = [examples_of(info) for info in infos]

@@ -116,8 +116,9 @@ def test_transformer_context_needs_an_evaluation_with_examples(tmp_path):
     assert done.returncode != 0 and "only tag's evaluation" in done.stderr
 
 
-def test_ppo_transformer_run_resumes(tmp_path):
+def test_ppo_transformer_run_resumes(tmp_path):  # with episode minibatches, the benchmark's setting
     flags = ["--env-id", "fe/TagPO-v0", "--context", "transformer", "--n-example-points", "20"]
+    flags += ["--episode-minibatches"]
     flags += [*PPO_TINY, *TINY_TRANSFORMER, "--save-model", "--checkpoint-every", "1"]
     half = [*flags, "--total-timesteps", "20"]  # the later --total-timesteps wins (tyro)
     run_agent("ppo_continuous.py", tmp_path, half, summary="first.json")
@@ -151,3 +152,25 @@ def test_dqn_transformer_needs_relabelled_goals(tmp_path):
     done = run_cli("dqn.py", tmp_path, [*DQN_TRANSFORMER, *DQN_TINY, "--relabel-goals", "0"])
     assert done.returncode != 0
     assert "--context transformer trains the transformer on relabelled goals' example sets" in done.stderr
+
+
+def test_episode_minibatches_deal_whole_episodes():
+    # two slots over 6 steps; slot 0 starts new episodes at steps 2 and 5, slot 1 at step 3
+    first = np.zeros((6, 2))
+    first[2, 0] = first[5, 0] = first[3, 1] = 1
+    episodes = contexts.step_episodes(first)
+    assert episodes.reshape(6, 2)[:, 0].tolist() == [0, 0, 2, 2, 2, 4]
+    assert episodes.reshape(6, 2)[:, 1].tolist() == [1, 1, 1, 3, 3, 3]
+    minibatches = contexts.episode_minibatches(episodes, 2, np.random.default_rng(0))
+    assert len(minibatches) == 2
+    assert sorted(np.concatenate(minibatches).tolist()) == list(range(12))  # each step once
+    for mb in minibatches:  # an episode is wholly in a minibatch or not at all
+        for episode in np.unique(episodes[mb]):
+            assert set(np.flatnonzero(episodes == episode)) <= set(mb.tolist())
+    assert len(contexts.episode_minibatches(episodes, 10, np.random.default_rng(0))) == 5  # 5 episodes
+    with pytest.raises(ValueError, match="n_minibatches >= 1"):
+        contexts.episode_minibatches(episodes, 0, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="1-D integer"):
+        contexts.episode_minibatches(episodes.astype(float), 2, np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"\(T, N\)"):
+        contexts.step_episodes(first.reshape(-1))
