@@ -107,6 +107,10 @@ class Args(contexts.TransformerArgs, RunArgs):
     """--context fe|oracle: shift each training episode's context (as the policy sees it: FE coefficients
     are standardised) by Gaussian noise of this std, fixed for the episode (fe_envs.contexts.ContextNoise;
     evaluations see the true context)"""
+    context_bottleneck: int = 0
+    """--context fe|oracle: map the context through one learned linear layer to this many features, shared
+    by actor and critic, before the networks see it (0: the context as it is). Against a policy that
+    memorises each training task's long context vector (tag: 256 coefficients of 121 runners)"""
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""
@@ -184,12 +188,26 @@ class Agent(nn.Module):
         self.obs_rms = RunningMeanStd((obs_dim,))
         self.context_net = context_net  # its weights are the agent's: the PPO loss trains it
         net_in = obs_dim + (ctx_dim if context_net is not None else 0)
+        self.raw_ctx_dim, self.context_proj = ctx_dim, None  # --context-bottleneck: the tail, projected
+        if args.context_bottleneck:
+            if context_net is not None or not 0 < ctx_dim < obs_dim or args.context_bottleneck < 0:
+                raise ValueError(
+                    "--context-bottleneck needs a context at the observation's tail (--context fe or "
+                    f"oracle) and a size >= 1; received --context {args.context}, --context-bottleneck "
+                    f"{args.context_bottleneck} with a context of {ctx_dim} of {obs_dim} observation entries"
+                )
+            self.context_proj = nn.Linear(ctx_dim, args.context_bottleneck)
+            net_in, ctx_dim = obs_dim - ctx_dim + args.context_bottleneck, args.context_bottleneck
         self.critic = MLP(net_in, ctx_dim, 1, args, out_std=1.0)
         self.actor_mean = MLP(net_in, ctx_dim, action_dim, args, out_std=0.01)
         self.actor_logstd = nn.Parameter(torch.zeros(1, action_dim))
 
     def inputs(self, obs: torch.Tensor, context: torch.Tensor | None) -> torch.Tensor:
-        """The networks' input: the (normalised) observation, then the learned context if there is one."""
+        """The networks' input: the (normalised) observation, its context tail projected with
+        --context-bottleneck, then the learned context if there is one."""
+        if self.context_proj is not None:
+            tail = obs[..., -self.raw_ctx_dim :]
+            obs = torch.cat([obs[..., : -self.raw_ctx_dim], self.context_proj(tail)], -1)
         return obs if context is None else torch.cat([obs, context], -1)
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
@@ -216,9 +234,10 @@ def greedy_policy(agent: Agent, device: torch.device):
     def act(obs: np.ndarray, reset_infos: list[dict] | None = None) -> np.ndarray:
         with torch.no_grad():
             x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
+            learned = None
             if agent.context_net is not None:
-                x = agent.inputs(x, contexts.contexts_of_infos(agent.context_net, reset_infos, device))
-            return agent.actor_mean(x).cpu().numpy()
+                learned = contexts.contexts_of_infos(agent.context_net, reset_infos, device)
+            return agent.actor_mean(agent.inputs(x, learned)).cpu().numpy()
 
     return act
 

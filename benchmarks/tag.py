@@ -87,10 +87,21 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
         "PPO + FE, context noise 0.5 (ours, one seed)",
         ["--context", "fe", "--n-example-points", "200", "--context-noise", "0.5"],
     ),
+    # Ours: the 256 coefficients through one learned linear layer to 8 features before the networks (the
+    # transformer's context is 20 wide), against the same memorising (--context-bottleneck).
+    "fe_bottleneck": (
+        "PPO + FE, context bottleneck 8 (ours, one seed)",
+        ["--context", "fe", "--n-example-points", "200", "--context-bottleneck", "8"],
+    ),
+    # A control for the transformer's mini-batches of whole episodes: the same for FE.
+    "fe_episode_minibatches": (
+        "PPO + FE, mini-batches of whole episodes (control, one seed)",
+        ["--context", "fe", "--n-example-points", "200", "--episode-minibatches"],
+    ),
 }
-# Records: variants run at the cpu scale only, at this many seeds whatever --seeds says (a lever tried and
-# reported; fe_noise's first seed did not help on held-out runners, docs/results.md).
-TAG_RECORD_SEEDS = {"fe_noise": 1}
+# Records: variants run at the cpu scale only, at this many seeds whatever --seeds says (levers tried and
+# reported, and controls; fe_noise's first seed did not help on held-out runners, docs/results.md).
+TAG_RECORD_SEEDS = {"fe_noise": 1, "fe_bottleneck": 1, "fe_episode_minibatches": 1}
 
 
 def scale_variants(scale_name: str) -> dict[str, tuple[str, list[str]]]:
