@@ -172,8 +172,9 @@ class GoalEvaluation:
         ``seed + i`` (sticky actions, if any, draw from it).
 
         Returns:
-            The mean and std of the returns, the mean length, the success rate and the mean final
-            distance (Chebyshev, pixels) over the goals.
+            The mean and std of the returns, the mean length, the success rate, the mean final
+            distance (Chebyshev, pixels) and the share of episodes that ended caught, over the goals.
+            ``episodes`` then holds each goal's episode.
         """
         queue = iter(range(len(self.goals)))
         slots: list[list | None] = [None] * len(self.envs)
@@ -201,6 +202,7 @@ class GoalEvaluation:
                     done[i] = {
                         "goal": self.goals[i].tolist(), "return": ret, "length": length,
                         "success": bool(info["is_success"]), "distance": float(info["distance"]),
+                        "caught": bool(info.get("caught", False)),
                     }  # fmt: skip
                     start(j, None)
         self.episodes = [done[i] for i in range(len(self.goals))]
@@ -211,6 +213,7 @@ class GoalEvaluation:
             "length": float(np.mean([e["length"] for e in self.episodes])),
             "success_rate": float(np.mean([e["success"] for e in self.episodes])),
             "final_distance": float(np.mean([e["distance"] for e in self.episodes])),
+            "caught_rate": float(np.mean([e["caught"] for e in self.episodes])),
         }
 
     def close(self) -> None:

@@ -162,6 +162,7 @@ def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
         assert result["final_distance"] == pytest.approx(
             np.mean([e["distance"] for e in evaluation.episodes])
         )
+        assert result["caught_rate"] == np.mean([e["caught"] for e in evaluation.episodes])
         # The context each episode saw was its own goal's.
         assert max(calls) == 4
         assert evaluation.run(act, seed=0) == result  # deterministic given the goals
