@@ -1,0 +1,1 @@
+python agents/her_dqn.py --env-id fe/MsPacmanGoal-v1 --exploration boltzmann --obs-type ram --total-timesteps 250000 --learning-starts 5000 --eval-every 25000 --eval-episodes 16 --learning-rate 1e-4 --seed 3
