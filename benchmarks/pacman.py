@@ -24,6 +24,8 @@ and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a ti
   1e-4: it sees the goal, as the paper's DQN + HER did (its other differences from the paper's
   baseline: agents/her_dqn.py). ``her_paper_lr``, at the paper's 5e-4, one seed: the record of its
   divergence (TD loss 0.15 at 6k steps, 2e6 at 250k).
+- ``fe_gamma97``: ``fe`` with γ 0.97 instead of 0.9, one seed at the cpu scale (ours: most misses are
+  far goals that ran out of time, benchmarks/results/pacman_outcomes.json).
 
 - ``transformer``: a transformer over the goal's 196 example points (a 14 × 14 grid) in place of the
   encoder, trained by the TD loss (``--context transformer``; the paper's DQN + Trans), ψ head. At
@@ -118,6 +120,15 @@ VARIANTS: dict[str, Variant] = {
         seeds=1,
     ),  # fmt: skip
     "her_paper_lr": Variant("DQN + HER, the paper's lr 5e-4 (sees the goal)", HER, [], seeds=1),
+    # Ours, a lever: the misses are far goals out of time (pacman_outcomes.json); a longer horizon than γ
+    # 0.9's ten steps. One seed, at the cpu scale.
+    "fe_gamma97": Variant(
+        "DQN + FE, ψ head, Huber loss, γ 0.97 (ours, one seed)",
+        DQN,
+        FE + ["--head", "psi", "--gamma", "0.97"],
+        seeds=1,
+        scales=("cpu",),
+    ),
     # A GPU's job: 5 gradient steps/s on one CPU thread, about 5 h a seed on RAM (pacman_relabel_speed.json).
     "transformer": Variant(
         "DQN + transformer context, ψ head, Huber loss (the paper's DQN + Trans)",
