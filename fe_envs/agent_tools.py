@@ -58,6 +58,9 @@ class RunArgs:
     """fe only: coefficients from the reset's example data, or accumulated online during the episode"""
     encoder_path: str | None = None
     """fe only: a saved FunctionEncoder (default: the encoder shipped for --env-id)"""
+    encoder_regularization: float | None = None
+    """fe only, least-squares encoders: the λ of the coefficients' solve (G + λI)c = b instead of the
+    encoder's own (1e-3 as trained); a larger λ damps the directions the examples pin down least"""
     max_episode_steps: int | None = None
     """override the registered time limit (default: the registered one)"""
     eval_episodes: int = 10

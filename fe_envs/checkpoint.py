@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -241,7 +242,19 @@ def load_run_encoder(args) -> tuple[FunctionEncoder | None, dict | None]:
     path = args.encoder_path or pretrained_path(args.env_id)
     with open(path, "rb") as f:
         record = {"path": path, "sha256": hashlib.sha256(f.read()).hexdigest()}
-    return FunctionEncoder.load(path), record
+    encoder = FunctionEncoder.load(path)
+    regularization = getattr(args, "encoder_regularization", None)
+    if regularization is not None:
+        if not (math.isfinite(regularization) and regularization > 0):
+            raise ValueError(f"expected --encoder-regularization > 0, received {regularization!r}")
+        if encoder.config["method"] != "least_squares":
+            raise ValueError(
+                f"--encoder-regularization sets a least-squares λ; the encoder {path} uses "
+                f"{encoder.config['method']!r}"
+            )
+        encoder.config["regularization"] = float(regularization)
+        record["regularization"] = float(regularization)
+    return encoder, record
 
 
 def save_checkpoint(

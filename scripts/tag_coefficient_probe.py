@@ -28,17 +28,25 @@ import numpy as np
 
 import fe_envs  # noqa: F401  (registers the environments)
 from fe_envs.atomic import atomic_path
+from fe_envs.encoder import FunctionEncoder
 from fe_envs.envs._tag_league import league_path
 from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
+from fe_envs.wrappers.pretrained import pretrained_path
 
 RIDGES = (0.01, 1.0, 10.0, 100.0, 1000.0)
 COMPONENTS = (2, 4, 8, 16, 32, 64)
 
 
-def coefficients(n_example_points: int, episodes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Runner ids (R·episodes,) and the standardised coefficients the agent sees (R·episodes, k)."""
+def coefficients(
+    n_example_points: int, episodes: int, regularization: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Runner ids (R·episodes,) and the standardised coefficients the agent sees (R·episodes, k), with
+    the shipped encoder's least-squares λ replaced by ``regularization`` if given."""
+    encoder = FunctionEncoder.load(pretrained_path("fe/TagPO-v1"))
+    if regularization is not None:
+        encoder.config["regularization"] = float(regularization)
     env = FunctionEncodingWrapper(
-        gym.make("fe/TagPO-v1", adversary_set="all", n_example_points=n_example_points)
+        gym.make("fe/TagPO-v1", adversary_set="all", n_example_points=n_example_points), encoder
     )
     size = env.observation_space.shape[0] - env.unwrapped.observation_space.shape[0]
     ids, rows = [], []
@@ -69,12 +77,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-example-points", type=int, default=200, help="per reset (the tag study's 200)")
     parser.add_argument("--episodes", type=int, default=2, help="resets per runner")
+    parser.add_argument("--regularization", type=float, default=None,
+                        help="the coefficients' least-squares λ (default: the encoder's, 1e-3)")  # fmt: skip
     parser.add_argument("--out", default=None, help="write the result here as JSON")
     args = parser.parse_args()
     start = time.time()
     league = np.load(league_path("v1"))
     train_ids, test_ids, anchors = league["train_ids"], league["test_ids"], league["anchors"]
-    ids, coef = coefficients(args.n_example_points, args.episodes)
+    ids, coef = coefficients(args.n_example_points, args.episodes, args.regularization)
     train, test = np.isin(ids, train_ids), np.isin(ids, test_ids)
     # Standardised over the training rows (the wrapper's statistics are the encoder's training functions').
     z = (coef - coef[train].mean(0)) / (coef[train].std(0) + 1e-8)
@@ -90,7 +100,8 @@ def main() -> None:
     variance = np.linalg.svd(centred, compute_uv=False) ** 2
     result = {
         "command": "python scripts/tag_coefficient_probe.py "
-        f"--n-example-points {args.n_example_points} --episodes {args.episodes}",
+        f"--n-example-points {args.n_example_points} --episodes {args.episodes}"
+        + ("" if args.regularization is None else f" --regularization {args.regularization:g}"),
         "coefficients": int(coef.shape[1]),
         "anchor_probe_r2_by_ridge": probe,
         "nearest_in_coefficients_anchor_distance_over_nearest_in_anchors": {

@@ -1,0 +1,46 @@
+"""--encoder-regularization: the agents' least-squares λ for the coefficients, in place of the encoder's."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from fe_envs import checkpoint as ckpt
+from fe_envs.encoder import FunctionEncoder
+
+
+def saved_encoder(tmp_path, method="least_squares"):
+    torch.manual_seed(0)
+    path = tmp_path / f"{method}.pt"
+    FunctionEncoder(2, 1, n_basis=6, hidden_size=8, n_layers=1, method=method).save(path)
+    return str(path)
+
+
+def args(path, regularization=None):
+    return SimpleNamespace(
+        context="fe", encoder_path=path, env_id="fe/PendulumHiP-v0", encoder_regularization=regularization
+    )
+
+
+def test_the_flag_sets_the_solve_and_the_record(tmp_path):
+    path = saved_encoder(tmp_path)
+    default, record = ckpt.load_run_encoder(args(path))
+    damped, damped_record = ckpt.load_run_encoder(args(path, 10.0))
+    assert damped.config["regularization"] == 10.0 and damped_record["regularization"] == 10.0
+    assert "regularization" not in record and damped_record["sha256"] == record["sha256"]
+    rng = np.random.default_rng(0)
+    xs, ys = rng.uniform(-1, 1, (50, 2)).astype(np.float32), rng.normal(size=(50, 1)).astype(np.float32)
+    a, b = default.compute_coefficients(xs, ys), damped.compute_coefficients(xs, ys)
+    assert np.linalg.norm(b) < np.linalg.norm(a)  # a larger λ shrinks the solution
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_bad_values_are_refused(tmp_path, bad):
+    with pytest.raises(ValueError, match="expected --encoder-regularization > 0"):
+        ckpt.load_run_encoder(args(saved_encoder(tmp_path), bad))
+
+
+def test_an_inner_product_encoder_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="sets a least-squares λ"):
+        ckpt.load_run_encoder(args(saved_encoder(tmp_path, "inner_product"), 0.1))
