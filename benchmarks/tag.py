@@ -97,7 +97,7 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
     # --regularization 0.1) the held-out runners' anchors read back better (R² 0.93 against 0.81) and 16
     # principal components hold 52 % of the variance (against 29 %): fewer directions to memorise.
     "fe_lambda": (
-        "PPO + FE, coefficients at λ 0.1 (ours, one seed)",
+        "PPO + FE, coefficients at λ 0.1 (ours)",
         ["--context", "fe", "--n-example-points", "200", "--encoder-regularization", "0.1"],
     ),
     # A control for the transformer's mini-batches of whole episodes: the same for FE.
@@ -108,7 +108,7 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
 }
 # Records: variants run at the cpu scale only, at this many seeds whatever --seeds says (levers tried and
 # reported, and controls; fe_noise's first seed did not help on held-out runners, docs/results.md).
-TAG_RECORD_SEEDS = {"fe_noise": 1, "fe_bottleneck": 1, "fe_lambda": 1, "fe_episode_minibatches": 1}
+TAG_RECORD_SEEDS = {"fe_noise": 1, "fe_bottleneck": 1, "fe_episode_minibatches": 1}
 
 
 def scale_variants(scale_name: str) -> dict[str, tuple[str, list[str]]]:

@@ -64,16 +64,17 @@ def test_tag_tiny_partial_then_complete(tmp_path):
     out = tmp_path / "out"
     run("tag", out, "--work-dir", str(tmp_path / "work"), "--max-new-runs", "1")
     partial = json.loads((out / "tag_tiny.json").read_text())
-    assert partial["complete"] is False and len(partial["missing"]) == 7
+    assert partial["complete"] is False and len(partial["missing"]) == 9
     assert set(partial["variants"]) == {"fe"} and partial["variants"]["fe"]["seeds"] == [1]
     finished = out / "finished" / "tag_tiny"
     stamp = (finished / "fe__1.json").stat().st_mtime_ns
 
     run("tag", out, "--work-dir", str(tmp_path / "work"))
-    payload = check_outputs(out, "tag_tiny", {"none", "oracle", "fe", "transformer"}, ("return",))
+    variants = {"none", "oracle", "fe", "transformer", "fe_lambda"}
+    payload = check_outputs(out, "tag_tiny", variants, ("return",))
     assert payload["complete"] is True and payload["missing"] == []
     assert (finished / "fe__1.json").stat().st_mtime_ns == stamp  # reused, not run again
-    assert len(list(finished.glob("*.json"))) == 8
+    assert len(list(finished.glob("*.json"))) == 10
     # The references were played on the same episodes by every variant of a seed (else it raises).
     for by_split in payload["reference"].values():
         assert set(by_split) == set(SPLITS)
