@@ -9,7 +9,11 @@ agents see (FunctionEncodingWrapper with the shipped encoder, standardised). The
   anchor space (the distance of the first's anchor over the second's: 1 means coefficient space puts
   similar runners next to each other);
 - the spread of the coefficients between runners and within a runner (new example draws), and the share
-  of variance the leading principal components of the training runners' mean coefficients hold.
+  of variance the leading principal components of the training runners' mean coefficients hold;
+- the same probe on training runners only (fitted on four fifths, scored on the fifth: a validation
+  split), and how well one reset's coefficients predict the runner's actions at another reset's
+  example positions (reconstruction MSE), so that ``--regularization`` can be chosen without the
+  held-out runners.
 
 Usage (about 3 min on one core; the committed result was made so)::
 
@@ -39,9 +43,11 @@ COMPONENTS = (2, 4, 8, 16, 32, 64)
 
 def coefficients(
     n_example_points: int, episodes: int, regularization: float | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Runner ids (R·episodes,) and the standardised coefficients the agent sees (R·episodes, k), with
-    the shipped encoder's least-squares λ replaced by ``regularization`` if given."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Runner ids (R·episodes,), the standardised coefficients the agent sees (R·episodes, k), with the
+    shipped encoder's least-squares λ replaced by ``regularization`` if given, and the reconstruction
+    error (R·episodes,): each reset's coefficients predicting the runner's actions at the next reset's
+    example positions (a new draw; the last reset's predict the first's)."""
     encoder = FunctionEncoder.load(pretrained_path("fe/TagPO-v1"))
     if regularization is not None:
         encoder.config["regularization"] = float(regularization)
@@ -49,14 +55,19 @@ def coefficients(
         gym.make("fe/TagPO-v1", adversary_set="all", n_example_points=n_example_points), encoder
     )
     size = env.observation_space.shape[0] - env.unwrapped.observation_space.shape[0]
-    ids, rows = [], []
+    ids, rows, errors = [], [], []
     for runner in env.unwrapped.adversary_ids:
+        data = []
         for episode in range(episodes):
-            obs, _ = env.reset(seed=1000 * int(runner) + episode, options={"adversary": int(runner)})
+            obs, info = env.reset(seed=1000 * int(runner) + episode, options={"adversary": int(runner)})
             ids.append(int(runner))
             rows.append(obs[-size:].copy())
+            data.append((info["function_data"]["x"], info["function_data"]["y"]))
+        for (x, y), (x_next, y_next) in zip(data, data[1:] + data[:1], strict=True):
+            predicted = encoder.predict(x_next, encoder.compute_coefficients(x, y))
+            errors.append(float(np.mean((np.asarray(predicted) - y_next) ** 2)))
     env.close()
-    return np.array(ids), np.stack(rows)
+    return np.array(ids), np.stack(rows), np.array(errors)
 
 
 def ridge_r2(x: np.ndarray, y: np.ndarray, train: np.ndarray, test: np.ndarray, ridge: float) -> dict:
@@ -84,11 +95,17 @@ def main() -> None:
     start = time.time()
     league = np.load(league_path("v1"))
     train_ids, test_ids, anchors = league["train_ids"], league["test_ids"], league["anchors"]
-    ids, coef = coefficients(args.n_example_points, args.episodes, args.regularization)
+    ids, coef, errors = coefficients(args.n_example_points, args.episodes, args.regularization)
     train, test = np.isin(ids, train_ids), np.isin(ids, test_ids)
     # Standardised over the training rows (the wrapper's statistics are the encoder's training functions').
     z = (coef - coef[train].mean(0)) / (coef[train].std(0) + 1e-8)
     probe = {str(r): ridge_r2(z, anchors[ids], train, test, r) for r in RIDGES}
+    # The same probe on training runners only: fitted on four fifths, scored on every fifth (24 of 121),
+    # so that a choice made with it never looks at the held-out runners.
+    validation_ids = train_ids[::5]
+    fit, validation = np.isin(ids, np.setdiff1d(train_ids, validation_ids)), np.isin(ids, validation_ids)
+    z_fit = (coef - coef[fit].mean(0)) / (coef[fit].std(0) + 1e-8)
+    validation_probe = {str(r): ridge_r2(z_fit, anchors[ids], fit, validation, r)["test_r2"] for r in RIDGES}
 
     means = np.stack([z[ids == r].mean(0) for r in range(len(anchors))])
     ratios = []
@@ -104,6 +121,8 @@ def main() -> None:
         + ("" if args.regularization is None else f" --regularization {args.regularization:g}"),
         "coefficients": int(coef.shape[1]),
         "anchor_probe_r2_by_ridge": probe,
+        "anchor_probe_validation_r2_by_ridge": validation_probe,
+        "reconstruction_mse": {"train": float(errors[train].mean()), "test": float(errors[test].mean())},
         "nearest_in_coefficients_anchor_distance_over_nearest_in_anchors": {
             "median": float(np.median(ratios)),
             "max": float(np.max(ratios)),
