@@ -284,6 +284,8 @@ def markdown(payload: dict, suffix: str) -> str:
         f"({', '.join(payload['missing'])}); the cells below hold the runs that are.\n"
     )
     encoder = (variants.get("fe", {}).get("encoder") or {}).get("path", "?")
+    if "fe_envs/" in encoder:  # the repository's path, not the machine's
+        encoder = "fe_envs/" + encoder.rsplit("fe_envs/", 1)[1]
     return f"""# Zero-shot tag: PPO with and without the function encoding
 
 {ENV_ID} (1 tagger = the ego, 1 runner from a frozen league, each seeing only its own position), PPO
@@ -301,15 +303,17 @@ Every run:
 
 ```bash
 {payload["agent_command"]} --seed S --context none|oracle|fe|transformer
-# fe and transformer: --n-example-points 200; transformer: --episode-minibatches
+# fe, fe_lambda, transformer: --n-example-points 200; fe_lambda: --context fe --encoder-regularization 0.1;
+# transformer: --episode-minibatches; the one-seed records: benchmarks/tag.py (TAG_VARIANTS)
 ```
 
 Each run: a niced process with one torch thread on a shared {meta["cpu_count"]}-core CPU machine \
 ({meta.get("cpu", "unknown CPU")}), {min(sps):.0f}–{max(sps):.0f} steps/s (its wall time is in the table; \
 the machine's load varied). These files were last written by `{meta["command"]}`. The \
 `oracle` context is the one-hot runner id (the paper's OHE); a held-out runner's id was never seen in \
-training. `fe` uses the shipped tag encoder (`{encoder}`); `transformer` is trained with the RL loss \
-(fe_envs.contexts), its mini-batches made of whole episodes (the others' of random steps).
+training. `fe` uses the shipped tag encoder (`{encoder}`), `fe_lambda` the same with the coefficients \
+solved at λ 0.1 instead of the trained 1e-3 (`--encoder-regularization 0.1`); `transformer` is trained \
+with the RL loss (fe_envs.contexts), its mini-batches made of whole episodes (the others' of random steps).
 
 Reference taggers on exactly the final evaluation's episodes (median [min, max] over seeds):
 
