@@ -101,8 +101,12 @@ def pacman_success(variant: str, split: str) -> float:
     return result("pacman.json")["variants"][variant]["final"][split]["success_rate_summary"]["median"]
 
 
+def tag_return(variant: str, split: str) -> float:
+    return result("tag.json")["variants"][variant]["final"][split]["return_summary"]["median"]
+
+
 def tag_test_return(variant: str) -> float:
-    return result("tag.json")["variants"][variant]["final"]["test"]["return_summary"]["median"]
+    return tag_return(variant, "test")
 
 
 # (document, the text as written with {} for the figure, the figure from the JSON, its format)
@@ -128,6 +132,10 @@ FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
     ("README.md", "against held-out runners ({} vs one-hot", lambda: tag_test_return("fe"), ".2f"),
     ("README.md", "vs one-hot {}, none", lambda: tag_test_return("oracle"), ".2f"),
     ("README.md", ", none {})", lambda: tag_test_return("none"), ".2f"),
+    ("README.md", "lifts it to {} on held-out runners", lambda: tag_test_return("fe_lambda"), ".2f"),
+    ("README.md", "({} on training ones)", lambda: tag_return("fe_lambda", "train"), ".2f"),
+    ("README.md", "is the best on both ({} /", lambda: tag_return("transformer", "train"), ".2f"),
+    ("README.md", " / {}). ", lambda: tag_test_return("transformer"), ".2f"),
     (
         "README.md",
         "DQN + FE reaches {} success on training goals",

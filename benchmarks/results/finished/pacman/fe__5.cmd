@@ -1,0 +1,1 @@
+python agents/dqn.py --env-id fe/MsPacmanGoal-v1 --exploration boltzmann --loss huber --obs-type ram --total-timesteps 250000 --learning-starts 5000 --eval-every 25000 --eval-episodes 16 --context fe --n-example-points 400 --head psi --seed 5
