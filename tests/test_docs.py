@@ -135,7 +135,7 @@ FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
     ("README.md", "lifts it to {} on held-out runners", lambda: tag_test_return("fe_lambda"), ".2f"),
     ("README.md", "({} on training ones)", lambda: tag_return("fe_lambda", "train"), ".2f"),
     ("README.md", "is the best on both ({} /", lambda: tag_return("transformer", "train"), ".2f"),
-    ("README.md", " / {}). ", lambda: tag_test_return("transformer"), ".2f"),
+    ("README.md", " / {}).\nOn Ms. Pac-Man", lambda: tag_test_return("transformer"), ".2f"),
     (
         "README.md",
         "DQN + FE reaches {} success on training goals",
