@@ -237,13 +237,17 @@ def _start_wandb(args, run_name: str) -> None:
 def load_run_encoder(args) -> tuple[FunctionEncoder | None, dict | None]:
     """With ``--context fe``, one FunctionEncoder (``--encoder-path``, or the one shipped for ``--env-id``)
     and a record of which file it was, for the summary; otherwise ``(None, None)``."""
+    regularization = getattr(args, "encoder_regularization", None)
     if args.context != "fe":
+        if regularization is not None:
+            raise ValueError(
+                f"--encoder-regularization is the FE coefficients' λ; received --context {args.context}"
+            )
         return None, None
     path = args.encoder_path or pretrained_path(args.env_id)
     with open(path, "rb") as f:
         record = {"path": path, "sha256": hashlib.sha256(f.read()).hexdigest()}
     encoder = FunctionEncoder.load(path)
-    regularization = getattr(args, "encoder_regularization", None)
     if regularization is not None:
         if not (math.isfinite(regularization) and regularization > 0):
             raise ValueError(f"expected --encoder-regularization > 0, received {regularization!r}")

@@ -44,3 +44,10 @@ def test_bad_values_are_refused(tmp_path, bad):
 def test_an_inner_product_encoder_is_refused(tmp_path):
     with pytest.raises(ValueError, match="sets a least-squares λ"):
         ckpt.load_run_encoder(args(saved_encoder(tmp_path, "inner_product"), 0.1))
+
+
+def test_the_flag_without_an_encoder_is_refused(tmp_path):
+    plain = args(saved_encoder(tmp_path), 0.1)
+    plain.context = "oracle"
+    with pytest.raises(ValueError, match="FE coefficients' λ; received --context oracle"):
+        ckpt.load_run_encoder(plain)
