@@ -5,6 +5,7 @@ ones), writes its logs and summary into tmp_path, and must log an episodic retur
 finite zero-shot evaluation metrics for every held-out split.
 """
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -18,6 +19,16 @@ from fe_envs.catalog import family_of
 from fe_envs.encoder import FunctionEncoder
 
 AGENTS = Path(__file__).resolve().parents[2] / "agents"
+
+
+def agent_module(name: str):
+    """``agents/<name>.py`` imported as a module (its Args, Agent, ...), without running it."""
+    spec = importlib.util.spec_from_file_location(name, AGENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 # Two updates of 2 envs x 10 steps; 10-step episodes, so each update ends two of them.
 PPO_TINY = [
     "--num-envs", "2", "--num-steps", "10", "--total-timesteps", "40", "--max-episode-steps", "10",

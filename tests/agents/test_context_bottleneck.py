@@ -1,27 +1,15 @@
 """--context-bottleneck: the context tail through one learned linear layer, shared by actor and critic."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 import torch
 import tyro
 
-from tests.agents.test_agents import run_agent, run_cli
+from tests.agents.test_agents import agent_module, run_agent, run_cli
 from tests.agents.test_context_noise import PPO
-
-PPO_PATH = Path(__file__).resolve().parents[2] / "agents" / "ppo_continuous.py"
-
-
-def ppo_module():
-    spec = importlib.util.spec_from_file_location("ppo_continuous", PPO_PATH)
-    ppo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ppo)
-    return ppo
 
 
 def test_only_the_tail_is_projected_and_the_loss_trains_the_projection():
-    ppo = ppo_module()
+    ppo = agent_module("ppo_continuous")
     args = tyro.cli(ppo.Args, args=["--context", "fe", "--context-skip", "--context-bottleneck", "2"])
     torch.manual_seed(0)
     agent = ppo.Agent(6, 4, 3, args)  # observation of 6 entries, the last 4 the context

@@ -1,18 +1,15 @@
 """DQN + HER (agents/her_dqn.py, the baseline that sees the goal) through its command line, tiny runs."""
 
-import importlib.util
 import io
 import pickle
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 import tyro
 
-from tests.agents.test_agents import check_run, run_agent, run_cli, tensorboard_scalars
+from tests.agents.test_agents import agent_module, check_run, run_agent, run_cli, tensorboard_scalars
 
-HER_PATH = Path(__file__).resolve().parents[2] / "agents" / "her_dqn.py"
 # 5-step episodes; cycles of 10 steps with 2 gradient steps, learning from step 100.
 TINY = [
     "--env-id", "fe/MsPacmanGoal-v1", "--obs-type", "ram", "--max-episode-steps", "5",
@@ -24,10 +21,7 @@ BENCHMARK = ["--seed", "1", "--torch-threads", "1"]
 
 
 def her_module():
-    spec = importlib.util.spec_from_file_location("her_dqn", HER_PATH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return agent_module("her_dqn")
 
 
 @pytest.fixture(scope="module")

@@ -1,20 +1,13 @@
 """The tag benchmark runs PPO with the paper's settings: a constant learning rate, an unclipped value loss."""
 
-import importlib.util
-from pathlib import Path
-
 import tyro
 
 from benchmarks.tag import TAG_AGENT
-
-PPO_PATH = Path(__file__).resolve().parents[2] / "agents" / "ppo_continuous.py"
+from tests.agents.test_agents import agent_module
 
 
 def ppo_args(flags: list[str]):
-    spec = importlib.util.spec_from_file_location("ppo_continuous", PPO_PATH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return tyro.cli(module.Args, args=flags)
+    return tyro.cli(agent_module("ppo_continuous").Args, args=flags)
 
 
 def test_tag_benchmark_passes_the_papers_ppo_settings():

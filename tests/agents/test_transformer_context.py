@@ -1,17 +1,13 @@
 """--context transformer: the context network's shapes, gradients from the PPO loss into it, a CLI run."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 import tyro
 
 from fe_envs import contexts
-from tests.agents.test_agents import PPO_TINY, check_run, run_agent
+from tests.agents.test_agents import PPO_TINY, agent_module, check_run, run_agent
 
-PPO_PATH = Path(__file__).resolve().parents[2] / "agents" / "ppo_continuous.py"
 TINY_TRANSFORMER = ["--transformer-d-model", "16", "--transformer-heads", "2", "--transformer-layers", "1"]
 
 
@@ -54,9 +50,7 @@ def test_episode_contexts_hand_each_step_its_episodes_context():
 
 
 def test_ppo_loss_reaches_the_transformer():
-    spec = importlib.util.spec_from_file_location("ppo_continuous", PPO_PATH)
-    ppo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ppo)
+    ppo = agent_module("ppo_continuous")
     args = tyro.cli(ppo.Args, args=["--context", "transformer", "--context-skip", "--hidden-size", "8"])
     net = small_net(args.transformer_context_dim)
     agent = ppo.Agent(2, args.transformer_context_dim, 5, args, net)
