@@ -157,3 +157,34 @@ def check_sigterm_raises():
         assert calls == [1]
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_the_data_is_on_disk_before_the_rename_and_the_rename_after_it(tmp_path, monkeypatch):
+    # A rename that reaches the disk before the data does leaves, after a power cut, a complete-looking
+    # target with nothing in it: each temporary's fsync must come before any rename, the folder's after.
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        path = os.readlink(f"/proc/self/fd/{fd}")
+        calls.append(("fsync", path, Path(path).read_text() if os.path.isfile(path) else None))
+        real_fsync(fd)
+
+    def replace(src, dst):
+        calls.append(("replace", os.fspath(src), os.fspath(dst)))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    with atomic_paths(a, b) as (tmp_a, tmp_b):
+        Path(tmp_a).write_text("all of a")
+        Path(tmp_b).write_text("all of b")
+    monkeypatch.undo()
+    assert calls == [
+        ("fsync", tmp_a, "all of a"),
+        ("fsync", tmp_b, "all of b"),
+        ("replace", tmp_a, str(a)),
+        ("replace", tmp_b, str(b)),
+        ("fsync", str(tmp_path), None),
+    ]
