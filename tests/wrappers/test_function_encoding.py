@@ -50,6 +50,20 @@ def test_appends_exactly_the_normalised_coefficients_of_the_example_data(linear_
     np.testing.assert_allclose(linear_encoder.predict(grid, c), grid @ base_info["task"][:, None], atol=0.15)
 
 
+def test_each_reset_encodes_its_own_example_data(linear_encoder):
+    env = FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder)
+    mean, std = linear_encoder.coefficient_mean.numpy(), linear_encoder.coefficient_std.numpy()
+    held = []
+    for seed in (3, 4):
+        obs, info = env.reset(seed=seed)
+        data = LinearTaskEnv().reset(seed=seed)[1]["function_data"]
+        c = linear_encoder.compute_coefficients(data["x"], data["y"])
+        np.testing.assert_allclose(info["coefficients"], c, rtol=1e-6)
+        np.testing.assert_allclose(obs[3:], (c - mean) / std, rtol=1e-5, atol=1e-6)
+        held.append(c)
+    assert not np.allclose(held[0], held[1], atol=1e-2)  # two tasks: a stale encoding would show
+
+
 def test_unnormalised_and_dict_observations(linear_encoder):
     env = FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, normalize=False, observation="dict")
     obs, info = env.reset(seed=0)
@@ -134,6 +148,26 @@ def test_online_with_a_stride_solves_exactly_the_dense_then_strided_samples(line
     np.testing.assert_allclose(held, first_three, rtol=1e-4, atol=1e-5)
     expected = linear_encoder.compute_coefficients(np.array(xs), np.array(ys))
     np.testing.assert_allclose(info["coefficients"], expected, rtol=1e-4, atol=1e-5)
+
+
+def test_online_episodes_start_afresh_at_every_reset(linear_encoder):
+    # The second episode's coefficients are those of a wrapper that never saw the first: the stream and
+    # its dense-then-strided schedule start again at reset.
+    def online():
+        kwargs = {"update_every": 3, "sample_every": 2, "dense_steps": 4, "normalize": False}
+        return FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="online", **kwargs)
+
+    def episode(env, seed):
+        coefficients = [env.reset(seed=seed)[1]["coefficients"]]
+        for _ in range(15):
+            coefficients.append(env.step(np.zeros(1, np.float32))[-1]["coefficients"])
+        return np.array(coefficients)
+
+    env = online()
+    first, second = episode(env, 1), episode(env, 2)
+    np.testing.assert_allclose(second, episode(online(), 2), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(second[0], linear_encoder.coefficient_mean.numpy())  # the prior again
+    assert not np.allclose(first[-1], second[-1], atol=1e-2)  # two tasks: mixing them would show
 
 
 def test_online_with_a_function_spec_on_an_env_that_is_not_ours(linear_encoder):
