@@ -5,10 +5,17 @@ them and that is easy to get subtly wrong: a budget that silently rounds, a chec
 job is killed, a resumed run that restarts its step count or its random streams, a checkpoint loaded with
 ``pickle`` (which can execute code). A checkpoint is one ``torch.save`` file, written atomically and loaded
 with ``weights_only=True``: tensors, numbers, strings, lists and dicts only.
+
+Runs never share a folder: each fresh run creates its own (``os.mkdir``, which fails if the folder exists;
+a run started in the same second as another gets a suffix), and holds its outputs (the checkpoint, the
+model, the summary) with ``fe_envs.atomic.output_lock`` while the process lives. A second run aimed at
+them, such as a second ``--resume`` of a checkpoint a live run is resuming, fails in its first second.
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import hashlib
 import json
 import math
@@ -22,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from fe_envs.atomic import atomic_path
+from fe_envs.atomic import OutputLockedError, atomic_path, output_lock
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.wrappers.pretrained import pretrained_path
 
@@ -199,22 +206,75 @@ def open_run(args, checkpoint: dict | None):
     TensorBoard run holds the whole curve; events the stopped run logged after its checkpoint are hidden
     (``purge_step``), since the resumed run logs those steps again. Those of the checkpoint's own step
     stay: it is saved after everything of that step was logged.
+
+    The run's checkpoint, model and summary are held against other processes until this one exits (see
+    ``hold_run``).
+
+    Raises:
+        OutputLockedError: another live run holds the resumed checkpoint's folder, or the summary path.
     """
     from torch.utils.tensorboard import SummaryWriter  # the agents' dependency, not the library's
 
     if checkpoint is not None:
         run_dir = os.path.dirname(os.path.abspath(args.resume))
+        try:
+            hold_run(run_dir, args)
+        except OutputLockedError as error:
+            raise OutputLockedError(
+                f"--resume {args.resume}: another live run is resuming or writing this checkpoint ({error})"
+            ) from None
         writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1)
         return run_dir, checkpoint["run_name"], writer
     env_name = args.env_id.replace("/", "_")
     run_name = f"{env_name}__{args.exp_name}__{args.context}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join(args.runs_dir, run_name)
+    run_dir, run_name = make_run_dir(args.runs_dir, run_name)
+    hold_run(run_dir, args)
     if getattr(args, "track", False):
         _start_wandb(args, run_name)  # before the SummaryWriter, whose events it syncs
     writer = SummaryWriter(run_dir)
     table = "\n".join(f"|{key}|{value}|" for key, value in vars(args).items())
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + table)
     return run_dir, run_name, writer
+
+
+def make_run_dir(runs_dir: str | os.PathLike, run_name: str) -> tuple[str, str]:
+    """``(run_dir, run_name)``: a new, empty folder ``<runs_dir>/<run_name>``, created by this call.
+
+    The name ends in the start second, which two runs can share; ``os.mkdir`` fails for the second, which
+    then takes ``<run_name>-2`` (``-3``, ...), so two runs never write into one folder.
+    """
+    os.makedirs(runs_dir, exist_ok=True)
+    name, n = run_name, 1
+    while True:
+        run_dir = os.path.join(runs_dir, name)
+        try:
+            os.mkdir(run_dir)
+        except FileExistsError:
+            n += 1
+            name = f"{run_name}-{n}"
+            continue
+        return run_dir, name
+
+
+# The output locks of this process's runs, released (and their lock files removed) when it exits; the
+# kernel drops them if it is killed.
+_run_locks = contextlib.ExitStack()
+atexit.register(_run_locks.close)
+
+
+def hold_run(run_dir: str, args) -> None:
+    """Holds the run's checkpoint, model and summary files against other processes until this one exits.
+
+    Saving them later reuses the held locks (``fe_envs.atomic.output_lock``).
+
+    Raises:
+        OutputLockedError: another process holds one of them.
+    """
+    summary = getattr(args, "summary_path", None) or os.path.join(run_dir, "summary.json")
+    outputs = [os.path.join(run_dir, CHECKPOINT_NAME), summary]
+    if getattr(args, "exp_name", None):
+        outputs.append(os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))
+    _run_locks.enter_context(output_lock(*outputs))
 
 
 def _start_wandb(args, run_name: str) -> None:
