@@ -3,9 +3,10 @@
     python scripts/check_lock_public.py                  # Linux x86_64, macOS arm64, Windows amd64
     python scripts/check_lock_public.py --platform linux # one of them
 
-Run it (Python 3.11+) on purpose whenever requirements/lock.txt changes (it downloads package metadata; the test suite
-never runs it). pip runs isolated: this machine's configuration, extra indexes, local wheel folders and
-constraint files are ignored, so what resolves here resolves for a user of the default index.
+Run it (Python 3.11+) on purpose whenever requirements/lock.txt changes (it downloads package
+metadata; the test suite never runs it). pip runs isolated: this machine's configuration, extra
+indexes, local wheel folders and constraint files are ignored, so what resolves here resolves for a user
+of the default index.
 
 Linux resolves the README's command itself with pip (`pip install -c requirements/lock.txt -e
 ".[dev,ray,warp]"`). macOS and Windows resolve the same requirements, read from pyproject.toml, with

@@ -1,9 +1,9 @@
 """requirements/lock.txt is installable from the public index: exact public pins, nothing local."""
 
 import re
-import tomllib
 from pathlib import Path
 
+import pytest
 from packaging.requirements import Requirement
 from packaging.version import Version
 
@@ -34,6 +34,7 @@ def test_the_lock_holds_no_local_version_labels():
 
 
 def test_the_lock_satisfies_pyproject():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     locked = {name.lower().replace("_", "-"): version for name, version in pins().items()}
     for text in project["dependencies"]:
@@ -41,4 +42,3 @@ def test_the_lock_satisfies_pyproject():
         name = requirement.name.lower().replace("_", "-")
         assert name in locked, f"{name} is a dependency but not in the lock"
         assert requirement.specifier.contains(locked[name]), f"lock {name}=={locked[name]} outside {text}"
-
