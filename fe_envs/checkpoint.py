@@ -379,15 +379,24 @@ def load_checkpoint(
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        ValueError: not an agent checkpoint, or made with arguments (other than those in
-            ``MAY_CHANGE_ON_RESUME``) that differ from ``args``.
+        ValueError: not an agent checkpoint (empty, truncated, another kind of file, or lacking a field),
+            or made with arguments (other than those in ``MAY_CHANGE_ON_RESUME``) that differ from ``args``.
     """
     if not os.path.isfile(path):
         raise FileNotFoundError(f"--resume {path}: no such file")
-    state = torch.load(path, map_location=device, weights_only=True)
+    if os.path.getsize(path) == 0:
+        raise ValueError(f"--resume {path}: the file is empty, not a checkpoint")
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # torch raises several types for a damaged or foreign file
+        raise ValueError(
+            f"--resume {path}: not a readable checkpoint (truncated, damaged or another kind of file):"
+            f" {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+        ) from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         found = state.get("format") if isinstance(state, dict) else type(state).__name__
         raise ValueError(f"--resume {path}: expected a checkpoint {CHECKPOINT_FORMAT!r}, got {found!r}")
+    _check_fields(state, path)
     differ = [
         f"{_flag(key)} {state['args'].get(key)!r} (checkpoint) vs {value!r} (now)"
         for key, value in args.items()
@@ -404,6 +413,41 @@ def load_checkpoint(
             " when resuming"
         )
     return state
+
+
+# What ``save_checkpoint`` writes, and the type each field must have.
+_FIELDS: dict[str, type] = {
+    "args": dict,
+    "run_name": str,
+    "global_step": int,
+    "iteration": int,
+    "state_dicts": dict,
+    "rng": dict,
+    "episodes": dict,
+    "eval_history": list,
+}
+
+
+def _check_fields(state: dict, path: str | os.PathLike) -> None:
+    """Raises ValueError naming the file and the field when a checkpoint lacks one or has the wrong type."""
+    missing = [name for name in _FIELDS if name not in state]
+    if missing:
+        raise ValueError(f"--resume {path}: a damaged checkpoint: it lacks the field(s) {missing}")
+    for name, kind in _FIELDS.items():
+        value = state[name]
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ValueError(
+                f"--resume {path}: a damaged checkpoint: {name!r} must be of type {kind.__name__},"
+                f" got {type(value).__name__}"
+            )
+        if kind is int and value < 0:
+            raise ValueError(f"--resume {path}: a damaged checkpoint: {name!r} must be >= 0, got {value}")
+    rng_missing = [name for name in ("numpy", "torch") if name not in state["rng"]]
+    if rng_missing:
+        raise ValueError(f"--resume {path}: a damaged checkpoint: 'rng' lacks {rng_missing}")
+    episode_missing = [name for name in RunLog().episodes if name not in state["episodes"]]
+    if episode_missing:
+        raise ValueError(f"--resume {path}: a damaged checkpoint: 'episodes' lacks {episode_missing}")
 
 
 def restore(checkpoint: dict, objects: dict[str, Stateful], rng: np.random.Generator) -> RunLog:
