@@ -57,13 +57,15 @@ def solve_regularised(gram_matrix: torch.Tensor, b: torch.Tensor, regularization
         )
     k = gram_matrix.shape[-1]
     eye = torch.eye(k, dtype=gram_matrix.dtype, device=gram_matrix.device)
-    # Cholesky is the fast path (G + λI is symmetric positive definite for λ > 0); a general solve
-    # covers λ = 0 with a singular G, where Cholesky fails.
+    # Cholesky is the fast path (G + λI is symmetric positive definite for λ > 0); the pseudo-inverse
+    # covers λ = 0 with a singular G, where Cholesky fails: the minimum-norm solution, as the streaming
+    # solver's. Not torch.linalg.lstsq: its CPU default (gelsy) gave answers that changed from call to
+    # call on singular systems (torch 2.13), and CUDA's only driver (gels) assumes full rank.
     system = gram_matrix + regularization * eye
     factor, info = torch.linalg.cholesky_ex(system)
     if bool((info == 0).all()):
         return torch.cholesky_solve(b.unsqueeze(-1), factor).squeeze(-1)
-    return torch.linalg.lstsq(system, b.unsqueeze(-1)).solution.squeeze(-1)
+    return (torch.linalg.pinv(system, hermitian=True) @ b.unsqueeze(-1)).squeeze(-1)
 
 
 def coefficients(

@@ -99,6 +99,74 @@ def test_streaming_equals_batch(method, layout, residual):
         _ = stream.coefficients
 
 
+def normalised_sums(encoder, xs, ys):
+    """G and b of the least-squares solve, in float64 numpy, from the encoder's own basis outputs."""
+    with torch.no_grad():
+        xs_n = encoder.normalize_x(torch.as_tensor(xs))
+        g = encoder.basis(xs_n).double().numpy()  # (d, m, k)
+        y = (torch.as_tensor(ys) / encoder.y_scale - encoder.average(xs_n)).double().numpy()  # (d, m)
+    if encoder.layout == "shared":
+        return np.einsum("dmk,dml->kl", g, g) / len(g), np.einsum("dm,dmk->k", y, g) / len(g)
+    return np.einsum("dmk,dml->mkl", g, g) / len(g), np.einsum("dm,dmk->mk", y, g) / len(g)
+
+
+def with_a_dead_basis_function(encoder, dead=5):
+    """The encoder with basis function ``dead`` zero everywhere: its Gram matrix is exactly singular."""
+    last = [module for module in encoder.basis_net if isinstance(module, torch.nn.Linear)][-1]
+    outputs = [j * encoder.n_basis + dead for j in range(encoder.output_dim)]
+    with torch.no_grad():
+        last.weight[outputs] = 0
+        last.bias[outputs] = 0
+    return encoder
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_singular_gram_at_lambda_zero_gives_the_minimum_norm_solution(layout):
+    # λ = 0 and a Gram matrix with an exact zero row: Cholesky fails, and the fallback must give the
+    # minimum-norm least-squares solution pinv(G) b, every call, in the batch and the streaming solver alike.
+    encoder = with_a_dead_basis_function(make_encoder(layout=layout, regularization=0.0))
+    rng = np.random.default_rng(6)
+    xs = rng.normal(size=(40, 2)).astype(np.float32)
+    ys = rng.normal(size=(40, 3)).astype(np.float32)
+    gram_matrix, b = normalised_sums(encoder, xs, ys)
+    expected = (np.linalg.pinv(gram_matrix) @ b[..., None])[..., 0]
+    assert np.all(expected[..., 5] == 0) and np.abs(expected).max() > 0.5
+    for _ in range(10):
+        np.testing.assert_allclose(encoder.compute_coefficients(xs, ys), expected, rtol=1e-3, atol=1e-3)
+    stream = StreamingCoefficients(encoder)
+    stream.update(xs, ys)
+    np.testing.assert_allclose(stream.coefficients, expected, rtol=1e-3, atol=1e-3)
+
+
+def test_the_solver_splits_a_duplicated_basis_function_evenly_at_lambda_zero():
+    # G of basis functions g_0, g_0, g_2 (exact in float64: Cholesky meets a zero pivot): any c_0 + c_1
+    # fits, and the minimum-norm solution halves it.
+    gram_matrix = torch.tensor([[4.0, 4.0, 0.0], [4.0, 4.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    b = torch.tensor([[8.0, 8.0, 3.0], [-4.0, -4.0, 0.5]], dtype=torch.float64)  # two functions
+    c = solvers.solve_regularised(gram_matrix.expand(2, 3, 3), b, 0.0)
+    expected = (np.linalg.pinv(gram_matrix.numpy()) @ b.numpy()[..., None])[..., 0]
+    np.testing.assert_allclose(expected, [[1.0, 1.0, 3.0], [-0.5, -0.5, 0.5]], atol=1e-12)
+    torch.testing.assert_close(c, torch.from_numpy(expected), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_large_lambda_is_the_ridge_solution(layout):
+    # λ = 10 dominates G here: c = (G + λI)⁻¹ b, not G⁻¹ b (nor λ², nor λ·d), in both solvers.
+    encoder = make_encoder(layout=layout, regularization=10.0)
+    rng = np.random.default_rng(7)
+    xs = rng.normal(size=(50, 2)).astype(np.float32)
+    ys = rng.normal(size=(50, 3)).astype(np.float32)
+    gram_matrix, b = normalised_sums(encoder, xs, ys)
+    expected = np.linalg.solve(gram_matrix + 10.0 * np.eye(6), b[..., None])[..., 0]
+    unregularised = np.linalg.solve(gram_matrix, b[..., None])[..., 0]
+    assert np.abs(unregularised).max() > 10 * np.abs(expected).max()  # λ matters: the check can fail
+    np.testing.assert_allclose(encoder.compute_coefficients(xs, ys), expected, rtol=1e-4, atol=1e-6)
+    stream = StreamingCoefficients(encoder, buffer_size=16)
+    for start in range(0, 50, 10):
+        stream.update(xs[start : start + 10], ys[start : start + 10])
+    np.testing.assert_allclose(stream.coefficients, expected, rtol=1e-4, atol=1e-6)
+
+
 def test_streaming_rejects_bad_points_and_keeps_what_it_had():
     encoder = make_encoder()
     stream = StreamingCoefficients(encoder)
