@@ -48,9 +48,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
+from numbers import Integral
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 import fe_envs  # noqa: F401  (registers the ids on every runner that unpickles a creator)
 from fe_envs.wrappers import with_context
@@ -100,50 +102,118 @@ def make_env(env_id: str, env_config: Mapping[str, Any] | None = None) -> gym.En
         The wrapped environment (its own ``TimeLimit`` included).
 
     Raises:
-        ValueError: an unknown id, key, context or split, or ``encoder``/``fe_kwargs`` without ``"fe"``.
-        TypeError: ``encoder`` is not a path (a model would be pickled into every runner's config).
+        ValueError, TypeError: a bad ``env_config`` (see ``check_env_config``).
+    """
+    config = check_env_config(env_id, env_config)
+    context, encoder, fe_kwargs = config["context"], config["encoder"], config["fe_kwargs"]
+    env_kwargs = config["env_kwargs"]
+    split = config["split"]
+    if split is not None:
+        argument, values = SPLITS[env_id]
+        env_kwargs[argument] = values[split]
+    if context != "fe":
+        env_kwargs.setdefault("n_example_points", 0)
+    if config["torch_threads"] is not None:
+        import torch
+
+        torch.set_num_threads(config["torch_threads"])
+    env = gym.make(env_id, **env_kwargs)
+    env = with_context(env, context, observation=config["observation"], encoder=encoder, **fe_kwargs)
+    return env if config["keep_function_data"] else _DropFunctionData(env)
+
+
+MAX_TORCH_THREADS = 1024
+
+
+def check_env_config(env_id: str, env_config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``env_config`` checked key by key, with every default filled in (the table in the module docstring).
+
+    Checked here, in full, before anything is built: RLlib builds the env in a remote runner, where
+    Python's own error for a wrong type (``dict("no")``, an unhashable split) or a silent conversion
+    (``int(2.7)``, ``bool("no")``) would be far from the config that caused it.
+
+    Raises:
+        ValueError: an unknown id, key, context or split, or ``encoder``/``fe_kwargs`` without ``"fe"``,
+            or a number out of range.
+        TypeError: a value of the wrong type (the message names the key, the expected type and the value),
+            including an ``encoder`` that is not a path (a model would be pickled into every runner's config).
     """
     if env_id not in SPLITS:
         raise ValueError(f"expected env_id in {sorted(SPLITS)}, received {env_id!r}")
-    config = dict(env_config or {})
+    if env_config is None:
+        env_config = {}
+    if not isinstance(env_config, Mapping):
+        raise TypeError(f"expected env_config to be a dict or None, received {_typed(env_config)}")
+    config = dict(env_config)
     unknown = sorted(set(config) - set(ENV_CONFIG_KEYS), key=str)
     if unknown:
         raise ValueError(f"unknown env_config key(s) {unknown}; accepted: {list(ENV_CONFIG_KEYS)}")
     context = config.get("context", "fe")
-    if context not in CONTEXTS:
+    if not isinstance(context, str) or context not in CONTEXTS:
         raise ValueError(f"expected env_config['context'] in {CONTEXTS}, received {context!r}")
     encoder = config.get("encoder")
-    fe_kwargs = dict(config.get("fe_kwargs") or {})
-    if context != "fe" and (encoder is not None or fe_kwargs):
-        raise ValueError(f"env_config['encoder'] and ['fe_kwargs'] need context 'fe', received {context!r}")
     if encoder is not None and not isinstance(encoder, str | os.PathLike):
         raise TypeError(
             f"expected env_config['encoder'] to be a path to a saved FunctionEncoder (encoder.save(path)), "
             f"received {type(encoder).__name__}: every runner loads it from the path"
         )
-    env_kwargs = dict(config.get("env_kwargs") or {})
+    fe_kwargs = _mapping(config, "fe_kwargs")
+    if context != "fe" and (encoder is not None or fe_kwargs):
+        raise ValueError(f"env_config['encoder'] and ['fe_kwargs'] need context 'fe', received {context!r}")
     split = config.get("split")
-    if split is not None:
-        argument, values = SPLITS[env_id]
-        if split not in values:
-            raise ValueError(
-                f"expected env_config['split'] in {list(values)} for {env_id}, received {split!r}"
-            )
-        if argument in env_kwargs:
-            raise ValueError(f"env_config sets both 'split' and env_kwargs[{argument!r}]; give one")
-        env_kwargs[argument] = values[split]
-    if context != "fe":
-        env_kwargs.setdefault("n_example_points", 0)
+    values = SPLITS[env_id][1]
+    if split is not None and (not isinstance(split, str) or split not in values):
+        raise ValueError(f"expected env_config['split'] in {list(values)} for {env_id}, received {split!r}")
+    observation = config.get("observation", "auto")
+    if not isinstance(observation, str):
+        raise TypeError(f"expected env_config['observation'] to be a str, received {_typed(observation)}")
     threads = config.get("torch_threads", 1)
     if threads is not None:
-        import torch
+        if isinstance(threads, bool) or not isinstance(threads, Integral):
+            raise TypeError(
+                f"expected env_config['torch_threads'] to be None or an int, received {_typed(threads)}"
+            )
+        if not 1 <= threads <= MAX_TORCH_THREADS:
+            raise ValueError(
+                f"expected env_config['torch_threads'] in [1, {MAX_TORCH_THREADS}] or None,"
+                f" received {threads!r}"
+            )
+        threads = int(threads)
+    keep = config.get("keep_function_data", False)
+    if not isinstance(keep, bool | np.bool_):
+        raise TypeError(
+            f"expected env_config['keep_function_data'] to be True or False, received {_typed(keep)}"
+        )
+    env_kwargs = _mapping(config, "env_kwargs")
+    if split is not None and SPLITS[env_id][0] in env_kwargs:
+        raise ValueError(f"env_config sets both 'split' and env_kwargs[{SPLITS[env_id][0]!r}]; give one")
+    return {
+        "context": context,
+        "encoder": encoder,
+        "split": split,
+        "observation": observation,
+        "fe_kwargs": fe_kwargs,
+        "env_kwargs": env_kwargs,
+        "torch_threads": threads,
+        "keep_function_data": bool(keep),
+    }
 
-        torch.set_num_threads(int(threads))
-    env = gym.make(env_id, **env_kwargs)
-    env = with_context(
-        env, context, observation=config.get("observation", "auto"), encoder=encoder, **fe_kwargs
-    )
-    return env if config.get("keep_function_data", False) else _DropFunctionData(env)
+
+def _mapping(config: dict[str, Any], key: str) -> dict[str, Any]:
+    """``config[key]`` as a new dict ({} when absent or None); anything but a str-keyed mapping is refused."""
+    value = config.get(key)
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+        raise TypeError(
+            f"expected env_config[{key!r}] to be a dict of keyword arguments (str keys),"
+            f" received {_typed(value)}"
+        )
+    return dict(value)
+
+
+def _typed(value: Any) -> str:
+    return f"{type(value).__name__} {value!r}"
 
 
 def half_cheetah_hip_env(env_config: Mapping[str, Any] | None = None) -> gym.Env:
