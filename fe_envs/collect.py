@@ -44,6 +44,7 @@ from tqdm.auto import tqdm
 
 from fe_envs.atomic import atomic_path, output_lock
 from fe_envs.catalog import family_of
+from fe_envs.envs._contract import MAX_EXAMPLE_POINTS
 
 FORMAT_VERSION = 1
 
@@ -71,7 +72,7 @@ def collect(
     Args:
         env_id: a registered fe/ environment id.
         n_functions: F, functions (episodes with new tasks).
-        n_points: D, inputs per function.
+        n_points: D, inputs per function (at most ``MAX_EXAMPLE_POINTS``, 1 000 000).
         path: the ``.npz`` file to write (None: only return the arrays).
         test_fraction: share of the functions marked ``is_test``.
         n_ood_functions: functions from the family's OOD id (``fe_envs.catalog``; cheetah only), on the
@@ -103,6 +104,11 @@ def collect(
             raise ValueError(f"{name} must be an integer, got {value!r}")
     if n_functions < 1 or n_points < 1:
         raise ValueError(f"n_functions and n_points must be >= 1, got {n_functions} and {n_points}")
+    # The envs' own limit; pendulum's and cheetah's inputs are drawn without their constructor.
+    if n_points > MAX_EXAMPLE_POINTS:
+        raise ValueError(
+            f"n_points must be <= {MAX_EXAMPLE_POINTS} (the limit on example points), got {n_points}"
+        )
     if n_ood_functions < 0 or seed < 0:
         raise ValueError(f"n_ood_functions and seed must be >= 0, got {n_ood_functions} and {seed}")
     if not 0.0 <= test_fraction <= 1.0:  # also False for NaN

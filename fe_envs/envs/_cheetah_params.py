@@ -22,6 +22,8 @@ class HiddenParameter:
         min_ratio: smallest physically valid ratio (lengths must stay positive).
         min_inclusive: whether ``min_ratio`` itself is valid.
         description: what the parameter changes in the model.
+        max_ratio: largest accepted ratio (a body far outside any gait, or a typo such as 1e300 that
+            would reach MuJoCo and overflow ``info["task"]``, float32, to inf).
     """
 
     name: str
@@ -32,6 +34,7 @@ class HiddenParameter:
     min_ratio: float
     min_inclusive: bool
     description: str
+    max_ratio: float
 
 
 def _length(segment: str, half_length: float, what: str) -> HiddenParameter:
@@ -44,6 +47,7 @@ def _length(segment: str, half_length: float, what: str) -> HiddenParameter:
         0.0,
         False,
         f"length of the {what}: capsule half-length, its offset and the child joint's position",
+        max_ratio=10.0,
     )
 
 
@@ -57,6 +61,7 @@ def _gear(segment: str, gear: float) -> HiddenParameter:
         0.0,
         True,
         f"gear (torque scale) of the {segment} actuator",
+        max_ratio=1e4,  # divergence is handled (info["unstable"]), and tests provoke it at 1e4
     )
 
 
@@ -70,6 +75,7 @@ HIDDEN_PARAMETERS: tuple[HiddenParameter, ...] = (
         0.0,
         True,
         "sliding friction of every geom (floor included)",
+        max_ratio=100.0,
     ),
     HiddenParameter(
         "torso_length",
@@ -80,6 +86,7 @@ HIDDEN_PARAMETERS: tuple[HiddenParameter, ...] = (
         0.0,
         False,
         "torso capsule from -0.5r to 0.5r m, head at 0.5r + 0.1 m, thighs attached at its ends",
+        max_ratio=10.0,
     ),
     _length("bthigh", 0.145, "back thigh"),
     _length("bshin", 0.15, "back shin"),
@@ -125,6 +132,11 @@ def _check_ratio(param: HiddenParameter, value: float, where: str) -> None:
         raise ValueError(
             f"{where}: the ratio of {param.name!r} must be finite and {bound} {param.min_ratio} "
             f"({param.description}); got {value!r}"
+        )
+    if value > param.max_ratio:
+        raise ValueError(
+            f"{where}: the ratio of {param.name!r} must be <= {param.max_ratio:g} (the accepted range is"
+            f" {'[' if param.min_inclusive else '('}{param.min_ratio:g}, {param.max_ratio:g}]); got {value!r}"
         )
 
 

@@ -15,17 +15,56 @@ STEP_BEFORE_RESET = (
 """The ``RuntimeError`` message of ``step`` on an environment that has not been reset."""
 
 
-def check_n_example_points(value: Any) -> int:
-    """Returns ``value`` as an ``int`` if it is a whole number >= 0 (Python or numpy integer).
+MAX_EXAMPLE_POINTS = 1_000_000
+"""The most example points one reset may draw: 100x the largest default (10 000, Tag's and Ms. Pac-Man's),
+a square for Pac-Man's grid (1000 x 1000), 16 MB of Tag's data. Without a limit a typo (``10**9``: 15 GiB)
+would allocate before anything else fails."""
 
-    Booleans and floats are refused, even ``2.0``: a float here is almost always a mistake.
+MAX_THREADS = 256
+"""The most threads an env may simulate example transitions with (each holds its own MjData)."""
+
+MAX_FRAME_SKIP = 1000
+"""The most physics steps one env step may take (10 s of simulated time at MuJoCo's 0.01 s)."""
+
+
+def check_size(name: str, value: Any, low: int, high: int, why: str = "") -> int:
+    """Returns ``value`` as an ``int`` if it is a whole number in ``[low, high]`` (Python or numpy integer).
+
+    Booleans and floats are refused, even ``2.0``: a float here is almost always a mistake. ``why``
+    explains the upper limit in its message.
 
     Raises:
-        ValueError: If ``value`` is not an integer >= 0.
+        ValueError: If ``value`` is not an integer in ``[low, high]``; the message names ``name``.
     """
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < 0:
-        raise ValueError(f"expected n_example_points to be an int >= 0, received {value!r}")
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
+        raise ValueError(f"expected {name} to be an int >= {low}, received {value!r}")
+    if value > high:
+        raise ValueError(
+            f"expected {name} to be an int <= {high}{f' ({why})' if why else ''}, received {value!r}"
+        )
     return int(value)
+
+
+def check_n_example_points(value: Any) -> int:
+    """Returns ``value`` as an ``int`` if it is a whole number in ``[0, MAX_EXAMPLE_POINTS]``.
+
+    Raises:
+        ValueError: If ``value`` is not an integer in that range.
+    """
+    return check_size(
+        "n_example_points", value, 0, MAX_EXAMPLE_POINTS, "the limit on example points per reset"
+    )
+
+
+def check_n_threads(value: Any) -> int | None:
+    """Returns ``value`` if it is None (the env's own choice) or an int in ``[1, MAX_THREADS]``.
+
+    Raises:
+        ValueError: If ``value`` is neither (0 and negative counts are refused, not read as the default).
+    """
+    if value is None:
+        return None
+    return check_size("n_threads", value, 1, MAX_THREADS, "threads simulating example transitions")
 
 
 def check_reset_options(options: Mapping[str, Any] | None, accepted: Iterable[str]) -> dict[str, Any]:

@@ -18,10 +18,13 @@ from gymnasium.utils import EzPickle
 from fe_envs.envs import _cheetah_params as params
 from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator, step_routing_warnings
 from fe_envs.envs._contract import (
+    MAX_FRAME_SKIP,
     STEP_BEFORE_RESET,
     check_keywords,
     check_n_example_points,
+    check_n_threads,
     check_reset_options,
+    check_size,
     spawn_generators,
 )
 
@@ -63,10 +66,14 @@ def load_state_pool(path: str = STATE_POOL) -> tuple[np.ndarray, np.ndarray]:
 def _parameter_table() -> str:
     rows = [
         f"| `{p.name}` | {p.default:g} | {p.unit} | {p.train[0]}–{p.train[1]} | "
-        f"{p.ood[0]}–{p.ood[1]} outside the training range | {p.description} |"
+        f"{p.ood[0]}–{p.ood[1]} outside the training range | {'[' if p.min_inclusive else '('}"
+        f"{p.min_ratio:g}, {p.max_ratio:g}] | {p.description} |"
         for p in params.HIDDEN_PARAMETERS
     ]
-    header = "| name | default | unit | train ratio | OOD ratio | effect |\n|---|---|---|---|---|---|"
+    header = (
+        "| name | default | unit | train ratio | OOD ratio | accepted ratio | effect |\n"
+        "|---|---|---|---|---|---|---|"
+    )
     return header + "\n" + "\n".join(rows)
 
 
@@ -113,7 +120,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
 
     ## Perturbing Function
     The transition function. Each parameter is a ratio of its default, uniform over its range (with the
-    ``-OOD`` variant, over a band outside the training range). The model is rebuilt with MjSpec when
+    ``-OOD`` variant, over a band outside the training range). Exact tasks and ``ranges`` overrides may
+    use any ratio in the accepted range; one outside it raises ``ValueError`` naming the parameter. The model is rebuilt with MjSpec when
     lengths change (a capsule's half-length, its offset and its child joint scale together; the torso
     spans -0.5r..0.5r with the head at 0.5r + 0.1 and the thighs at its ends) and total mass is kept at
     14 kg; friction and gears are edited in place.
@@ -141,9 +149,9 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     | parameter | type | default | description |
     |---|---|---|---|
     | `ranges` | `str \\| Mapping` | `"train"` | `"train"`, `"ood"`, or name → (low, high) / fixed ratio overrides (key `"base"` picks the preset they start from) |
-    | `n_example_points` | `int` | `100` | N example transitions in reset info (0 turns them off; see benchmarks/wrapper_overhead.py for MSE against N) |
-    | `n_threads` | `int \\| None` | `None` | threads simulating examples (None: up to 2, the CPU count) |
-    | `frame_skip` | `int` | `5` | physics steps per environment step |
+    | `n_example_points` | `int` | `100` | N example transitions in reset info, at most 1 000 000 (0 turns them off; see benchmarks/wrapper_overhead.py for MSE against N) |
+    | `n_threads` | `int \\| None` | `None` | threads simulating examples, 1 to 256 (None: up to 2, the CPU count) |
+    | `frame_skip` | `int` | `5` | physics steps per environment step, 1 to 1000 |
     | `forward_reward_weight` | `float` | `1.0` | as HalfCheetah-v5 |
     | `ctrl_cost_weight` | `float` | `0.1` | as HalfCheetah-v5 |
     | `reset_noise_scale` | `float` | `0.1` | as HalfCheetah-v5 |
@@ -162,7 +170,9 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
       actions raise "Action dimension mismatch"; a diverging simulation truncates the episode with
       ``info["unstable"]`` instead of continuing silently from qpos0; ``step`` before ``reset`` (or on
       a pickled copy) raises; unknown keywords are refused by name; ``n_example_points`` refuses
-      ``bool``.
+      ``bool``; sizes out of range are refused: ``n_example_points`` above 1 000 000, ``n_threads``
+      outside [1, 256] (0 and negatives were read as the default) and ``frame_skip`` outside [1, 1000];
+      so are ratios above a parameter's accepted range (10 for lengths, 100 for friction, 10 000 for gears).
     """
 
     def __init__(
@@ -182,6 +192,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         check_keywords("HalfCheetahHiPEnv", kwargs, ARGUMENTS + RENDER_ARGUMENTS)
         self._ranges = params.make_ranges(ranges)
         self.n_example_points = check_n_example_points(n_example_points)
+        n_threads = check_n_threads(n_threads)
+        frame_skip = check_size("frame_skip", frame_skip, 1, MAX_FRAME_SKIP, "physics steps per env step")
         self._builder = CheetahModelBuilder(visual=kwargs.get("render_mode") is not None)
         HalfCheetahEnv.__init__(
             self,

@@ -18,15 +18,21 @@ from gymnasium.vector.utils import batch_space
 from fe_envs.envs import _cheetah_params as params
 from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator
 from fe_envs.envs._contract import (
+    MAX_FRAME_SKIP,
     check_keywords,
     check_n_example_points,
+    check_n_threads,
     check_reset_options,
+    check_size,
     spawn_generators,
 )
 from fe_envs.envs.half_cheetah_hip import RESET_OPTIONS, load_state_pool
 
 # A world whose velocities pass this is treated as diverged, as MuJoCo C treats |qacc| > mjMAXVAL.
 DIVERGED = 1e10
+
+MAX_WORLDS = 1_000_000
+"""The most worlds one vector env may simulate."""
 
 
 def make_warp_vector_env(num_envs: int, device: str = "auto", **kwargs: Any) -> HalfCheetahHiPWarpVectorEnv:
@@ -80,9 +86,10 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     an array ``(N, 14)`` (or one vector / name → ratio mapping for every world).
 
     ## Arguments
-    ``num_envs`` (int), ``device`` (Warp device: ``"cpu"``, ``"cuda"``, ``"cuda:0"``),
-    ``max_episode_steps`` (int or None: 1000 when made through ``gym.make_vec``), and the CPU env's
-    ``ranges``, ``n_example_points``, ``n_threads``, ``frame_skip``, ``forward_reward_weight``,
+    ``num_envs`` (int, 1 to 1 000 000), ``device`` (Warp device: ``"cpu"``, ``"cuda"``, ``"cuda:0"``),
+    ``max_episode_steps`` (int >= 1 or None: 1000 when made through ``gym.make_vec``), and the CPU env's
+    ``ranges``, ``n_example_points``, ``n_threads``, ``frame_skip`` (with the same limits),
+    ``forward_reward_weight``,
     ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults, and ``examples_on_device``
     (bool, default False; see above). Rendering is not supported.
 
@@ -94,7 +101,8 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     gives the CPU env, the reference.
 
     ## Version History
-    - v0: initial release.
+    - v0: initial release. Later: sizes out of range are refused (``num_envs`` above 1 000 000, the
+      CPU env's limits), and ``n_threads`` 0 or negative is no longer read as the default.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -115,10 +123,14 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         **kwargs: Any,
     ) -> None:
         check_keywords("HalfCheetahHiPWarpVectorEnv", kwargs, ())
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"expected num_envs to be an int >= 1, received {num_envs!r}")
-        if max_episode_steps is not None and max_episode_steps < 1:
-            raise ValueError(f"expected max_episode_steps to be None or >= 1, received {max_episode_steps!r}")
+        num_envs = check_size(
+            "num_envs", num_envs, 1, MAX_WORLDS, "each world holds its own MjWarp data on the device"
+        )
+        if max_episode_steps is not None:
+            check_size("max_episode_steps", max_episode_steps, 1, 2**63 - 1, "the step counters are int64")
+        n_example_points = check_n_example_points(n_example_points)
+        n_threads = check_n_threads(n_threads)
+        frame_skip = check_size("frame_skip", frame_skip, 1, MAX_FRAME_SKIP, "physics steps per env step")
         try:
             from fe_envs.envs._warp_sim import WarpWorlds  # warp is imported only when this env is made
         except ImportError as error:
@@ -129,7 +141,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
 
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
-        self.n_example_points = check_n_example_points(n_example_points)
+        self.n_example_points = n_example_points
         self.examples_on_device = bool(examples_on_device)
         self._ranges = params.make_ranges(ranges)
         self._forward_reward_weight = forward_reward_weight

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from numbers import Integral, Real
+from numbers import Real
 from typing import Any, Literal
 
 import cv2
@@ -16,6 +16,7 @@ from fe_envs.envs._contract import (
     STEP_BEFORE_RESET,
     check_n_example_points,
     check_reset_options,
+    check_size,
     spawn_generators,
 )
 from fe_envs.envs._pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, SPRITE_OFFSET, PacmanEmulator
@@ -35,6 +36,7 @@ CROP_ROWS = 170  # the maze; below it are the score and the lives
 DEATH_PENALTY = -1.0
 #: v1: a capture also costs the capture point's dense reward this many more times (see Rewards).
 CAPTURE_STEPS = 20
+MAX_CAPTURE_STEPS = 10_000
 GOAL_BONUS = 1.0
 GOAL_RGB = (255, 0, 255)  # a colour the game never draws
 RESET_OPTIONS = ("goal",)
@@ -134,10 +136,10 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     | `obs_type` | `"pixels"`, `"ram"` | `"pixels"` | stacked 84 x 84 frames or the RAM |
     | `goal_set` | `"train"`, `"test"`, `"all"` | `"train"` | which shipped goals are drawn |
     | `function_data` | `"grid"`, `"random"` | `"grid"` | layout of the example positions |
-    | `n_example_points` | `int` | `10_000` | N (a square for `"grid"`); 0 = no data |
+    | `n_example_points` | `int` | `10_000` | N (a square for `"grid"`), at most 1 000 000; 0 = no data |
     | `repeat_action_probability` | `float` | `0.0` | sticky actions (ALE v5 rule), [0, 1) |
     | `render_mode` | `"rgb_array"`, `"human"`, `None` | `None` | `render()` gives the RGB screen with the goal drawn; `"human"` shows it in a pygame window |
-    | `capture_steps` | `int` | `20` | how many more times a capture costs the capture point's dense reward (v0: 0) |
+    | `capture_steps` | `int` | `20` | how many more times a capture costs the capture point's dense reward, 0 to 10 000 (v0: 0) |
 
     Sticky actions are off by default, as in the paper's code (a no-frameskip v4 base); 0.25 gives
     v5 behaviour, with the per-frame draws from a generator spawned from the reset seed.
@@ -158,7 +160,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
       caught is never better than trying; v0 is kept unchanged beside it.
     - v0: initial version. Later, without changing any rollout of valid inputs: the goal drawn on
       the rendered screen, `render_mode="human"`, `step` before `reset` (or on a pickled copy)
-      raises, `n_example_points` accepts numpy integers.
+      raises, `n_example_points` accepts numpy integers; `n_example_points` above 1 000 000 and
+      `capture_steps` above 10 000 are refused.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 15}
@@ -183,8 +186,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         _check_choice("function_data", function_data, ("grid", "random"))
         _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         n_example_points = check_n_example_points(n_example_points)
-        if isinstance(capture_steps, bool) or not isinstance(capture_steps, Integral) or capture_steps < 0:
-            raise ValueError(f"expected capture_steps to be an int >= 0, received {capture_steps!r}")
+        # Far beyond any useful weight; a huge one (10**400) would overflow the float reward.
+        capture_steps = check_size("capture_steps", capture_steps, 0, MAX_CAPTURE_STEPS)
         if function_data == "grid" and math.isqrt(n_example_points) ** 2 != n_example_points:
             raise ValueError(
                 f"function_data='grid' needs a square n_example_points (100 x 100 = 10000), "

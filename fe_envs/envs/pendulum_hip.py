@@ -30,21 +30,24 @@ RESET_OPTIONS = ("hidden_params",)
 
 @dataclass(frozen=True)
 class HiddenParameter:
-    """One hidden parameter: its name, Pendulum-v1's value, its unit and the training range it is drawn from."""
+    """One hidden parameter: its name, Pendulum-v1's value, its unit, the training range it is drawn from
+    (``low``, ``high``), and the range ``set_hidden_params`` accepts (``valid``: wide, physical, and such
+    that ``info["task"]``, float32, reads the value back instead of 0 or inf)."""
 
     name: str
     default: float
     unit: str
     low: float
     high: float
+    valid: tuple[float, float]
     description: str
 
 
 HIDDEN_PARAMETERS: tuple[HiddenParameter, ...] = (
-    HiddenParameter("mass", 1.0, "kg", 0.5, 2.0, "point mass at the rod's end"),
-    HiddenParameter("length", 1.0, "m", 0.5, 1.5, "rod length"),
-    HiddenParameter("gravity", 10.0, "m/s²", 5.0, 15.0, "gravitational acceleration"),
-    HiddenParameter("damping", 0.0, "N·m·s/rad", 0.0, 0.3, "viscous friction at the pivot"),
+    HiddenParameter("mass", 1.0, "kg", 0.5, 2.0, (1e-3, 1e3), "point mass at the rod's end"),
+    HiddenParameter("length", 1.0, "m", 0.5, 1.5, (1e-2, 1e2), "rod length"),
+    HiddenParameter("gravity", 10.0, "m/s²", 5.0, 15.0, (1e-2, 1e3), "gravitational acceleration"),
+    HiddenParameter("damping", 0.0, "N·m·s/rad", 0.0, 0.3, (0.0, 1e2), "viscous friction at the pivot"),
 )
 NAMES: tuple[str, ...] = tuple(p.name for p in HIDDEN_PARAMETERS)
 DEFAULTS = np.array([p.default for p in HIDDEN_PARAMETERS])
@@ -54,10 +57,12 @@ HIGH = np.array([p.high for p in HIDDEN_PARAMETERS])
 
 def _parameter_table() -> str:
     rows = [
-        f"| `{p.name}` | {p.default:g} | {p.unit} | {p.low:g}–{p.high:g} | {p.description} |"
+        f"| `{p.name}` | {p.default:g} | {p.unit} | {p.low:g}–{p.high:g} | {p.valid[0]:g}–{p.valid[1]:g} |"
+        f" {p.description} |"
         for p in HIDDEN_PARAMETERS
     ]
-    return "| name | default | unit | range | effect |\n|---|---|---|---|---|\n" + "\n".join(rows)
+    header = "| name | default | unit | range | accepted | effect |\n|---|---|---|---|---|---|\n"
+    return header + "\n".join(rows)
 
 
 def angular_acceleration(
@@ -105,7 +110,8 @@ class PendulumHiPEnv(gym.Env, EzPickle):
 
     ## Perturbing Function
     The transition function, integrated as Pendulum-v1 does (semi-implicit Euler, dt = 0.05 s, θ̇ clipped
-    to ±8): θ̈ = 3g/(2l)·sin θ + 3(u − b·θ̇)/(ml²). Each parameter is uniform over its range:
+    to ±8): θ̈ = 3g/(2l)·sin θ + 3(u − b·θ̇)/(ml²). Each parameter is uniform over its range; an exact
+    task may set any value in the accepted range, and one outside it raises ``ValueError``:
 
     {table}
 
@@ -128,14 +134,15 @@ class PendulumHiPEnv(gym.Env, EzPickle):
     ## Arguments
     | parameter | type | default | description |
     |---|---|---|---|
-    | `n_example_points` | `int` | `200` | N example transitions in reset info (0 turns them off) |
+    | `n_example_points` | `int` | `200` | N example transitions in reset info, at most 1 000 000 (0 turns them off) |
     | `render_mode` | `str \\| None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture (rod length to scale, torque as an arc); `"human"`: the same in a pygame window at 20 frames per second |
 
     ## Registered Configurations
     - ``fe/PendulumHiP-v0``: the ranges above, 200 steps.
 
     ## Version History
-    - v0: initial release.
+    - v0: initial release. Later, without changing any rollout of valid inputs: `n_example_points`
+      above 1 000 000 and hidden parameters outside their accepted range are refused.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": int(round(1 / DT))}
@@ -173,7 +180,7 @@ class PendulumHiPEnv(gym.Env, EzPickle):
 
         Raises:
             ValueError: on unknown names, a wrong shape, or a value that is not finite, or not > 0 (mass,
-                length, gravity) or >= 0 (damping).
+                length, gravity) or >= 0 (damping), or outside its accepted range (``HIDDEN_PARAMETERS``).
         """
         self.hidden_params = parse_hidden_params(value)
 
@@ -313,6 +320,12 @@ def parse_hidden_params(value: Any) -> np.ndarray:
             f"expected finite hidden_params with mass, length, gravity > 0 and damping >= 0, received "
             f"{dict(zip(NAMES, params.tolist(), strict=True))}"
         )
+    for p, v in zip(HIDDEN_PARAMETERS, params.tolist(), strict=True):
+        if not p.valid[0] <= v <= p.valid[1]:
+            raise ValueError(
+                f"expected hidden parameter {p.name!r} in [{p.valid[0]:g}, {p.valid[1]:g}] {p.unit} (the"
+                f" accepted range), received {v!r}"
+            )
     return params
 
 

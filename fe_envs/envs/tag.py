@@ -128,7 +128,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     | Parameter | Type | Default | Description |
     |---|---|---|---|
     | `adversary_set` | `str` | `"train"` | Runners to draw from: `"train"`, `"test"` or `"all"`. |
-    | `n_example_points` | `int` | `10_000` | `N` of `info["function_data"]`; `0` turns it off. |
+    | `n_example_points` | `int` | `10_000` | `N` of `info["function_data"]`, at most 1 000 000 (16 MB); `0` turns it off. |
     | `render_mode` | `str` or `None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture of the arena (walls grey, tagger red, runner blue with its last 20 positions as a line); `"human"`: the same picture in a pygame window, at 10 frames per second. |
     | `league_version` | `str` | `"v0"` | The league played: `"v0"` or `"v1"` (see the table above). |
 
@@ -140,7 +140,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     ## Version History
     - v0: Initial version: 16-runner league (11 train, 5 test) evolved by
       `scripts/train_league.py`. Later, without changing any rollout of valid inputs: actions
-      outside `[0, 1]` are clipped instead of rejected; `render_mode` `"rgb_array"` and `"human"`.
+      outside `[0, 1]` are clipped instead of rejected; `render_mode` `"rgb_array"` and `"human"`;
+      `n_example_points` above 1 000 000 is refused.
       Since v1 exists, v0 keeps its league file, runners, split and shipped encoder (`tag_po.pt`):
       every v0 rollout is what it was; only `gym.make("fe/TagPO-v0")` now logs Gymnasium's
       deprecation warning that a newer version exists.
