@@ -155,7 +155,7 @@ def test_action_history_survives_a_safe_checkpoint_and_replays_the_envs(tmp_path
         seen.append(obs)
     path = tmp_path / "history.pt"
     torch.save({"history": history.state_dict()}, path)
-    next_draw = envs.action_space.sample()
+    next_draws = np.stack([envs.action_space.sample() for _ in range(20)])
 
     replayed = gym.make_vec("CartPole-v1", num_envs=2, vectorization_mode="sync")
     restored = ckpt.ActionHistory(replayed.action_space, seed=0)
@@ -165,4 +165,5 @@ def test_action_history_survives_a_safe_checkpoint_and_replays_the_envs(tmp_path
     last = restored.replay(replayed, lambda _o, _a, next_obs, *_: steps.append(next_obs))
     np.testing.assert_array_equal(np.stack(steps), np.stack(seen))
     np.testing.assert_array_equal(last, obs)
-    np.testing.assert_array_equal(replayed.action_space.sample(), next_draw)  # the random stream goes on
+    # The random stream goes on (20 draws: one draw of 2 binary actions would match by chance 1 in 4).
+    np.testing.assert_array_equal(np.stack([replayed.action_space.sample() for _ in range(20)]), next_draws)

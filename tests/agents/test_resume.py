@@ -88,10 +88,12 @@ def test_ppo_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
         assert_same_tensors(*(end["state_dicts"][name] for end in ends))
 
 
-@pytest.mark.parametrize("context", ["none", "transformer"])
-def test_dqn_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
-    # Boltzmann exploration: an epsilon schedule depends on --total-timesteps, which the parts differ in.
-    flags = [*DQN, "--exploration", "boltzmann", "--eval-every", "0", "--save-model"]
+@pytest.mark.parametrize(("context", "exploration"), [("none", "epsilon"), ("transformer", "boltzmann")])
+def test_dqn_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context, exploration):
+    # Exploration that does not depend on --total-timesteps, which the parts differ in: Boltzmann, or a
+    # constant epsilon, whose random actions after the resume come from the action space's random stream.
+    flags = [*DQN, "--exploration", exploration, "--start-e", "0.5", "--end-e", "0.5"]
+    flags += ["--eval-every", "0", "--save-model"]
     if context == "transformer":  # the current episodes' example sets come back with the replay
         flags += ["--env-id", "fe/MsPacmanGoal-v1", "--context", "transformer", "--n-example-points", "16"]
         flags += ["--relabel-goals", "4", *TINY_TRANSFORMER]
@@ -115,7 +117,9 @@ def test_dqn_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
         assert_same_tensors(*(end["state_dicts"][name] for end in ends))
     adam = [[s["exp_avg"] for s in end["state_dicts"]["optimizer"]["state"].values()] for end in ends]
     assert all(torch.equal(a, b) for a, b in zip(*adam, strict=True))
-    assert torch.equal(*(end["state_dicts"]["actions"]["actions"] for end in ends))
+    actions = [end["state_dicts"]["actions"]["actions"] for end in ends]
+    assert len(torch.unique(actions[1][25:])) > 2  # explored after the resume, not one greedy action
+    assert torch.equal(*actions)
 
 
 def test_dqn_resumes_a_checkpoint_without_actions_with_new_episodes(tmp_path):
