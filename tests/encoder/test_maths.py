@@ -167,6 +167,25 @@ def test_a_large_lambda_is_the_ridge_solution(layout):
     np.testing.assert_allclose(stream.coefficients, expected, rtol=1e-4, atol=1e-6)
 
 
+def test_streaming_follows_the_encoder_after_its_weights_change():
+    # The stream keeps a numpy copy of the weights, retaken at reset only when they changed: after a load
+    # (in place, as training's optimiser steps are) the next function must be encoded with the new basis.
+    encoder = make_encoder()
+    rng = np.random.default_rng(8)
+    xs = rng.normal(size=(30, 2)).astype(np.float32)
+    ys = rng.normal(size=(30, 3)).astype(np.float32)
+    stream = StreamingCoefficients(encoder)
+    stream.update(xs, ys)
+    before = stream.coefficients
+    torch.manual_seed(1)
+    encoder.load_state_dict(FunctionEncoder(**encoder.config).state_dict())
+    stream.reset()
+    stream.update(xs, ys)
+    after = encoder.compute_coefficients(xs, ys)
+    assert not np.allclose(before, after, atol=1e-2)
+    np.testing.assert_allclose(stream.coefficients, after, rtol=1e-3, atol=1e-4)
+
+
 def test_streaming_rejects_bad_points_and_keeps_what_it_had():
     encoder = make_encoder()
     stream = StreamingCoefficients(encoder)

@@ -19,15 +19,21 @@ def stub(length: int) -> gym.Env:
     return gym.wrappers.TimeLimit(LinearTaskEnv(n_example_points=16), max_episode_steps=length)
 
 
+@pytest.mark.parametrize("normalize", [True, False], ids=["normalized", "raw"])
 @pytest.mark.parametrize("autoreset", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=str)
-def test_staggered_resets_re_encode_only_the_envs_that_reset(autoreset):
+def test_staggered_resets_re_encode_only_the_envs_that_reset(autoreset, normalize):
     torch.manual_seed(0)
     encoder = FunctionEncoder(2, 1, n_basis=4, hidden_size=16, n_layers=1)
+    # Training statistics that make normalising visible (an untrained encoder's are 0 and 1).
+    encoder.coefficient_mean.fill_(0.5)
+    encoder.coefficient_std.fill_(2.0)
     batched = FunctionEncodingVectorWrapper(
-        SyncVectorEnv([lambda n=n: stub(n) for n in EPISODE_LENGTHS], autoreset_mode=autoreset), encoder
+        SyncVectorEnv([lambda n=n: stub(n) for n in EPISODE_LENGTHS], autoreset_mode=autoreset),
+        encoder,
+        normalize=normalize,
     )
     per_env = SyncVectorEnv(
-        [lambda n=n: FunctionEncodingWrapper(stub(n), encoder) for n in EPISODE_LENGTHS],
+        [lambda n=n: FunctionEncodingWrapper(stub(n), encoder, normalize=normalize) for n in EPISODE_LENGTHS],
         autoreset_mode=autoreset,
     )
     obs_a, info_a = batched.reset(seed=0)
