@@ -238,7 +238,10 @@ FAMILIES: tuple[Family, ...] = (
     Family(
         name="pendulum_hip",
         entry_point="fe_envs.envs.pendulum_hip:PendulumHiPEnv",
-        registrations=(Registration("fe/PendulumHiP-v0", 200),),
+        registrations=(
+            Registration("fe/PendulumHiP-v0", 200),
+            Registration("fe/PendulumHiP-OOD-v0", 200, {"ranges": "ood"}),
+        ),
         n=4,
         m=3,
         task_dim=4,
@@ -252,7 +255,8 @@ FAMILIES: tuple[Family, ...] = (
             n_queries=400,
             n_test_functions=50,
         ),
-        eval_splits={"train": (None, {})},
+        eval_splits={"train": (None, {}), "ood": ("fe/PendulumHiP-OOD-v0", {})},
+        ood_id="fe/PendulumHiP-OOD-v0",
     ),
 )
 

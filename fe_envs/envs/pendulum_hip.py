@@ -41,28 +41,53 @@ class HiddenParameter:
     high: float
     valid: tuple[float, float]
     description: str
+    ood: tuple[float, float] = (0.0, 0.0)  # fe/PendulumHiP-OOD-v0 draws from here, outside (low, high)
 
 
 HIDDEN_PARAMETERS: tuple[HiddenParameter, ...] = (
-    HiddenParameter("mass", 1.0, "kg", 0.5, 2.0, (1e-3, 1e3), "point mass at the rod's end"),
-    HiddenParameter("length", 1.0, "m", 0.5, 1.5, (1e-2, 1e2), "rod length"),
-    HiddenParameter("gravity", 10.0, "m/s²", 5.0, 15.0, (1e-2, 1e3), "gravitational acceleration"),
-    HiddenParameter("damping", 0.0, "N·m·s/rad", 0.0, 0.3, (0.0, 1e2), "viscous friction at the pivot"),
+    HiddenParameter("mass", 1.0, "kg", 0.5, 2.0, (1e-3, 1e3), "point mass at the rod's end", (0.3, 3.0)),
+    HiddenParameter("length", 1.0, "m", 0.5, 1.5, (1e-2, 1e2), "rod length", (0.35, 2.0)),
+    HiddenParameter(
+        "gravity", 10.0, "m/s²", 5.0, 15.0, (1e-2, 1e3), "gravitational acceleration", (3.0, 20.0)
+    ),
+    HiddenParameter(
+        "damping", 0.0, "N·m·s/rad", 0.0, 0.3, (0.0, 1e2), "viscous friction at the pivot", (0.0, 0.5)
+    ),
 )
 NAMES: tuple[str, ...] = tuple(p.name for p in HIDDEN_PARAMETERS)
 DEFAULTS = np.array([p.default for p in HIDDEN_PARAMETERS])
 LOW = np.array([p.low for p in HIDDEN_PARAMETERS])
 HIGH = np.array([p.high for p in HIDDEN_PARAMETERS])
+OOD_LOW = np.array([p.ood[0] for p in HIDDEN_PARAMETERS])
+OOD_HIGH = np.array([p.ood[1] for p in HIDDEN_PARAMETERS])
+RANGES = ("train", "ood")
 
 
 def _parameter_table() -> str:
     rows = [
-        f"| `{p.name}` | {p.default:g} | {p.unit} | {p.low:g}–{p.high:g} | {p.valid[0]:g}–{p.valid[1]:g} |"
-        f" {p.description} |"
+        f"| `{p.name}` | {p.default:g} | {p.unit} | {p.low:g}–{p.high:g} | {_ood_bands(p)} |"
+        f" {p.valid[0]:g}–{p.valid[1]:g} | {p.description} |"
         for p in HIDDEN_PARAMETERS
     ]
-    header = "| name | default | unit | range | accepted | effect |\n|---|---|---|---|---|---|\n"
+    header = (
+        "| name | default | unit | range | OOD range | accepted | effect |\n|---|---|---|---|---|---|---|\n"
+    )
     return header + "\n".join(rows)
+
+
+def _ood_bands(p: HiddenParameter) -> str:
+    bands = [f"{lo:g}–{hi:g}" for lo, hi in ((p.ood[0], p.low), (p.high, p.ood[1])) if hi > lo]
+    return " and ".join(bands)
+
+
+def sample_ood(rng: np.random.Generator) -> np.ndarray:
+    """One draw of every parameter uniform over its OOD bands, [ood_low, low) and (high, ood_high].
+
+    One uniform number per parameter, as the training draw uses, mapped through the bands' joint length.
+    """
+    below, above = LOW - OOD_LOW, OOD_HIGH - HIGH
+    t = rng.uniform(size=len(LOW)) * (below + above)
+    return np.where(t < below, OOD_LOW + t, HIGH + (t - below))
 
 
 def angular_acceleration(
@@ -110,8 +135,9 @@ class PendulumHiPEnv(gym.Env, EzPickle):
 
     ## Perturbing Function
     The transition function, integrated as Pendulum-v1 does (semi-implicit Euler, dt = 0.05 s, θ̇ clipped
-    to ±8): θ̈ = 3g/(2l)·sin θ + 3(u − b·θ̇)/(ml²). Each parameter is uniform over its range; an exact
-    task may set any value in the accepted range, and one outside it raises ``ValueError``:
+    to ±8): θ̈ = 3g/(2l)·sin θ + 3(u − b·θ̇)/(ml²). Each parameter is uniform over its range (with
+    ``ranges="ood"``: over its OOD range, outside the training one); an exact task may set any value in
+    the accepted range, and one outside it raises ``ValueError``:
 
     {table}
 
@@ -134,23 +160,31 @@ class PendulumHiPEnv(gym.Env, EzPickle):
     ## Arguments
     | parameter | type | default | description |
     |---|---|---|---|
+    | `ranges` | `str` | `"train"` | `"train"` draws each parameter from its range, `"ood"` from its OOD range |
     | `n_example_points` | `int` | `200` | N example transitions in reset info, at most 1 000 000 (0 turns them off) |
     | `render_mode` | `str \\| None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture (rod length to scale, torque as an arc); `"human"`: the same in a pygame window at 20 frames per second |
 
     ## Registered Configurations
     - ``fe/PendulumHiP-v0``: the ranges above, 200 steps.
+    - ``fe/PendulumHiP-OOD-v0``: ``ranges="ood"``, 200 steps: every parameter outside its training range.
 
     ## Version History
     - v0: initial release. Later, without changing any rollout of valid inputs: `n_example_points`
-      above 1 000 000 and hidden parameters outside their accepted range are refused.
+      above 1 000 000 and hidden parameters outside their accepted range are refused; the `ranges`
+      argument and fe/PendulumHiP-OOD-v0 added (the default draws are unchanged).
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": int(round(1 / DT))}
 
-    def __init__(self, n_example_points: int = 200, render_mode: str | None = None) -> None:
+    def __init__(
+        self, n_example_points: int = 200, render_mode: str | None = None, ranges: str = "train"
+    ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"expected render_mode in {(None, *RENDER_MODES)}, received {render_mode!r}")
-        EzPickle.__init__(self, n_example_points=n_example_points, render_mode=render_mode)
+        if ranges not in RANGES:
+            raise ValueError(f"expected ranges in {RANGES}, received {ranges!r}")
+        EzPickle.__init__(self, n_example_points=n_example_points, render_mode=render_mode, ranges=ranges)
+        self.ranges = ranges
         self.n_example_points = check_n_example_points(n_example_points)
         self.render_mode = render_mode
         high = np.array([1.0, 1.0, MAX_SPEED], dtype=np.float32)
@@ -158,7 +192,8 @@ class PendulumHiPEnv(gym.Env, EzPickle):
         self.action_space = spaces.Box(-MAX_TORQUE, MAX_TORQUE, shape=(1,), dtype=np.float32)
         self.hidden_param_names: tuple[str, ...] = NAMES
         # The space info["task"] lies in (every fe_envs env declares one; the oracle wrapper reads it).
-        self.task_space = spaces.Box(LOW.astype(np.float32), HIGH.astype(np.float32), dtype=np.float32)
+        low, high = (LOW, HIGH) if ranges == "train" else (OOD_LOW, OOD_HIGH)
+        self.task_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         self.hidden_params = DEFAULTS.copy()
         self._state: np.ndarray | None = None  # (θ, θ̇)
         self._last_torque = 0.0
@@ -172,8 +207,8 @@ class PendulumHiPEnv(gym.Env, EzPickle):
         return self.hidden_params.astype(np.float32)
 
     def sample_hidden_params(self, rng: np.random.Generator) -> np.ndarray:
-        """One draw of the hidden parameters, float64 (4,), each uniform over its range, using ``rng``."""
-        return rng.uniform(LOW, HIGH)
+        """One draw of the hidden parameters, float64 (4,), each uniform over its range (``ranges``)."""
+        return rng.uniform(LOW, HIGH) if self.ranges == "train" else sample_ood(rng)
 
     def set_hidden_params(self, value: Any) -> None:
         """Sets the dynamics: 4 values in the order of ``hidden_param_names``, or a name → value mapping.

@@ -27,6 +27,10 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         observation: ``"auto"`` (the default: ``"concat"`` for a 1-D Box, ``"dict"`` otherwise),
             ``"concat"`` (the task appended) or ``"dict"`` (``{"observation": obs, "context": task}``,
             the key FunctionEncodingWrapper uses too).
+        task_scale: ``(mean, std)``, each a number or an array of the task's shape: the task enters the
+            observation as ``(task - mean) / std``, standardised like the FE wrapper's coefficients, so
+            that a comparison of the two measures information, not input scaling. None: the raw task
+            (``info["task"]`` is always raw).
 
     Example:
         >>> import gymnasium as gym
@@ -38,8 +42,10 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         ((31,), True)
     """
 
-    def __init__(self, env: gym.Env, *, observation: str = "auto") -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, observation=observation)
+    def __init__(
+        self, env: gym.Env, *, observation: str = "auto", task_scale: tuple[Any, Any] | None = None
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, observation=observation, task_scale=task_scale)
         gym.ObservationWrapper.__init__(self, env)
         task_space = getattr(env.unwrapped, "task_space", None)
         if not isinstance(task_space, spaces.Box) or len(task_space.shape) != 1:
@@ -47,6 +53,10 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
                 f"the oracle needs env.unwrapped.task_space, a 1-D Box describing info['task']; "
                 f"{env.unwrapped} has {task_space!r}"
             )
+        self._mean, self._std = _task_scale(task_scale, task_space.shape)
+        if task_scale is not None:
+            big = float(np.finfo(np.float32).max)
+            task_space = spaces.Box(-big, big, task_space.shape, np.float32)
         self._layout = ContextLayout(env.observation_space, task_space, observation, "TaskContextWrapper")
         self.observation_mode = self._layout.mode
         self.observation_space = self._layout.space
@@ -61,11 +71,22 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         task = np.asarray(info["task"], np.float32).reshape(-1)
         if task.shape != self._task.shape:
             raise ValueError(f"info['task'] has shape {task.shape}, expected {self._task.shape}")
-        self._task = task
+        self._task = ((task - self._mean) / self._std).astype(np.float32)
         return self.observation(obs), info
 
     def observation(self, observation: Any) -> Any:
         return self._layout.combine(observation, self._task)
+
+
+def _task_scale(task_scale: tuple[Any, Any] | None, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    if task_scale is None:
+        return np.zeros(shape, np.float32), np.ones(shape, np.float32)
+    if not isinstance(task_scale, tuple | list) or len(task_scale) != 2:
+        raise ValueError(f"task_scale must be (mean, std); received {task_scale!r}")
+    mean, std = (np.broadcast_to(np.asarray(v, np.float64), shape) for v in task_scale)
+    if not (np.isfinite(mean).all() and np.isfinite(std).all() and (std > 0).all()):
+        raise ValueError(f"task_scale needs a finite mean and a finite std > 0; received {task_scale!r}")
+    return mean.astype(np.float32), std.astype(np.float32)
 
 
 class NoContextWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
