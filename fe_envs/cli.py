@@ -1,4 +1,4 @@
-"""The ``fe-envs`` command."""
+"""The ``fe-envs`` command: the quickstart, multi-function datasets, and the shipped encoders' recipes."""
 
 from __future__ import annotations
 
@@ -42,15 +42,38 @@ def _fraction(text: str) -> float:
     return value
 
 
+class _DefaultsHelp(argparse.HelpFormatter):
+    """Help that states each option's default, where it has one worth stating."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        unstated = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        if unstated or "(default" in text or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``fe-envs`` command."""
     positive_int, count = _number(int, 1, False), _number(int, 0, False)
-    parser = argparse.ArgumentParser(prog="fe-envs", description=__doc__)
+    defaults = _DefaultsHelp
+    parser = argparse.ArgumentParser(
+        prog="fe-envs",
+        description="Zero-shot RL with function encoders: train a function encoder and see what it buys "
+        "(quickstart), write multi-function datasets of an environment family (collect), or retrain a "
+        "shipped encoder with its recipe (train-encoder). `fe-envs COMMAND --help` for each.",
+    )
     commands = parser.add_subparsers(dest="command", required=True)
-    quick = commands.add_parser("quickstart", help="train a function encoder on a built-in family")
+    threads_help = "torch threads (0: torch's default, every core; one is fastest on a shared CPU)"
+    quick = commands.add_parser(
+        "quickstart", help="train a function encoder on a built-in family", formatter_class=defaults
+    )
     quick.add_argument("--steps", type=positive_int, default=1000, help="gradient steps per model")
-    quick.add_argument("--seed", type=count, default=0)
-    gather = commands.add_parser("collect", help="write a multi-function dataset (.npz)")
+    quick.add_argument("--seed", type=count, default=0, help="seeds the data and the networks")
+    quick.add_argument("--threads", type=count, default=1, help=threads_help)
+    gather = commands.add_parser(
+        "collect", help="write a multi-function dataset (.npz)", formatter_class=defaults
+    )
     gather.add_argument("env_id", help="e.g. fe/HalfCheetahHiP-v0")
     gather.add_argument("--out", required=True, help="the .npz file to write")
     gather.add_argument("--functions", type=positive_int, default=200, help="F, functions (tasks)")
@@ -58,8 +81,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     gather.add_argument(
         "--ood-functions", type=count, default=0, help="extra functions from the -OOD variant"
     )
-    gather.add_argument("--test-fraction", type=_fraction, default=0.5)
-    gather.add_argument("--seed", type=count, default=0)
+    gather.add_argument(
+        "--test-fraction", type=_fraction, default=0.5, help="share of the functions held out as the test set"
+    )
+    gather.add_argument("--seed", type=count, default=0, help="seeds the tasks and the inputs")
     gather.add_argument(
         "--ray",
         action="store_true",
@@ -69,7 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     gather.add_argument(
         "--num-workers", type=positive_int, default=None, help="with --ray: K workers (default: every CPU)"
     )
-    trainer = commands.add_parser("train-encoder", help="train an encoder with a shipped encoder's recipe")
+    trainer = commands.add_parser(
+        "train-encoder", help="train an encoder with a shipped encoder's recipe", formatter_class=defaults
+    )
     trainer.add_argument("env_id", help="e.g. fe/HalfCheetahHiP-v0")
     where = trainer.add_mutually_exclusive_group()
     where.add_argument(
@@ -85,10 +112,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="overwrite the encoder shipped inside the package (fe_envs/assets/encoders)",
     )
-    trainer.add_argument("--seed", type=count, default=0)
+    trainer.add_argument("--seed", type=count, default=0, help="seeds the data and the network")
     trainer.add_argument(
         "--scale", type=_number(float, 0.0, True), default=1.0, help="multiplies steps and functions"
     )
+    trainer.add_argument("--threads", type=count, default=1, help=threads_help)
     args = parser.parse_args(argv)
     try:
         # SIGTERM raises like Ctrl-C, so interrupted runs release their locks and remove temporary files.
@@ -100,12 +128,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def _check_env_id(env_id: str) -> None:
+    # Before gym.make: a typo or a foreign id is one line naming the choices, not gymnasium's traceback.
+    from fe_envs.catalog import family_of
+
+    family_of(env_id)
+
+
 def _run(args: argparse.Namespace) -> None:
     if args.command == "quickstart":
+        import torch
+
         from fe_envs.quickstart import main as quickstart
 
-        quickstart(n_steps=args.steps, seed=args.seed)
+        quickstart(n_steps=args.steps, seed=args.seed, threads=args.threads or torch.get_num_threads())
     elif args.command == "collect":
+        _check_env_id(args.env_id)
         if args.num_workers is not None and not args.ray:
             raise ValueError("--num-workers needs --ray")
         # Before the imports and the work: a bad output path fails in the first second.
@@ -126,12 +164,17 @@ def _run(args: argparse.Namespace) -> None:
         shapes = ", ".join(f"{k} {v.shape}" for k, v in data.items() if v.ndim)
         print(f"wrote {args.out}: {shapes}")
     elif args.command == "train-encoder":
+        _check_env_id(args.env_id)
         if not args.replace_shipped:
             check_writable_dir(args.out_dir)
+        import torch
+
         from fe_envs.train_encoder import main as train_encoder
         from fe_envs.wrappers.pretrained import ENCODER_DIR
 
         out_dir = os.path.normpath(ENCODER_DIR) if args.replace_shipped else args.out_dir
+        if args.threads:
+            torch.set_num_threads(args.threads)
         train_encoder(args.env_id, out_dir, args.seed, args.scale, replace_shipped=args.replace_shipped)
 
 

@@ -31,6 +31,7 @@ def run(
     n_examples: int = 20,
     seed: int = 0,
     progress: bool = True,
+    threads: int = 1,
 ) -> QuickstartResult:
     """Trains the three models and evaluates them on 200 held-out functions.
 
@@ -39,19 +40,20 @@ def run(
         n_examples: example points the encoders get from each held-out function.
         seed: seeds data and initialisation.
         progress: show progress bars.
+        threads: torch threads while training (these networks are small: one thread is faster than two
+            fighting over a busy machine).
     """
     from fe_envs.encoder.training import check_steps
 
     check_steps(n_steps)
     if n_examples < 1 or n_examples >= 100:
         raise ValueError(f"n_examples must be in [1, 99] (each function has 100 points), got {n_examples!r}")
-    # These networks are small: one thread is faster than two fighting over a busy machine.
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:
         return _run(n_steps, n_examples, seed, progress)
     finally:
-        torch.set_num_threads(threads)
+        torch.set_num_threads(before)
 
 
 def _run(n_steps: int, n_examples: int, seed: int, progress: bool) -> QuickstartResult:
@@ -106,11 +108,11 @@ def cheetah_identification(n_tasks: int = 4, seed: int = 100) -> np.ndarray | No
     return errors
 
 
-def main(n_steps: int = 1000, seed: int = 0) -> QuickstartResult:
+def main(n_steps: int = 1000, seed: int = 0, threads: int = 1) -> QuickstartResult:
     """Runs the quickstart and prints a table."""
     print("fe-envs quickstart: functions f(x) = a x^2 + b x + c + 3 + 2 sin(4x), a, b, c ~ U(-3, 3)")
     print("Each model trains on 1000 functions; the encoders see 20 example points of each new one.")
-    result = run(n_steps=n_steps, seed=seed)
+    result = run(n_steps=n_steps, seed=seed, threads=threads)
     print(f"\n{'model':<10} {'held-out MSE':>13} {'train s':>8}")
     for name in ("MLP", "FE", "FE + MLP"):
         print(f"{name:<10} {result.mse[name]:>13.5f} {result.seconds[name]:>8.1f}")

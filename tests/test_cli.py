@@ -264,3 +264,30 @@ def test_collect_killed_while_writing_leaves_the_old_dataset(tmp_path, kill):
     np.testing.assert_array_equal(load(out)["seed"], 0)
     if kill == signal.SIGTERM:
         assert sorted(os.listdir(tmp_path)) == ["data.npz"]
+
+
+@pytest.mark.parametrize("command", ["collect", "train-encoder"])
+@pytest.mark.parametrize("env_id", ["fe/Nope-v0", "CartPole-v1", "HalfCheetah-v5"])
+def test_an_id_fe_envs_does_not_register_is_one_line_naming_the_ids(capsys, tmp_path, command, env_id):
+    extra = ["--out", str(tmp_path / "x.npz")] if command == "collect" else ["--out", str(tmp_path)]
+    assert cli.main([command, env_id, *extra]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"fe-envs {command}: error: expected an fe_envs id" in err and "fe/PendulumHiP-v0" in err
+    assert os.listdir(tmp_path) == []
+
+
+def test_help_states_defaults_and_the_thread_flags(capsys):
+    for command, expected in (
+        ("collect", ["--points POINTS       D, inputs per function (default: 5000)", "(default: 0.5)"]),
+        ("train-encoder", ["--threads THREADS", "(default: 1)"]),
+        ("quickstart", ["--threads THREADS", "(default: 1000)"]),
+    ):
+        with pytest.raises(SystemExit):
+            cli.main([command, "--help"])
+        out = capsys.readouterr().out
+        assert all(text in out for text in expected), out
+        assert "(default: None)" not in out
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    assert "The ``fe-envs`` command" not in capsys.readouterr().out
