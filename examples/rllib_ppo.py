@@ -1,4 +1,4 @@
-"""RLlib PPO on fe/TagPO-v0 with function-encoder context, evaluated on the five held-out runners.
+"""RLlib PPO on fe/TagPO-v1 with function-encoder context, evaluated on the 24 held-out runners.
 
 Trains against the league's training runners on --env-runners EnvRunner processes, and after every
 iteration evaluates on the held-out runners (``split="test"``), which training never sees. A tiny budget
@@ -35,12 +35,13 @@ def main() -> None:
 
     # The encoder travels to every runner as a path; each runner builds its envs with the registered
     # creator (fe_envs.integrations.ray.tag_po_env).
-    env_config = {"context": args.context}
+    # 200 of the runner's actions per reset: the env's default 10,000 cost 0.3 s a reset on CPU.
+    env_config = {"context": args.context, "env_kwargs": {"n_example_points": 200}}
     if args.encoder is not None:
         env_config["encoder"] = args.encoder
     config = (
         PPOConfig()
-        .environment("fe/TagPO-v0", env_config=env_config)
+        .environment("fe/TagPO-v1", env_config=env_config)
         .env_runners(num_env_runners=args.env_runners, num_envs_per_env_runner=1)
         .training(
             train_batch_size_per_learner=args.batch,
