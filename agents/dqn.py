@@ -58,7 +58,7 @@ class Args(contexts.TransformerArgs, RunArgs):
     """fe/MsPacmanGoal only: the 128-byte RAM (MLP) or 4 stacked 84x84 frames (Nature CNN)"""
     n_example_points: int | None = None
     """fe with examples, transformer: example points per reset (a square for Ms. Pac-Man's grid; default:
-    the env's for fe, 196 for transformer)"""
+    the env's for fe (200 on tag), 196 for transformer)"""
     head: Literal["plain", "psi"] = "plain"
     """plain: Q(s, c) from the concatenation; psi: Q(s, a, c) = sum_k psi_{a,k}(s, c) c~_k, c~ = (1, c)"""
 

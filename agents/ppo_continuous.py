@@ -49,7 +49,8 @@ class Args(contexts.TransformerArgs, RunArgs):
     env_id: str = "fe/HalfCheetahHiP-v0"
     """any id of fe_envs.catalog with Box actions (cheetah, tag, pendulum)"""
     n_example_points: int | None = None
-    """fe with examples: example points per reset (default: the environment's default)"""
+    """fe with examples: example points per reset (default: 200 on tag, whose env default of 10,000 costs
+    0.32 s a reset to encode on CPU; the environment's default elsewhere)"""
 
     total_timesteps: int = 1_000_000
     """total timesteps of the experiment"""

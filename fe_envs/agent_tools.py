@@ -84,7 +84,8 @@ def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, A
     Example data is only read at reset, by the encoder or the transformer, so it is turned off
     (``n_example_points=0``) unless the context is ``fe`` from examples or ``transformer`` (default
     ``fe_envs.contexts.TRANSFORMER_EXAMPLES`` points, rounded down to a square where the family needs
-    one: 196 on Ms. Pac-Man's grid); ``--n-example-points`` and ``--max-episode-steps`` apply where
+    one: 196 on Ms. Pac-Man's grid; for ``fe``: the family's ``agent_example_points`` where it sets one,
+    200 on tag, else the env's default); ``--n-example-points`` and ``--max-episode-steps`` apply where
     given, and the family's ``agent_options`` (e.g. ``obs_type``) are taken from ``args``.
     """
     family = family_of(env_id)
@@ -97,6 +98,8 @@ def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, A
         out["n_example_points"] = 0
     elif args.n_example_points is not None:
         out["n_example_points"] = args.n_example_points
+    elif family.agent_example_points is not None:
+        out["n_example_points"] = family.agent_example_points
     if args.max_episode_steps is not None:
         out["max_episode_steps"] = args.max_episode_steps
     return out

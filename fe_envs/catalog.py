@@ -86,6 +86,9 @@ class Family:
             name (e.g. DQN's ``obs_type`` for Ms. Pac-Man).
         vector_entry_point: ``"module:Class"`` of a batched vector env for ``gym.make_vec``, or None.
         square_examples: ``n_example_points`` must be a square (Ms. Pac-Man's grid of example points).
+        agent_example_points: the agents' example points per reset for ``--context fe`` when
+            ``--n-example-points`` is not given, where the env's own default is slow to encode on every
+            reset (None: the env's default).
     """
 
     name: str
@@ -102,6 +105,7 @@ class Family:
     agent_options: tuple[str, ...] = ()
     vector_entry_point: str | None = None
     square_examples: bool = False
+    agent_example_points: int | None = None
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -174,6 +178,9 @@ FAMILIES: tuple[Family, ...] = (
             "train": (None, {"adversary_set": "train"}),
             "test": (None, {"adversary_set": "test"}),
         },
+        # The env's 10,000 runner actions take 0.32 s to encode at every reset on CPU (an agent at 130
+        # steps/s instead of 370); 200 is what the tag studies give both the encoder and the transformer.
+        agent_example_points=200,
     ),
     # League v1 (fe/TagPO-v1): the same game against a league large enough to test runners never trained
     # against. Its own family: another league size (info["task"]) and its own encoder; v0 is as it was.
@@ -202,6 +209,9 @@ FAMILIES: tuple[Family, ...] = (
             "train": (None, {"adversary_set": "train"}),
             "test": (None, {"adversary_set": "test"}),
         },
+        # The env's 10,000 runner actions take 0.32 s to encode at every reset on CPU (an agent at 130
+        # steps/s instead of 370); 200 is what the tag studies give both the encoder and the transformer.
+        agent_example_points=200,
     ),
     Family(
         name="ms_pacman_goal",

@@ -53,6 +53,10 @@ def test_env_kwargs_turn_off_unread_examples_and_forward_the_familys_options():
         assert kwargs == {"n_example_points": 0}
     kwargs = agent_tools.env_kwargs(args(n_example_points=7, max_episode_steps=9), "fe/TagPO-v0", {})
     assert kwargs == {"n_example_points": 7, "max_episode_steps": 9}
+    # Tag's env holds 10,000 runner actions, slow to encode every reset: the agents default to 200.
+    for env_id in ("fe/TagPO-v0", "fe/TagPO-v1"):
+        assert agent_tools.env_kwargs(args(), env_id, {}) == {"n_example_points": 200}
+    assert agent_tools.env_kwargs(args(), "fe/HalfCheetahHiP-v0", {}) == {}
 
 
 def test_a_new_family_trains_its_encoder_through_the_catalog_alone(tmp_path):
