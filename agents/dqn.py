@@ -303,6 +303,7 @@ def greedy(q_network: Agent, dims, device: torch.device):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    setup = tools.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
     device, resumed, start_iteration = tools.load_resumed(args)
     unit = f"vector step ({args.num_envs} envs)"
     num_iterations = ckpt.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
@@ -431,6 +432,7 @@ if __name__ == "__main__":
         obs, reset_infos = envs.reset(seed=env_seed)
         envs.action_space.seed(env_seed)
         start_episodes(reset_infos, every_env)
+    setup.done()
     for iteration in range(start_iteration + 1, num_iterations + 1):
         global_step += args.num_envs
         base, ctx = tools.split_obs(obs, *dims)

@@ -128,6 +128,11 @@ class Args(contexts.TransformerArgs, RunArgs):
 def rescale_actions(env: gym.Env) -> gym.Env:
     """The last wrappers of the stack (fe_envs.agent_tools.make_env has the rest): the policy acts in
     [-1, 1] whatever the box (tag's is [0, 1], the pendulum's [-2, 2]); float32 bounds keep Box quiet."""
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise ValueError(
+            f"ppo_continuous.py needs Box actions; {env.spec.id if env.spec else env} has "
+            f"{env.action_space} (Discrete actions: agents/dqn.py)"
+        )
     env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
     return gym.wrappers.ClipAction(env)
 
@@ -245,6 +250,7 @@ def greedy_policy(agent: Agent, device: torch.device):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    setup = tools.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
     device, resumed, start_iteration = tools.load_resumed(args)
@@ -358,6 +364,7 @@ if __name__ == "__main__":
             return episodes.contexts(agent.context_net, torch.as_tensor(episodes.row))
 
     final_eval = None
+    setup.done()
     for iteration in range(start_iteration + 1, args.num_iterations + 1):
         if args.anneal_lr:
             frac = 1.0 - (iteration - 1.0) / args.num_iterations

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import MISSING, asdict, dataclass, field, fields
@@ -76,6 +77,36 @@ class RunArgs:
     """the Weights & Biases project"""
     wandb_entity: str | None = None
     """the Weights & Biases team (default: your own)"""
+
+
+class _SetupErrors:
+    """While an agent sets up (flags, ids, budgets, envs), a ValueError or TypeError is the user's
+    mistake: it prints as one line, ``agents/x.py: error: ...``, and exits with status 2 (argparse's),
+    instead of a traceback. Training errors keep their tracebacks (``done()`` restores the hook), and so
+    does everything with ``FE_ENVS_TRACEBACK=1``."""
+
+    def __init__(self) -> None:
+        self._previous = sys.excepthook
+
+    def _hook(self, kind: type[BaseException], error: BaseException, traceback: Any) -> None:
+        if issubclass(kind, ValueError | TypeError) and not os.environ.get("FE_ENVS_TRACEBACK"):
+            print(f"{sys.argv[0]}: error: {error}", file=sys.stderr)
+            sys.stderr.flush()
+            os._exit(2)  # the exit status argparse gives a bad flag; atexit handlers have nothing to save yet
+        self._previous(kind, error, traceback)
+
+    def start(self) -> _SetupErrors:
+        sys.excepthook = self._hook
+        return self
+
+    def done(self) -> None:
+        sys.excepthook = self._previous
+
+
+def setup_errors_in_one_line() -> _SetupErrors:
+    """Installs the one-line report of setup mistakes (see ``_SetupErrors``); call ``.done()`` before
+    the training loop."""
+    return _SetupErrors().start()
 
 
 def env_kwargs(args: Any, env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:

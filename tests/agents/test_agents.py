@@ -187,3 +187,32 @@ def test_track_without_wandb_is_a_clear_error(tmp_path):
     flags = ["--env-id", "fe/PendulumHiP-v0", "--context", "none", "--total-timesteps", "256"]
     done = run_cli("ppo_continuous.py", tmp_path, [*flags, "--num-steps", "256", "--track"])
     assert done.returncode != 0 and "pip install wandb" in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("script", "flags", "message"),
+    [
+        ("dqn.py", ["--env-id", "CartPole-v1", "--context", "none"], "expected an fe_envs id"),
+        (
+            "dqn.py",
+            ["--env-id", "fe/MsPacmanGoal-v1", "--total-timesteps", "2000"],
+            "is not larger than --learning-starts 5000",
+        ),
+        (
+            "ppo_continuous.py",
+            ["--env-id", "fe/MsPacmanGoal-v1", "--context", "none"],
+            "needs Box actions; fe/MsPacmanGoal-v1 has Discrete(5) (Discrete actions: agents/dqn.py)",
+        ),
+        (
+            "ppo_continuous.py",
+            ["--env-id", "fe/PendulumHiP-v0", "--total-timesteps", "100"],
+            "smaller than one update",
+        ),
+    ],
+)
+def test_a_setup_mistake_is_one_line_with_argparses_status(tmp_path, script, flags, message):
+    done = run_cli(script, tmp_path, flags)
+    assert done.returncode == 2, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"{AGENTS / script}: error: ") and message in last, done.stderr
+    assert "Traceback" not in done.stderr
