@@ -33,6 +33,11 @@ def _register_catalog() -> None:
                 entry_point=family.entry_point,
                 max_episode_steps=registration.max_episode_steps,
                 kwargs=dict(registration.kwargs),
+                # Gymnasium 1.4's passive checker marks the first reset checked before checking it: when
+                # that reset raises (a refused option), the first step after a later good reset fails
+                # with "cannot unpack non-iterable NoneType". The suite runs check_env on every id
+                # instead; gym.make(..., disable_env_checker=False) still turns the checker on.
+                disable_env_checker=True,
                 **extra,
             )
 

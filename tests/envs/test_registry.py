@@ -90,3 +90,17 @@ def test_vector_envs(env_id, mode):
         assert envs.observation_space.contains(obs)
     finally:
         envs.close()
+
+
+@pytest.mark.parametrize("env_id", ["fe/PendulumHiP-v0", "fe/TagPO-v1"])
+def test_a_refused_first_reset_leaves_the_env_usable(env_id):
+    # Gymnasium 1.4's passive checker, on by default, would make the step below raise
+    # "TypeError: cannot unpack non-iterable NoneType object" (an upstream bug: it marks the first reset
+    # checked before checking it); fe ids register without it.
+    env = gym.make(env_id, n_example_points=0)
+    with pytest.raises(ValueError, match="unknown"):
+        env.reset(options={"no_such_option": 1})
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    checked = gym.make(env_id, n_example_points=0, disable_env_checker=False)
+    assert "PassiveEnvChecker" in str(checked)
