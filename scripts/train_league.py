@@ -55,6 +55,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import league_measures as lm  # noqa: E402
 
+from fe_envs.atomic import atomic_paths  # noqa: E402
 from fe_envs.envs._tag_league import LAYER_KEYS, RunnerLeague, mlp_actions  # noqa: E402
 from fe_envs.envs._tag_physics import (  # noqa: E402
     REWARD_SCALE,
@@ -303,15 +304,18 @@ def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def write(args: argparse.Namespace, arrays: dict[str, np.ndarray], stats: dict) -> None:
+    """The league and its measurements, written together and atomically: an interrupted write leaves the
+    previous pair (fe_envs.atomic)."""
     npz_name, stats_name = PRESETS[args.version]["files"]
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    save_npz(args.out_dir / npz_name, arrays)
     stats["arguments"] = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     stats["arguments"]["out_dir"] = "fe_envs/assets/tag"
     stats["arguments"].pop("candidates_cache", None)  # a scratch file, not an input of the result
-    with open(args.out_dir / stats_name, "w") as file:
-        json.dump(stats, file, indent=1)
-        file.write("\n")
+    with atomic_paths(args.out_dir / npz_name, args.out_dir / stats_name) as (npz_tmp, stats_tmp):
+        save_npz(npz_tmp, arrays)
+        with open(stats_tmp, "w") as file:
+            json.dump(stats, file, indent=1)
+            file.write("\n")
 
 
 # --- the two versions ------------------------------------------------------------------------------
