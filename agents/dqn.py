@@ -305,6 +305,12 @@ if __name__ == "__main__":
     args = tyro.cli(Args)
     setup = tools.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
     device, resumed, start_iteration = tools.load_resumed(args)
+    if args.obs_type == "pixels" and device.type == "cpu":
+        # Measured here: about 8 steps/s on a 2-core CPU, so the paper's 250k steps take about 9 hours.
+        print(
+            "note: the Nature-CNN DQN on frames runs about 8 env steps/s on CPU (250k steps: about 9 h); "
+            "--obs-type ram trains the same task far faster, a GPU runs the frames"
+        )
     unit = f"vector step ({args.num_envs} envs)"
     num_iterations = ckpt.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
     # A checkpoint holds the actions taken (ckpt.ActionHistory): a resumed run replays them, which puts
