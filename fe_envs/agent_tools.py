@@ -351,6 +351,7 @@ class Run:
         ckpt.save_checkpoint(
             os.path.join(self.run_dir, ckpt.CHECKPOINT_NAME), args=asdict(self.args), run_name=self.run_name,
             global_step=global_step, iteration=iteration, objects=objects, rng=self.rng, log=self.log,
+            wall_time=self.log.earlier_wall_time_s + time.time() - self.start_time,
         )  # fmt: skip
 
     def finish(

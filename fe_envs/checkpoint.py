@@ -175,6 +175,8 @@ class RunLog:
 
     episodes: dict[str, list] = field(default_factory=lambda: {"global_step": [], "return": [], "length": []})
     eval_history: list[dict] = field(default_factory=list)
+    # Seconds the earlier processes of a resumed run had run when they wrote the checkpoint resumed from.
+    earlier_wall_time_s: float = 0.0
 
     def record_episodes(self, writer, infos: dict, global_step: int) -> np.ndarray:
         """Logs the episodes that ended in a SAME_STEP vector step; returns their sub-env indices."""
@@ -331,6 +333,7 @@ def save_checkpoint(
     objects: dict[str, Stateful],
     rng: np.random.Generator,
     log: RunLog,
+    wall_time: float = 0.0,
 ) -> None:
     """Writes everything a run needs to continue to ``path``, atomically (a kill never leaves half a file).
 
@@ -343,6 +346,7 @@ def save_checkpoint(
         objects: name -> anything with ``state_dict`` (networks, optimisers, running statistics).
         rng: the run's numpy generator; torch's CPU (and CUDA) generator states are saved too.
         log: the episodes and evaluations so far, so that the final summary covers the whole run.
+        wall_time: seconds the run has taken so far, over all its processes.
     """
     rng_state = {"numpy": rng.bit_generator.state, "torch": torch.get_rng_state()}
     if torch.cuda.is_available():
@@ -357,6 +361,7 @@ def save_checkpoint(
         "rng": rng_state,
         "episodes": log.episodes,
         "eval_history": log.eval_history,
+        "wall_time_s": float(wall_time),
     }
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
@@ -461,7 +466,10 @@ def restore(checkpoint: dict, objects: dict[str, Stateful], rng: np.random.Gener
     torch.set_rng_state(checkpoint["rng"]["torch"].cpu())
     if "cuda" in checkpoint["rng"] and torch.cuda.is_available():
         torch.cuda.set_rng_state_all([s.cpu() for s in checkpoint["rng"]["cuda"]])
-    return RunLog(checkpoint["episodes"], checkpoint["eval_history"])
+    # Checkpoints written before wall time was recorded count their processes' time as 0.
+    return RunLog(
+        checkpoint["episodes"], checkpoint["eval_history"], float(checkpoint.get("wall_time_s", 0.0))
+    )
 
 
 def save_model(run_dir: str, exp_name: str, model: torch.nn.Module) -> str:
@@ -489,7 +497,9 @@ def write_summary(
     """Writes the run's JSON summary atomically.
 
     ``global_step`` is the env steps the run actually took, resumed parts included (the budget may have
-    been rounded down to whole iterations); ``wall_time_s`` and ``sps`` are this process's, over the
+    been rounded down to whole iterations). ``wall_time_s`` is the whole run's: this process's
+    ``process_wall_time_s`` plus, for a resumed run, the earlier processes' time up to the checkpoint
+    resumed from (their time after it is lost with them); ``sps`` is this process's, over the
     ``global_step - start_step`` steps it took.
     """
     summary = {
@@ -499,7 +509,8 @@ def write_summary(
         "resumed_from": None
         if resumed_from is None
         else {"path": os.path.abspath(resumed_from), "global_step": start_step},
-        "wall_time_s": wall_time,
+        "wall_time_s": log.earlier_wall_time_s + wall_time,
+        "process_wall_time_s": wall_time,
         "sps": (global_step - start_step) / wall_time,
         "eval": final_eval,
         "eval_history": log.eval_history,

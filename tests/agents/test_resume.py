@@ -46,6 +46,10 @@ def test_ppo_checkpoints_and_resumes_where_it_stopped(tmp_path):
     second, _ = run_agent("ppo_continuous.py", tmp_path, flags, "second.json")
     assert second["global_step"] == 40
     assert second["resumed_from"]["global_step"] == 20
+    # The whole run's wall time: the first process's, up to its checkpoint, plus the second's.
+    assert saved["wall_time_s"] > 0
+    assert second["wall_time_s"] == pytest.approx(saved["wall_time_s"] + second["process_wall_time_s"])
+    assert first["wall_time_s"] == first["process_wall_time_s"]
     n = len(first["episodes"]["global_step"])
     assert {k: v[:n] for k, v in second["episodes"].items()} == first["episodes"]  # the whole run's log
     assert second["episodes"]["global_step"][n:] and min(second["episodes"]["global_step"][n:]) > 20
