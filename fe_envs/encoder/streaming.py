@@ -25,10 +25,22 @@ class StreamingCoefficients:
     most ``buffer_size`` raw points: single points are buffered and pushed through the basis network in
     one batch, since a one-point forward pass costs about as much as a batch of hundreds.
 
+    With ``forgetting`` β < 1 it is recursive least squares with a forgetting factor: the point seen t
+    points ago weighs β^t, so the coefficients follow a function that changes within a stream (after a
+    change the old function's weight halves every ln 2 / ln(1/β) points: 69 at β = 0.99). The sums are
+    kept weighted, c = (G_β/n_β + λI)⁻¹ (b_β/n_β) with n_β = Σ β^t, and solved by Cholesky when asked:
+    the same estimate as the covariance-update form of RLS, without its loss of symmetry and positive
+    definiteness in float arithmetic. β = 1 is the plain stream above, exactly.
+
+    For least squares, ``standard_errors`` holds each coefficient's standard deviation under the linear
+    model, σ² diag((G_β + n_β λ I)⁻¹), with σ² the weighted residual variance of the current fit, and
+    ``residual`` that fit's weighted RMS error: large when the recent points lie outside the basis's span.
+
     Args:
         encoder: the function encoder whose basis the coefficients are in.
         method: coefficient method (default: the encoder's).
         buffer_size: raw points held before a batched forward pass.
+        forgetting: β in (0, 1], the weight ratio of a point to the one after it (1: never forget).
 
     Example:
         >>> import numpy as np, torch
@@ -49,9 +61,13 @@ class StreamingCoefficients:
         *,
         method: str | None = None,
         buffer_size: int = 256,
+        forgetting: float = 1.0,
     ) -> None:
         if buffer_size < 1:
             raise ValueError(f"buffer_size must be >= 1, got {buffer_size}")
+        if not (isinstance(forgetting, int | float) and 0.0 < forgetting <= 1.0):
+            raise ValueError(f"forgetting must be a number in (0, 1]; received {forgetting!r}")
+        self.forgetting = float(forgetting)
         self.encoder = encoder
         self.method = encoder._method(method)
         self.buffer_size = int(buffer_size)
@@ -77,6 +93,8 @@ class StreamingCoefficients:
         # The sums live in numpy float64: a k × k solve there costs a fraction of torch's dispatch.
         self._b_sum = np.zeros((*lead, k))
         self._g_sum = np.zeros((*lead, k, k)) if self._needs_gram else None
+        self._yy_sum = np.zeros(lead)  # Σ w |y|² (per output for per_output): the fit's residual
+        self._weight = 0.0  # n_β = Σ w, the points' total weight (the count when nothing is forgotten)
         self._n_buffered = 0
         self.count = 0
 
@@ -117,20 +135,56 @@ class StreamingCoefficients:
     def coefficients(self) -> np.ndarray:
         """The coefficients of all points seen, shape ``encoder.coefficient_shape``."""
         with _single_threaded_blas():
-            self._flush()
-            if self.count == 0:
-                raise ValueError("no points seen yet: call update first (or use a prior)")
-            b = self._b_sum / self.count
-            if not self._needs_gram:
-                return b.astype(np.float32)
-            # c = (G + λI)⁻¹ b with the running means G = Σ gᵀg / d and b = Σ gᵀy / d.
-            system = self._g_sum / self.count
-            system[..., self._diagonal, self._diagonal] += self.encoder.config["regularization"]
-            try:
-                c = np.linalg.solve(system, b[..., None])[..., 0]
-            except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
-                c = (np.linalg.pinv(system) @ b[..., None])[..., 0]
-            return c.astype(np.float32)
+            return self._solve()[0].astype(np.float32)
+
+    @property
+    def standard_errors(self) -> np.ndarray:
+        """Each coefficient's standard deviation (least squares), shape ``encoder.coefficient_shape``.
+
+        σ² diag((G_β + n_β λ I)⁻¹): the linear model's covariance at the current fit, σ² its weighted
+        residual variance over n_β·m − k degrees of freedom (n_β − k per output for ``per_output``).
+
+        Raises:
+            ValueError: for the inner product, which has no such model, or with no points yet.
+        """
+        if not self._needs_gram:
+            raise ValueError("standard_errors needs method='least_squares' (the inner product has no fit)")
+        with _single_threaded_blas():
+            _, system, rss = self._solve()
+            per_point = 1 if self.encoder.layout == "per_output" else self.encoder.output_dim
+            dof = max(self._weight * per_point - self.encoder.n_basis, 1e-12)
+            precision = system * self._weight  # G_β + n_β λ I
+            diagonal = np.diagonal(np.linalg.pinv(precision, hermitian=True), axis1=-2, axis2=-1)
+            return np.sqrt(np.maximum(rss / dof, 0.0)[..., None] * diagonal).astype(np.float32)
+
+    @property
+    def residual(self) -> float:
+        """The weighted RMS error of the current fit on the points (recent ones weigh most with β < 1)."""
+        if not self._needs_gram:
+            raise ValueError("residual needs method='least_squares'")
+        with _single_threaded_blas():
+            _, _, rss = self._solve()
+            return float(np.sqrt(max(float(np.sum(rss)), 0.0) / (self._weight * self.encoder.output_dim)))
+
+    def _solve(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(c, the normalised system G_β/n_β + λI, the residual sum Σ w |y − g c|²)."""
+        self._flush()
+        if self.count == 0:
+            raise ValueError("no points seen yet: call update first (or use a prior)")
+        b = self._b_sum / self._weight
+        if not self._needs_gram:
+            return b, None, None
+        # c = (G + λI)⁻¹ b with the running (weighted) means G = Σ w gᵀg / n_β and b = Σ w gᵀy / n_β.
+        system = self._g_sum / self._weight
+        system[..., self._diagonal, self._diagonal] += self.encoder.config["regularization"]
+        try:
+            c = np.linalg.solve(system, b[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
+            c = (np.linalg.pinv(system) @ b[..., None])[..., 0]
+        # Σ w |y − g c|² = Σ w |y|² − 2 cᵀ b_sum + cᵀ G_sum c
+        fitted = np.einsum("...k,...kj,...j->...", c, self._g_sum, c)
+        rss = self._yy_sum - 2 * np.einsum("...k,...k->...", c, self._b_sum) + fitted
+        return c, system, rss
 
     def _flush(self) -> None:
         if self._n_buffered:
@@ -139,15 +193,29 @@ class StreamingCoefficients:
             self._accumulate(self._buffer_x[:n], self._buffer_y[:n])
 
     def _accumulate(self, xs: np.ndarray, ys: np.ndarray) -> None:
-        if self._numpy_nets is None:
-            b, gram = self._sums_torch(xs, ys)
+        d = len(xs)
+        weights = None
+        if self.forgetting < 1.0:
+            # The batch's points in order: the last weighs 1, the one before β, ...; older sums decay by β^d.
+            weights = self.forgetting ** np.arange(d - 1, -1, -1, dtype=np.float64)
+            decay = self.forgetting**d
+            self._b_sum *= decay
+            self._yy_sum *= decay
+            if self._g_sum is not None:
+                self._g_sum *= decay
+            self._weight = self._weight * decay + float(weights.sum())
         else:
-            b, gram = self._sums_numpy(xs, ys)
+            self._weight += d
+        if self._numpy_nets is None:
+            b, gram, yy = self._sums_torch(xs, ys, weights)
+        else:
+            b, gram, yy = self._sums_numpy(xs, ys, weights)
         self._b_sum += b
+        self._yy_sum += yy
         if gram is not None:
             self._g_sum += gram
 
-    def _sums_numpy(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _sums_numpy(self, xs: np.ndarray, ys: np.ndarray, weights: np.ndarray | None) -> tuple:
         # The torch path's maths in numpy: for the tens of points an online wrapper pushes at a time,
         # torch's per-operation dispatch costs more than the arithmetic. It also keeps a forked worker
         # (an async vector env) out of torch's thread pool.
@@ -159,33 +227,41 @@ class StreamingCoefficients:
         g = _run_numpy(basis_net, xs_n, encoder.config["activation"]).reshape(
             len(xs), encoder.output_dim, encoder.n_basis
         )
-        return self._sums(g, ys_n, np)
+        return self._sums(g, ys_n, weights)
 
     @torch.no_grad()
-    def _sums_torch(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _sums_torch(self, xs: np.ndarray, ys: np.ndarray, weights: np.ndarray | None) -> tuple:
         encoder = self.encoder
         xs_t = torch.from_numpy(np.ascontiguousarray(xs, dtype=np.float32)).to(encoder.device)
         ys_t = torch.from_numpy(np.ascontiguousarray(ys, dtype=np.float32)).to(encoder.device)
         xs_n = encoder.normalize_x(xs_t)
         ys_n = ys_t / encoder.y_scale - encoder.average(xs_n)
-        b, gram = self._sums(encoder.basis(xs_n), ys_n, torch)
-        return b.cpu().numpy(), None if gram is None else gram.cpu().numpy()
+        return self._sums(encoder.basis(xs_n).cpu().numpy(), ys_n.cpu().numpy(), weights)
 
-    def _sums(self, g: Any, ys_n: Any, xp: Any) -> tuple[Any, Any]:
-        """Σ gᵀy and Σ gᵀg of g (d, m, k) and ys_n (d, m), in numpy or torch (``xp``).
+    def _sums(
+        self, g: np.ndarray, ys_n: np.ndarray, weights: np.ndarray | None = None
+    ) -> tuple[Any, Any, Any]:
+        """Σ w gᵀy, Σ w gᵀg and Σ w |y|² of g (d, m, k) and ys_n (d, m) (w = 1 when ``weights`` is None),
+        in numpy (a batch from the torch path arrives converted).
 
         Sums, not means (so batches of any size add up exactly), as plain matrix products: a batch's
         sums are formed in float32 and accumulated in float64.
         """
+        w = None if weights is None else weights.astype(np.float32)
         if self.encoder.layout == "shared":
             flat = g.reshape(-1, g.shape[-1])  # (d·m, k)
-            b = flat.T @ ys_n.reshape(-1)
-            gram = flat.T @ flat if self._g_sum is not None else None
+            y = ys_n.reshape(-1)
+            weighted = flat if w is None else flat * np.repeat(w, g.shape[1])[:, None]
+            b = weighted.T @ y
+            gram = weighted.T @ flat if self._g_sum is not None else None
+            yy = (y * y).sum() if w is None else (np.repeat(w, g.shape[1]) * y * y).sum()
         else:
-            per_output = g.transpose(1, 2, 0) if xp is np else g.permute(1, 2, 0)  # (m, k, d)
-            b = (per_output @ ys_n.T[..., None])[..., 0]  # (m, k)
-            gram = per_output @ per_output.swapaxes(1, 2) if self._g_sum is not None else None
-        return b, gram
+            per_output = g.transpose(1, 2, 0)  # (m, k, d)
+            weighted = per_output if w is None else per_output * w
+            b = (weighted @ ys_n.T[..., None])[..., 0]  # (m, k)
+            gram = weighted @ per_output.swapaxes(1, 2) if self._g_sum is not None else None
+            yy = (ys_n * ys_n).sum(axis=0) if w is None else (w[:, None] * ys_n * ys_n).sum(axis=0)
+        return b, gram, yy
 
 
 @functools.cache

@@ -101,6 +101,13 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         dense_steps: for ``source="online"``, how many first steps of an episode are all samples.
         normalize: standardise the coefficients with the encoder's training statistics.
         observation: ``"auto"``, ``"concat"`` or ``"dict"``.
+        forgetting: for ``source="online"``, the forgetting factor β in (0, 1] of the stream (recursive
+            least squares: a sample t samples old weighs β^t), so that the coefficients follow dynamics
+            that change within an episode; 1 keeps every sample since reset.
+        uncertainty: for ``source="online"`` with a least-squares encoder, report after each re-solve
+            ``info["coefficient_standard_errors"]`` (shape ``encoder.coefficient_shape``, unnormalised)
+            and ``info["fit_residual"]``, the fit's RMS error on the recent samples, large when they lie
+            outside the basis's span (``StreamingCoefficients``).
 
     Raises:
         ValueError: on an unknown source or observation mode, an observation space that is not a 1-D
@@ -134,9 +141,13 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         dense_steps: int = 100,
         normalize: bool = True,
         observation: str = "auto",
+        forgetting: float = 1.0,
+        uncertainty: bool = False,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self,
+            forgetting=forgetting,
+            uncertainty=uncertainty,
             encoder=encoder,
             source=source,
             function_spec=function_spec,
@@ -183,7 +194,16 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
             # The samples between two solves go through the encoder in one batch (at most 256 at a time,
             # so that a large update_every does not allocate a large buffer).
-            self._stream = StreamingCoefficients(self.encoder, buffer_size=min(self.update_every, 256))
+            self._stream = StreamingCoefficients(
+                self.encoder, buffer_size=min(self.update_every, 256), forgetting=forgetting
+            )
+        elif forgetting != 1.0 or uncertainty:
+            raise ValueError("forgetting and uncertainty apply to source='online' only")
+        if uncertainty and self.encoder.config["method"] != "least_squares":
+            method = self.encoder.config["method"]
+            raise ValueError(f"uncertainty needs a least-squares encoder; this one computes by {method}")
+        self.uncertainty = bool(uncertainty)
+        self._uncertainty: dict[str, Any] = {}
         self._steps = 0
         self._last_obs: Any = None
 
@@ -200,6 +220,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._stream.reset()
             self._set_coefficients(self._mean.copy())
             self._steps = 0
+            self._uncertainty = {}
         self._last_obs = obs
         info["coefficients"] = self.coefficients
         return self._observe(obs), info
@@ -212,8 +233,14 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self._stream.update(*self._sample(action, obs, reward, info))
                 if self._stream.count % self.update_every == 0:
                     self._set_coefficients(self._stream.coefficients)
+                    if self.uncertainty:
+                        self._uncertainty = {
+                            "coefficient_standard_errors": self._stream.standard_errors,
+                            "fit_residual": self._stream.residual,
+                        }
         self._last_obs = obs
         info["coefficients"] = self.coefficients
+        info.update(self._uncertainty)
         return self._observe(obs), reward, terminated, truncated, info
 
     def _sample(self, action: Any, obs: Any, reward: float, info: dict[str, Any]):

@@ -256,3 +256,35 @@ def test_both_context_wrappers_wrap_pixels_with_defaults_under_one_key():
     assert obs["context"].shape == (int(np.prod(info["coefficients"].shape)),)
     with pytest.raises(ValueError, match="use observation='dict'"):
         TaskContextWrapper(gym.make("fe/MsPacmanGoal-v0", n_example_points=0), observation="concat")
+
+
+def test_online_forgetting_and_uncertainty_follow_the_stream_of_the_episode(linear_encoder):
+    from fe_envs.encoder import StreamingCoefficients
+
+    env = FunctionEncodingWrapper(
+        LinearTaskEnv(),
+        linear_encoder,
+        source="online",
+        update_every=1,
+        dense_steps=30,
+        normalize=False,
+        forgetting=0.8,
+        uncertainty=True,
+    )
+    _, info = env.reset(seed=3)
+    assert "coefficient_standard_errors" not in info  # nothing solved yet
+    stream = StreamingCoefficients(linear_encoder, forgetting=0.8)
+    for t in range(30):
+        _, _, _, _, info = env.step(np.full(1, 0.05 * t, np.float32))
+        stream.update(info["function_sample"]["x"][None], info["function_sample"]["y"][None])
+    # The wrapper pushes each sample alone, the stream all 30 at once: float32 sums in another order.
+    np.testing.assert_allclose(info["coefficients"], stream.coefficients, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(info["coefficient_standard_errors"], stream.standard_errors, rtol=1e-3)
+    assert info["fit_residual"] == pytest.approx(stream.residual, rel=1e-3, abs=1e-6)
+    plain = FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="online", update_every=1)
+    plain.reset(seed=3)
+    assert "fit_residual" not in plain.step(np.zeros(1, np.float32))[-1]
+    with pytest.raises(ValueError, match="source='online' only"):
+        FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, forgetting=0.9)
+    with pytest.raises(ValueError, match=r"forgetting must be a number in \(0, 1\]"):
+        FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="online", forgetting=0.0)
