@@ -169,6 +169,20 @@ class ActionHistory:
         return obs
 
 
+HEADLINE_METRICS = ("return", "success_rate", "final_distance")
+
+
+def eval_line(result: dict[str, dict[str, float]]) -> str:
+    """One short line of an evaluation: each split's headline metrics; the rest (tag's per-runner returns
+    and references: hundreds of numbers) is in TensorBoard and the summary."""
+    parts = []
+    for split, metrics in result.items():
+        shown = [f"{key} {metrics[key]:.3f}" for key in HEADLINE_METRICS if key in metrics]
+        parts.append(f"{split} " + ", ".join(shown) if shown else split)
+    total = sum(len(metrics) for metrics in result.values())
+    return "; ".join(parts) + f" ({total} metrics in TensorBoard and the summary)"
+
+
 @dataclass
 class RunLog:
     """What a run has logged so far, carried across resumes: every training episode and every evaluation."""
@@ -196,7 +210,7 @@ class RunLog:
             for key, value in metrics.items():
                 writer.add_scalar(f"eval/{name}/{key}", value, global_step)
         self.eval_history.append({"global_step": global_step, **result})
-        print(f"global_step={global_step}, eval={result}")
+        print(f"global_step={global_step}, eval: {eval_line(result)}")
         return result
 
 

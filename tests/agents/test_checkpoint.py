@@ -167,3 +167,17 @@ def test_action_history_survives_a_safe_checkpoint_and_replays_the_envs(tmp_path
     np.testing.assert_array_equal(last, obs)
     # The random stream goes on (20 draws: one draw of 2 binary actions would match by chance 1 in 4).
     np.testing.assert_array_equal(np.stack([replayed.action_space.sample() for _ in range(20)]), next_draws)
+
+
+def test_an_evaluation_prints_one_short_line_whatever_its_size():
+    from fe_envs.checkpoint import eval_line
+
+    # Tag's evaluation: a return per runner and three references each, hundreds of numbers.
+    result = {
+        "train": {"return": -2.25, **{f"runner_{i}_return": -1.0 for i in range(121)}},
+        "test": {"return": -2.5, "success_rate": 0.4, **{f"runner_{i}_return": -1.0 for i in range(24)}},
+    }
+    line = eval_line(result)
+    assert line == (
+        "train return -2.250; test return -2.500, success_rate 0.400 (148 metrics in TensorBoard and the summary)"
+    )
