@@ -179,5 +179,6 @@ def test_an_evaluation_prints_one_short_line_whatever_its_size():
     }
     line = eval_line(result)
     assert line == (
-        "train return -2.250; test return -2.500, success_rate 0.400 (148 metrics in TensorBoard and the summary)"
+        "train return -2.250; test return -2.500, success_rate 0.400 "
+        "(148 metrics in TensorBoard and the summary)"
     )
