@@ -368,8 +368,9 @@ def _plot(name: str, entry: dict, path: Path) -> None:
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for context, curves in entry["curves"].items():
-        steps = np.asarray(curves[0]["steps"])
-        values = np.array([c["train_return"][: len(steps)] for c in curves if len(c["steps"]) >= len(steps)])
+        # Seeds on one grid (a run resumed under another curve interval has its points elsewhere).
+        steps = np.asarray(max((c["steps"] for c in curves), key=len))
+        values = np.array([np.interp(steps, c["steps"], c["train_return"]) for c in curves])
         line = axes[0].plot(steps, np.median(values, axis=0), label=context)[0]
         axes[0].fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2)
     axes[0].set(
