@@ -21,6 +21,7 @@ SAC run restores its replay buffer, and is not bit-identical to an uninterrupted
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shutil
 import time
@@ -103,6 +104,7 @@ STUDIES: dict[str, Study] = {
 }
 
 
+@functools.cache
 def task_scale(env_id: str, draws: int = 10_000) -> tuple[np.ndarray, np.ndarray]:
     """Mean and std of the training distribution's tasks (drawn with the env's own sampler, seed 0)."""
     import gymnasium as gym
@@ -117,14 +119,17 @@ def task_scale(env_id: str, draws: int = 10_000) -> tuple[np.ndarray, np.ndarray
 def make_wrap(study: Study, context: str) -> Any:
     """``env -> wrapped env`` for a context (the same stack in training and evaluation)."""
     from fe_envs.wrappers import FunctionEncodingWrapper, TaskContextWrapper
+    from fe_envs.wrappers.pretrained import load_pretrained
 
     scale = task_scale(study.env_id) if context == "oracle" else None
+    # One shipped encoder for every env of the stack, not one load per env.
+    encoder = load_pretrained(study.env_id) if context in ("fe", "fe_online") else None
 
     def wrap(env: Any) -> Any:
         if context == "fe":
-            return FunctionEncodingWrapper(env)
+            return FunctionEncodingWrapper(env, encoder)
         if context == "fe_online":
-            return FunctionEncodingWrapper(env, source="online")
+            return FunctionEncodingWrapper(env, encoder, source="online")
         if context == "oracle":
             return TaskContextWrapper(env, task_scale=scale)
         return env

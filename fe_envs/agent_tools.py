@@ -10,6 +10,7 @@ families need (relabelling, every-goal evaluation) is in ``fe_envs.agent_goals``
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
 import sys
@@ -92,7 +93,10 @@ class _SetupErrors:
         if issubclass(kind, ValueError | TypeError) and not os.environ.get("FE_ENVS_TRACEBACK"):
             print(f"{sys.argv[0]}: error: {error}", file=sys.stderr)
             sys.stderr.flush()
-            os._exit(2)  # the exit status argparse gives a bad flag; atexit handlers have nothing to save yet
+            # argparse's status for a bad flag. An excepthook cannot set the exit status, so the exit
+            # handlers (the run folder's locks, open logs) run here, then the process ends with 2.
+            atexit._run_exitfuncs()
+            os._exit(2)
         self._previous(kind, error, traceback)
 
     def start(self) -> _SetupErrors:

@@ -31,7 +31,7 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -74,7 +74,6 @@ class Evaluation:
     lengths: np.ndarray
     tasks: np.ndarray
     success: np.ndarray | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, float]:
         """Mean, median, min and max return (and the success rate) over the split's tasks."""

@@ -150,7 +150,8 @@ class StreamingCoefficients:
         if not self._needs_gram:
             raise ValueError("standard_errors needs method='least_squares' (the inner product has no fit)")
         with _single_threaded_blas():
-            _, system, rss = self._solve()
+            c, system = self._solve()
+            rss = self._residual_sum(c)
             per_point = 1 if self.encoder.layout == "per_output" else self.encoder.output_dim
             dof = max(self._weight * per_point - self.encoder.n_basis, 1e-12)
             precision = system * self._weight  # G_β + n_β λ I
@@ -163,17 +164,17 @@ class StreamingCoefficients:
         if not self._needs_gram:
             raise ValueError("residual needs method='least_squares'")
         with _single_threaded_blas():
-            _, _, rss = self._solve()
+            rss = self._residual_sum(self._solve()[0])
             return float(np.sqrt(max(float(np.sum(rss)), 0.0) / (self._weight * self.encoder.output_dim)))
 
-    def _solve(self) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """(c, the normalised system G_β/n_β + λI, the residual sum Σ w |y − g c|²)."""
+    def _solve(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(c, the normalised system G_β/n_β + λI; None for the inner product)."""
         self._flush()
         if self.count == 0:
             raise ValueError("no points seen yet: call update first (or use a prior)")
         b = self._b_sum / self._weight
         if not self._needs_gram:
-            return b, None, None
+            return b, None
         # c = (G + λI)⁻¹ b with the running (weighted) means G = Σ w gᵀg / n_β and b = Σ w gᵀy / n_β.
         system = self._g_sum / self._weight
         system[..., self._diagonal, self._diagonal] += self.encoder.config["regularization"]
@@ -181,10 +182,12 @@ class StreamingCoefficients:
             c = np.linalg.solve(system, b[..., None])[..., 0]
         except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
             c = (np.linalg.pinv(system) @ b[..., None])[..., 0]
-        # Σ w |y − g c|² = Σ w |y|² − 2 cᵀ b_sum + cᵀ G_sum c
+        return c, system
+
+    def _residual_sum(self, c: np.ndarray) -> np.ndarray:
+        """Σ w |y − g c|² = Σ w |y|² − 2 cᵀ b_sum + cᵀ G_sum c (per output for ``per_output``)."""
         fitted = np.einsum("...k,...kj,...j->...", c, self._g_sum, c)
-        rss = self._yy_sum - 2 * np.einsum("...k,...k->...", c, self._b_sum) + fitted
-        return c, system, rss
+        return self._yy_sum - 2 * np.einsum("...k,...k->...", c, self._b_sum) + fitted
 
     def _flush(self) -> None:
         if self._n_buffered:
@@ -248,19 +251,22 @@ class StreamingCoefficients:
         sums are formed in float32 and accumulated in float64.
         """
         w = None if weights is None else weights.astype(np.float32)
+        need_fit = self._g_sum is not None  # the Gram matrix and Σ w |y|² serve least squares only
         if self.encoder.layout == "shared":
             flat = g.reshape(-1, g.shape[-1])  # (d·m, k)
             y = ys_n.reshape(-1)
-            weighted = flat if w is None else flat * np.repeat(w, g.shape[1])[:, None]
+            w_flat = None if w is None else np.repeat(w, g.shape[1])
+            weighted = flat if w_flat is None else flat * w_flat[:, None]
             b = weighted.T @ y
-            gram = weighted.T @ flat if self._g_sum is not None else None
-            yy = (y * y).sum() if w is None else (np.repeat(w, g.shape[1]) * y * y).sum()
+            gram = weighted.T @ flat if need_fit else None
+            yy = ((y * y).sum() if w_flat is None else (w_flat * y * y).sum()) if need_fit else 0.0
         else:
             per_output = g.transpose(1, 2, 0)  # (m, k, d)
             weighted = per_output if w is None else per_output * w
             b = (weighted @ ys_n.T[..., None])[..., 0]  # (m, k)
-            gram = weighted @ per_output.swapaxes(1, 2) if self._g_sum is not None else None
-            yy = (ys_n * ys_n).sum(axis=0) if w is None else (w[:, None] * ys_n * ys_n).sum(axis=0)
+            gram = weighted @ per_output.swapaxes(1, 2) if need_fit else None
+            squares = ys_n * ys_n if w is None else w[:, None] * ys_n * ys_n
+            yy = squares.sum(axis=0) if need_fit else 0.0
         return b, gram, yy
 
 
