@@ -75,7 +75,7 @@ import fe_envs  # noqa: F401
 from benchmarks import _output
 from fe_envs.collect import collect
 from fe_envs.encoder import FunctionEncoder
-from fe_envs.envs import _cheetah_params as params
+from fe_envs.envs import cheetah_params as params
 from fe_envs.train_encoder import RECIPES
 from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
 

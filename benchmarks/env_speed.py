@@ -26,8 +26,8 @@ import numpy as np
 
 import fe_envs  # noqa: F401
 from benchmarks import _output, _timing
-from fe_envs.envs import _cheetah_params as params
-from fe_envs.envs._cheetah_model import mujoco_warnings_to_python
+from fe_envs.envs import cheetah_params as params
+from fe_envs.envs.cheetah_model import mujoco_warnings_to_python
 from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
 
 

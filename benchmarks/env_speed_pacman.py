@@ -34,7 +34,7 @@ from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation
 
 import fe_envs
 from benchmarks import _output, _timing
-from fe_envs.envs._pacman_emulator import FRAME_SKIP, INTRO_FRAMES
+from fe_envs.envs.pacman_emulator import FRAME_SKIP, INTRO_FRAMES
 
 gym.register_envs(ale_py)
 gym.register_envs(fe_envs)

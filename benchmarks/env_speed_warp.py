@@ -31,7 +31,7 @@ from mujoco import rollout
 
 import fe_envs  # noqa: F401
 from benchmarks import _output, _timing
-from fe_envs.envs._cheetah_model import CheetahModelBuilder
+from fe_envs.envs.cheetah_model import CheetahModelBuilder
 from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv
 
 EPISODE_STEPS = 1000

@@ -22,7 +22,7 @@ def split_goals(env_id: str, kwargs: Mapping[str, Any]) -> np.ndarray | None:
     family without a goal set (only Ms. Pac-Man has one)."""
     if family_of(env_id).name != "ms_pacman_goal":
         return None
-    from fe_envs.envs._pacman_goals import load_goal_set
+    from fe_envs.envs.pacman_goals import load_goal_set
 
     return load_goal_set().select(kwargs.get("goal_set", "train"))
 
@@ -76,7 +76,7 @@ class GoalRelabeller:
         device: torch.device,
         examples: tuple[np.ndarray, np.ndarray] | None = None,
     ):
-        from fe_envs.envs._pacman_goals import POSITION_SCALE
+        from fe_envs.envs.pacman_goals import POSITION_SCALE
 
         if goals.ndim != 2 or goals.shape[1] != 2 or len(contexts) != len(goals):
             raise ValueError(
@@ -133,8 +133,8 @@ class GoalRelabeller:
         Returns:
             ``(reward (B, K), terminated (B, K), context (K, C))``, float32.
         """
-        from fe_envs.envs._pacman_goals import POSITION_SCALE, SUCCESS_RADIUS, goal_reward
         from fe_envs.envs.ms_pacman_goal import DEATH_PENALTY, GOAL_BONUS
+        from fe_envs.envs.pacman_goals import POSITION_SCALE, SUCCESS_RADIUS, goal_reward
 
         p = position.double()[:, None, :]  # (B, 1, 2), against (K, 2) goals
         scaled = p * POSITION_SCALE

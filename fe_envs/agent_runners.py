@@ -24,7 +24,7 @@ def toward(position: np.ndarray, target: np.ndarray) -> np.ndarray:
 def runner_path(env: gym.Env, runner: int, steps: int) -> np.ndarray:
     """The positions (steps, 2) of league runner ``runner`` after each step from the centre: the same in
     every episode, since runners never see the tagger (the env's own league and physics replayed)."""
-    from fe_envs.envs._tag_physics import TagGame
+    from fe_envs.envs.tag_physics import TagGame
 
     league, game, path = env.unwrapped.league, TagGame(), []
     for _ in range(steps):

@@ -44,7 +44,7 @@ from tqdm.auto import tqdm
 
 from fe_envs.atomic import atomic_path, output_lock
 from fe_envs.catalog import family_of
-from fe_envs.envs._contract import MAX_EXAMPLE_POINTS
+from fe_envs.envs import MAX_EXAMPLE_POINTS
 
 FORMAT_VERSION = 1
 

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fe_envs.envs._tag_league import RunnerLeague
-from fe_envs.envs._tag_physics import REWARD_SCALE, RUNNER, TAGGER, action_force, integrate
+from fe_envs.envs.tag_league import RunnerLeague
+from fe_envs.envs.tag_physics import REWARD_SCALE, RUNNER, TAGGER, action_force, integrate
 
 # The 8 rotations and reflections of the square as 2 x 2 matrices; the identity first.
 SYMMETRIES = np.array(

@@ -29,9 +29,9 @@ import gymnasium as gym
 import numpy as np
 
 from fe_envs.atomic import atomic_path
-from fe_envs.envs._pacman_emulator import PacmanEmulator
-from fe_envs.envs._pacman_goals import POSITION_SCALE, load_goal_set
 from fe_envs.envs.ms_pacman_goal import CAPTURE_STEPS, GOAL_BONUS, SUCCESS_RADIUS, MsPacmanGoalEnv
+from fe_envs.envs.pacman_emulator import PacmanEmulator
+from fe_envs.envs.pacman_goals import POSITION_SCALE, load_goal_set
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman" / "captures.npz"
 MOVES = (1, 2, 3, 4)  # UP, RIGHT, LEFT, DOWN

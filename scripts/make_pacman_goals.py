@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fe_envs.envs._pacman_emulator import FRAME_SKIP, INTRO_FRAMES, PacmanEmulator
+from fe_envs.envs.pacman_emulator import FRAME_SKIP, INTRO_FRAMES, PacmanEmulator
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman" / "goals.npz"
 MOVES = (1, 2, 3, 4)  # UP, RIGHT, LEFT, DOWN; NOOP only continues the current move

@@ -32,7 +32,7 @@ from fe_envs import agent_goals
 from fe_envs import agent_tools as tools
 from fe_envs import checkpoint as ckpt
 from fe_envs.atomic import atomic_path
-from fe_envs.envs._pacman_goals import load_goal_set
+from fe_envs.envs.pacman_goals import load_goal_set
 
 DQN_PATH = Path(__file__).resolve().parents[1] / "agents" / "dqn.py"
 # Bins of the shipped path's length (env steps from the start to the goal; the episode allows 50).

@@ -33,7 +33,7 @@ import numpy as np
 import fe_envs  # noqa: F401  (registers the environments)
 from fe_envs.atomic import atomic_path
 from fe_envs.encoder import FunctionEncoder
-from fe_envs.envs._tag_league import league_path
+from fe_envs.envs.tag_league import league_path
 from fe_envs.wrappers.function_encoding import FunctionEncodingWrapper
 from fe_envs.wrappers.pretrained import pretrained_path
 

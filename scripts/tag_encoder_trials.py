@@ -42,7 +42,7 @@ import torch
 from fe_envs import train_encoder
 from fe_envs.catalog import Recipe
 from fe_envs.encoder import FunctionEncoder
-from fe_envs.envs._tag_league import load_league
+from fe_envs.envs.tag_league import load_league
 from fe_envs.wrappers.pretrained import PRETRAINED, pretrained_path
 
 ENV_ID = "fe/TagPO-v1"

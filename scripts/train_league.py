@@ -56,8 +56,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import league_measures as lm  # noqa: E402
 
 from fe_envs.atomic import atomic_paths  # noqa: E402
-from fe_envs.envs._tag_league import LAYER_KEYS, RunnerLeague, mlp_actions  # noqa: E402
-from fe_envs.envs._tag_physics import (  # noqa: E402
+from fe_envs.envs.tag_league import LAYER_KEYS, RunnerLeague, mlp_actions  # noqa: E402
+from fe_envs.envs.tag_physics import (  # noqa: E402
     REWARD_SCALE,
     RUNNER,
     TAGGER,

@@ -14,7 +14,7 @@ def make_stock_half_cheetah(**kwargs):
 
     import gymnasium as gym
 
-    from fe_envs.envs._cheetah_model import mujoco_warnings_to_python
+    from fe_envs.envs.cheetah_model import mujoco_warnings_to_python
 
     with mujoco_warnings_to_python(), warnings.catch_warnings():
         warnings.simplefilter("ignore")

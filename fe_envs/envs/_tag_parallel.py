@@ -13,8 +13,8 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from fe_envs.envs._render import HumanWindow
-from fe_envs.envs._tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, validate_action
 from fe_envs.envs._tag_render import PATH_LENGTH, RENDER_FPS, draw_frame
+from fe_envs.envs.tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, validate_action
 
 AGENTS = ("tagger", "runner")
 RENDER_MODES = ("human", "rgb_array")
@@ -35,7 +35,7 @@ class TagParallelEnv(ParallelEnv, EzPickle):
     truncated after ``max_cycles`` steps. The game has no randomness: ``seed`` and ``options`` of
     `reset` are accepted (PettingZoo's API) and change nothing.
 
-    The physics is ``fe_envs.envs._tag_physics``, a numpy reimplementation of mpe2's integrator
+    The physics is ``fe_envs.envs.tag_physics``, a numpy reimplementation of mpe2's integrator
     that the tests check against mpe2's ``World.step``. `env` gives the same game as a PettingZoo
     ``AECEnv`` (players take turns, tagger first; the physics steps once both have acted).
 

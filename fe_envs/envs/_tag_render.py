@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from fe_envs.envs._tag_physics import RUNNER, TAGGER, WALL
+from fe_envs.envs.tag_physics import RUNNER, TAGGER, WALL
 
 FRAME_SIZE = 256
 """Rendered frames are ``FRAME_SIZE`` x ``FRAME_SIZE`` RGB pixels, showing ``[-1, 1]^2``."""

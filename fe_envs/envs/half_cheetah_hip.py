@@ -15,8 +15,7 @@ import numpy as np
 from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
 from gymnasium.utils import EzPickle
 
-from fe_envs.envs import _cheetah_params as params
-from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator, step_routing_warnings
+from fe_envs.envs import cheetah_params as params
 from fe_envs.envs._contract import (
     MAX_FRAME_SKIP,
     STEP_BEFORE_RESET,
@@ -27,6 +26,7 @@ from fe_envs.envs._contract import (
     check_size,
     spawn_generators,
 )
+from fe_envs.envs.cheetah_model import CheetahModelBuilder, TransitionSimulator, step_routing_warnings
 
 STATE_POOL = os.path.join(os.path.dirname(__file__), "..", "assets", "half_cheetah", "state_pool.npz")
 RESET_OPTIONS = ("hidden_params",)

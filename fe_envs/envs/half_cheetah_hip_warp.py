@@ -15,8 +15,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from fe_envs.envs import _cheetah_params as params
-from fe_envs.envs._cheetah_model import CheetahModelBuilder, TransitionSimulator
+from fe_envs.envs import cheetah_params as params
 from fe_envs.envs._contract import (
     MAX_FRAME_SKIP,
     check_keywords,
@@ -26,6 +25,7 @@ from fe_envs.envs._contract import (
     check_size,
     spawn_generators,
 )
+from fe_envs.envs.cheetah_model import CheetahModelBuilder, TransitionSimulator
 from fe_envs.envs.half_cheetah_hip import RESET_OPTIONS, load_state_pool
 
 # A world whose velocities pass this is treated as diverged, as MuJoCo C treats |qacc| > mjMAXVAL.

@@ -19,14 +19,14 @@ from fe_envs.envs._contract import (
     check_size,
     spawn_generators,
 )
-from fe_envs.envs._pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, SPRITE_OFFSET, PacmanEmulator
-from fe_envs.envs._pacman_goals import (
+from fe_envs.envs._render import HumanWindow
+from fe_envs.envs.pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, SPRITE_OFFSET, PacmanEmulator
+from fe_envs.envs.pacman_goals import (
     POSITION_SCALE,
     SUCCESS_RADIUS,
     goal_reward,
     load_goal_set,
 )
-from fe_envs.envs._render import HumanWindow
 
 __all__ = ["MsPacmanGoalEnv"]
 

@@ -37,10 +37,10 @@ from fe_envs.envs._contract import (
     spawn_generators,
 )
 from fe_envs.envs._render import HumanWindow
-from fe_envs.envs._tag_league import LEAGUE_FILES, load_league
 from fe_envs.envs._tag_parallel import RENDER_MODES, TagParallelEnv, env, parallel_env
-from fe_envs.envs._tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, validate_action
 from fe_envs.envs._tag_render import PATH_LENGTH, RENDER_FPS, draw_frame
+from fe_envs.envs.tag_league import LEAGUE_FILES, load_league
+from fe_envs.envs.tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, validate_action
 
 __all__ = ["ADVERSARY_SETS", "LEAGUE_VERSIONS", "TagParallelEnv", "TagPOEnv", "env", "parallel_env"]
 

@@ -12,7 +12,7 @@ import fe_envs
 from fe_envs import agent_goals
 from fe_envs import agent_tools as tools
 from fe_envs.encoder import FunctionEncoder
-from fe_envs.envs._pacman_goals import load_goal_set
+from fe_envs.envs.pacman_goals import load_goal_set
 
 CPU = torch.device("cpu")
 

@@ -14,7 +14,7 @@ import torch
 import fe_envs
 from fe_envs import agent_runners
 from fe_envs.encoder import FunctionEncoder
-from fe_envs.envs._tag_league import default_league
+from fe_envs.envs.tag_league import default_league
 
 gym.register_envs(fe_envs)
 

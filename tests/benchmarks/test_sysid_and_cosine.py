@@ -190,7 +190,7 @@ def test_ablation_json_has_a_value_per_setting_and_seed(ablation):
 
 @pytest.mark.slow
 def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
-    from fe_envs.envs._cheetah_params import NAMES
+    from fe_envs.envs.cheetah_params import NAMES
 
     result = json.loads((cosine_dir / "cosine_similarity_tiny.json").read_text())
     assert set(result["parameters"]) == set(NAMES)
@@ -215,7 +215,7 @@ def test_cosine_json_covers_every_hidden_parameter(cosine_dir):
 
 @pytest.mark.slow
 def test_cosine_has_the_untrained_encoder_and_the_linear_probe(cosine_dir):
-    from fe_envs.envs._cheetah_params import NAMES
+    from fe_envs.envs.cheetah_params import NAMES
 
     result = json.loads((cosine_dir / "cosine_similarity_tiny.json").read_text())
     untrained = result["untrained"]

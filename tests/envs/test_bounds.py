@@ -7,7 +7,7 @@ import pytest
 
 import fe_envs  # noqa: F401  (registers the fe/ ids)
 from fe_envs.collect import collect
-from fe_envs.envs._contract import MAX_EXAMPLE_POINTS
+from fe_envs.envs import MAX_EXAMPLE_POINTS
 from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
 from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv
 from fe_envs.envs.ms_pacman_goal import MsPacmanGoalEnv

@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import fe_envs  # noqa: F401  (registers the ids)
-from fe_envs.envs import _cheetah_params as params
+from fe_envs.envs import cheetah_params as params
 from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
 from tests.conftest import make_stock_half_cheetah
 

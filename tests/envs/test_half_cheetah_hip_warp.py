@@ -14,7 +14,7 @@ pytest.importorskip("warp", reason="the Warp vector env needs the fe-envs[warp] 
 pytest.importorskip("mujoco_warp", reason="the Warp vector env needs the fe-envs[warp] extra (mujoco-warp)")
 
 import fe_envs  # noqa: E402,F401  (registers the ids)
-from fe_envs.envs import _cheetah_params as params  # noqa: E402
+from fe_envs.envs import cheetah_params as params  # noqa: E402
 from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv  # noqa: E402
 from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv  # noqa: E402
 

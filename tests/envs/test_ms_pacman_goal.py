@@ -15,7 +15,8 @@ from ale_py import roms
 from gymnasium.utils.env_checker import check_env
 
 import fe_envs
-from fe_envs.envs._pacman_emulator import (
+from fe_envs.envs.ms_pacman_goal import MsPacmanGoalEnv
+from fe_envs.envs.pacman_emulator import (
     ACTIONS,
     DEATH_TIMER_RANGE,
     INTRO_FRAMES,
@@ -26,8 +27,7 @@ from fe_envs.envs._pacman_emulator import (
     SPRITE_RGB,
     PacmanEmulator,
 )
-from fe_envs.envs._pacman_goals import load_goal_set
-from fe_envs.envs.ms_pacman_goal import MsPacmanGoalEnv
+from fe_envs.envs.pacman_goals import load_goal_set
 
 gym.register_envs(fe_envs)
 

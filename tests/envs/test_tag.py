@@ -23,9 +23,9 @@ from pettingzoo.test import (
 
 import fe_envs  # noqa: F401  (registers fe/TagPO-v0)
 from fe_envs.envs import tag
-from fe_envs.envs._tag_league import default_league, default_league_path
-from fe_envs.envs._tag_physics import RUNNER, TAGGER, WALL, action_force, integrate
 from fe_envs.envs.tag import TagParallelEnv, TagPOEnv
+from fe_envs.envs.tag_league import default_league, default_league_path
+from fe_envs.envs.tag_physics import RUNNER, TAGGER, WALL, action_force, integrate
 
 ENV_ID = "fe/TagPO-v0"
 LEAGUE = default_league()

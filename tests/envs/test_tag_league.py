@@ -17,8 +17,8 @@ import pytest
 
 import fe_envs  # noqa: F401  (registers fe/TagPO-v1)
 from fe_envs.catalog import family_of
-from fe_envs.envs._tag_league import league_path, load_league
 from fe_envs.envs.tag import TagPOEnv
+from fe_envs.envs.tag_league import league_path, load_league
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 V1 = load_league("v1")

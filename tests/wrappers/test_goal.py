@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import fe_envs  # noqa: F401
-from fe_envs.envs._pacman_goals import load_goal_set
+from fe_envs.envs.pacman_goals import load_goal_set
 from fe_envs.wrappers.goal import GoalObservationWrapper
 
 

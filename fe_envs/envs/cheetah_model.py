@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from fe_envs.envs import _cheetah_params as params
+from fe_envs.envs import cheetah_params as params
 
 STOCK_XML = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "half_cheetah.xml")
 TOTAL_MASS = 14.0
@@ -94,7 +94,7 @@ class CheetahModelBuilder:
         self.default_gear: np.ndarray | None = None
 
     def build(self, ratios: np.ndarray, data: mujoco.MjData | None = None) -> mujoco.MjModel:
-        """A compiled model for the 14 ratios (see ``_cheetah_params.HIDDEN_PARAMETERS``).
+        """A compiled model for the 14 ratios (see ``cheetah_params.HIDDEN_PARAMETERS``).
 
         Args:
             ratios: the hidden-parameter ratios.
