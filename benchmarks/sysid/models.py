@@ -9,9 +9,46 @@ from torch import nn
 
 from benchmarks._sizing import matched_mlp_width, n_parameters
 from benchmarks.sysid.config import LR, N_IN, N_OUT, N_TASK, Data, Scale
-from fe_envs.encoder import FunctionEncoder
+from fe_envs.encoder import FunctionEncoder, solvers
 from fe_envs.encoder.baselines import ExampleTransformer, MLPRegressor
 from fe_envs.encoder.training import step_loss
+
+
+def shared_step_loss(
+    module: FunctionEncoder, x: torch.Tensor, y: torch.Tensor, n_examples: int, generator: torch.Generator
+) -> torch.Tensor:
+    """``step_loss`` for functions that share their inputs x (d, n), y (f, d, m): the basis runs once.
+
+    The same random example/query split as ``step_loss`` (the same draw from ``generator``), the same
+    losses: prediction MSE, the average network's regression loss (residual) and the Gram penalty
+    (least squares). With shared inputs the Gram matrix G = ⟨g_k, g_l⟩ is one (m, k, k) for all f.
+    """
+    if module.layout != "per_output":
+        raise ValueError(f"shared_step_loss takes the per_output layout, got {module.layout!r}")
+    d = x.shape[0]
+    order = torch.randperm(d, generator=generator)[:d].to(x.device)
+    x_n, y_n = module.normalize_x(x[order]), y[:, order] / module.y_scale
+    parts = []
+    mean = module.average(x_n)  # (d, m)
+    if module.residual:
+        parts.append(torch.mean((mean - y_n) ** 2))
+        mean = mean.detach()
+    target_ex, target_q = (y_n - mean).split([n_examples, d - n_examples], dim=1)
+    g_ex, g_q = module.basis(x_n).split([n_examples, d - n_examples], dim=0)  # (d, m, k)
+    b = torch.einsum("fdm,dmk->fmk", target_ex, g_ex) / n_examples  # c = ⟨f, g⟩ (Eq. 4)
+    if module.method == "inner_product":
+        coefficients = b
+    else:
+        gram_matrix = torch.einsum("dmk,dml->mkl", g_ex, g_ex) / n_examples
+        # c = (G + λI)⁻¹ ⟨f, g⟩, one G for every function: the functions are right-hand sides.
+        coefficients = solvers.solve_regularised(
+            gram_matrix.expand(b.shape[0], -1, -1, -1), b, module.config["regularization"]
+        )
+        if module.config["gram_penalty"] > 0:
+            diagonal = torch.diagonal(gram_matrix, dim1=-2, dim2=-1)
+            parts.append(module.config["gram_penalty"] * torch.mean((diagonal - 1.0) ** 2))
+    prediction = torch.einsum("dmk,fmk->fdm", g_q, coefficients)  # f̂ = Σ_k c_k g_k (Eq. 5)
+    return torch.mean((prediction - target_q) ** 2) + sum(parts)
 
 
 def transformer(scale: Scale, dim_feedforward: int) -> ExampleTransformer:
@@ -69,15 +106,23 @@ class Model:
     def loss(self, x: torch.Tensor, y: torch.Tensor, task: torch.Tensor, n_slots: int) -> torch.Tensor:
         ex = slice(0, self.n_examples)
         q = slice(n_slots, n_slots + self.n_queries)
+        # The batches of the comparison share their inputs across functions (x expanded, stride 0): the
+        # FE and the MLP then put each point through their networks once, not once per function, which
+        # makes the paper's 5,000 examples per function affordable on a CPU. Same maths, same loss.
+        shared = x.stride(0) == 0
         x = torch.cat([x[:, ex], x[:, q]], dim=1)
         y = torch.cat([y[:, ex], y[:, q]], dim=1)
         if self.kind == "fe":
+            if shared:
+                return shared_step_loss(self.module, x[0], y, self.n_examples, self.generator)
             # The encoder's own training loss (Algorithm 1): a random example/query split of these points.
             return step_loss(self.module, x, y, self.n_examples, self.n_queries, self.generator)[0]
         if self.kind == "transformer":
             e = self.n_examples
             pred = self.predict(x[:, :e], y[:, :e], x[:, e:], task)
             return torch.mean(((pred - y[:, e:]) / self.data.y_std) ** 2)
+        if shared and self.kind == "mlp":
+            return torch.mean(((self.module(x[0]) - y) / self.data.y_std) ** 2)
         return torch.mean(((self.module(self._inputs(x, task)) - y) / self.data.y_std) ** 2)
 
     def predict(
