@@ -50,7 +50,22 @@ RENDER_ARGUMENTS = (
     "max_geom",
     "visual_options",
 )
-BAD_QACC = mujoco.mjtWarning.mjWARN_BADQACC
+# An int, not the enum: indexing an array with the enum costs a microsecond on every step.
+BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+class _DataViews:
+    """Views into one MjData that ``step`` reads every time (each ``data.qpos`` access builds a new
+    array: about 0.4 µs, five of them a step). They stay valid while that MjData lives; the model is
+    rebuilt around the same MjData when lengths change."""
+
+    def __init__(self, data: mujoco.MjData) -> None:
+        self.data = data
+        self.qpos = data.qpos
+        self.qpos_tail = data.qpos[1:]
+        self.qvel = data.qvel
+        self.ctrl = data.ctrl
+        self.warnings = data.warning.number  # per-warning counters, mjtWarning order
 
 
 @lru_cache(maxsize=1)
@@ -228,6 +243,7 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         self._dt = self.dt
         self._has_episode = False
         self._bad_qacc_count = 0
+        self._views = _DataViews(self.data)
 
     # MujocoEnv.__init__ calls this to make the first model: the stock model, without its deprecated
     # settotalmass (compiling it warns and writes MUJOCO_LOG.TXT into the working directory).
@@ -313,7 +329,11 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         """
         if not self._has_episode:
             raise RuntimeError(STEP_BEFORE_RESET)
-        checked = np.asarray(action, dtype=np.float64)
+        # What agents pass (float32 or float64 arrays) is read as it is; anything else is converted once.
+        if type(action) is np.ndarray and action.dtype.char in "fd":
+            checked = action
+        else:
+            checked = np.asarray(action, dtype=np.float64)
         if checked.shape != (6,):
             raise ValueError(f"Action dimension mismatch. Expected (6,), found {checked.shape}")
         # Checked on a Python list: for 6 numbers that is several times cheaper than numpy reductions,
@@ -321,45 +341,51 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         values = checked.tolist()
         if not math.isfinite(sum(values)):
             raise ValueError(f"action must be 6 finite numbers, got {action!r}")
+        if self.data is not self._views.data:
+            self._views = _DataViews(self.data)
+        views = self._views
         previous = self._obs
         # HalfCheetah-v5's step, written out: the same observation, reward and info, without the
         # mj_rnePostConstraint call MujocoEnv makes for envs whose observations use contact forces
         # (this one's do not; the state it leaves is identical).
-        data = self.data
-        x_before = data.qpos[0]
-        data.ctrl[:] = checked
-        step_routing_warnings(self.model, data, self.frame_skip)
+        x_before = views.qpos[0]
+        views.ctrl[:] = checked
+        step_routing_warnings(self.model, views.data, self.frame_skip)
         # MuJoCo answers a non-finite or huge acceleration by resetting the state to qpos0 and carrying
         # on; the counter is how that is seen (its message went to Python's warnings above).
-        unstable = data.warning[BAD_QACC].number != self._bad_qacc_count
-        x_velocity = (data.qpos[0] - x_before) / self._dt
-        obs = np.concatenate((data.qpos[1:], data.qvel))
+        unstable = views.warnings[BAD_QACC] != self._bad_qacc_count
+        x_position = views.qpos[0]
+        x_velocity = (x_position - x_before) / self._dt
+        obs = np.concatenate((views.qpos_tail, views.qvel))
         forward_reward = self._forward_reward_weight * x_velocity
         # The action as given: v5 computes the control cost in the action's own dtype.
-        # (np.square(a).sum() is what v5's np.sum(np.square(a)) computes, bit for bit, at a third of the cost.)
-        ctrl_cost = self._ctrl_cost_weight * np.square(action).sum()
-        info = {
-            "x_position": data.qpos[0],
-            "x_velocity": x_velocity,
-            "reward_forward": forward_reward,
-            "reward_ctrl": -ctrl_cost,
-        }
+        # (np.add.reduce(np.square(a)) is what v5's np.sum(np.square(a)) computes, bit for bit, at a
+        # fraction of the cost.)
+        ctrl_cost = self._ctrl_cost_weight * np.add.reduce(np.square(action))
         if self.render_mode == "human":
             self.render()
         self._obs = obs
         x = np.empty(23, dtype=np.float32)
         x[:17] = previous
+        x[17:] = checked
         # MuJoCo clamps controls to the control range; record the control it applied.
-        x[17:] = checked if -1.0 <= min(values) and max(values) <= 1.0 else np.clip(checked, -1.0, 1.0)
-        info["function_sample"] = {"x": x, "y": (obs - previous).astype(np.float32)}
-        info["task"] = self._task.copy()
+        if not (-1.0 <= min(values) and max(values) <= 1.0):
+            np.clip(x[17:], -1.0, 1.0, out=x[17:])
+        info = {
+            "x_position": x_position,
+            "x_velocity": x_velocity,
+            "reward_forward": forward_reward,
+            "reward_ctrl": -ctrl_cost,
+            "function_sample": {"x": x, "y": (obs - previous).astype(np.float32)},
+            "task": self._task.copy(),
+        }
         if unstable:
             return obs, self._unstable(info), False, True, info
         return obs, float(forward_reward - ctrl_cost), False, False, info
 
     def _unstable(self, info: dict[str, Any]) -> float:
         """Marks a diverged step (see Episode End) and returns its reward, 0."""
-        self._bad_qacc_count = self.data.warning[BAD_QACC].number
+        self._bad_qacc_count = int(self._views.warnings[BAD_QACC])
         info["unstable"] = True
         warnings.warn(
             f"fe/HalfCheetahHiP: the simulation diverged (non-finite or huge acceleration) under "

@@ -255,6 +255,31 @@ def test_bad_actions_raise(action, message):
         env.step(action)
 
 
+@pytest.mark.parametrize(
+    "as_given",
+    [
+        lambda a: a.astype(np.float64),
+        lambda a: a.tolist(),
+        lambda a: tuple(a.tolist()),
+        lambda a: a.astype(np.float64).reshape(6, 1)[:, 0],  # a strided view
+        lambda a: a.astype(np.longdouble),
+    ],
+    ids=["float64", "list", "tuple", "strided", "longdouble"],
+)
+def test_an_action_steps_alike_whatever_its_container(as_given):
+    # step reads float32 and float64 arrays as given and converts anything else: both paths must agree.
+    actions = np.random.default_rng(3).uniform(-1.5, 1.5, (30, 6)).astype(np.float32)
+    reference, other = HalfCheetahHiPEnv(n_example_points=0), HalfCheetahHiPEnv(n_example_points=0)
+    reference.reset(seed=5)
+    other.reset(seed=5)
+    for action in actions:
+        obs_a, reward_a, *_, info_a = reference.step(action)
+        obs_b, reward_b, *_, info_b = other.step(as_given(action))
+        np.testing.assert_array_equal(obs_a, obs_b)
+        np.testing.assert_array_equal(info_a["function_sample"]["x"], info_b["function_sample"]["x"])
+        assert reward_a == pytest.approx(reward_b, rel=1e-6)  # the control cost is in the action's dtype
+
+
 def test_nothing_is_written_into_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     env = gym.make("fe/HalfCheetahHiP-OOD-v0", n_example_points=32)
