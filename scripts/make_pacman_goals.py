@@ -1,7 +1,8 @@
-"""Derive the goal set of fe/MsPacmanGoal-v0 by exploring the maze from the env's start state.
+"""Derive a goal set of fe/MsPacmanGoal (v1; v2 with --sub-steps 3) by exploring the maze from its start.
 
 A breadth-first search over emulator snapshots: from every newly reached position, each of the
-four moves (UP, RIGHT, LEFT, DOWN) is tried for one agent step (4 frames); a step on which
+four moves (UP, RIGHT, LEFT, DOWN) is tried for one agent step (``--sub-steps`` sub-steps of 4
+frames, exactly as the environment's step plays them); a step on which
 Ms. Pac-Man is caught is dropped, and a position reached for the first time keeps its snapshot.
 The search ends when no step reaches a new position. Every explored position thus comes with a
 concrete action sequence from the start state, saved as evidence and replayed by the tests.
@@ -12,9 +13,10 @@ reachable within ``--max-steps`` agent steps, lie between the outer vertical cor
 the side tunnels) and are farther than the success radius from the start. A seeded permutation
 holds out ``--test-fraction`` of them.
 
-Usage (about 4 s on one core)::
+Usage (seconds on one core)::
 
-    nice python scripts/make_pacman_goals.py
+    nice python scripts/make_pacman_goals.py                 # v1, v0: fe_envs/assets/ms_pacman/goals.npz
+    nice python scripts/make_pacman_goals.py --sub-steps 3   # v2: fe_envs/assets/ms_pacman/goals_v2.npz
 """
 
 from __future__ import annotations
@@ -26,19 +28,21 @@ from pathlib import Path
 import numpy as np
 
 from fe_envs.envs.pacman_emulator import FRAME_SKIP, INTRO_FRAMES, PacmanEmulator
+from fe_envs.envs.pacman_goals import GOAL_FILES
 
-DEFAULT_OUT = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman" / "goals.npz"
+ASSETS = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman"
 MOVES = (1, 2, 3, 4)  # UP, RIGHT, LEFT, DOWN; NOOP only continues the current move
 SUCCESS_RADIUS = 6
 #: x of the outermost vertical corridors; beyond them lie only the wrap-around tunnels.
 CORRIDOR_X = (18, 158)
 
 
-def explore(emulator: PacmanEmulator, max_depth: int = 500) -> tuple[np.ndarray, ...]:
+def explore(emulator: PacmanEmulator, sub_steps: int = 1, max_depth: int = 500) -> tuple[np.ndarray, ...]:
     """Breadth-first search of positions reachable from the start state.
 
     Args:
         emulator: the emulator to search with (its state is changed).
+        sub_steps: 4-frame sub-steps per agent step.
         max_depth: a safety bound on the number of BFS levels.
 
     Returns:
@@ -57,7 +61,7 @@ def explore(emulator: PacmanEmulator, max_depth: int = 500) -> tuple[np.ndarray,
         for state, node in frontier:
             for move in MOVES:
                 emulator.restore(state)
-                if emulator.step(move):
+                if emulator.agent_step(move, sub_steps):
                     continue
                 position = emulator.position()
                 if position in index:
@@ -109,15 +113,25 @@ def choose_goals(xy: np.ndarray, depth: np.ndarray, cell: int, max_steps: int) -
 def main() -> None:
     """Parse arguments, explore, choose and split the goals, and write the ``.npz`` file."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output .npz path")
+    parser.add_argument(
+        "--sub-steps",
+        type=int,
+        choices=sorted(GOAL_FILES),
+        default=1,
+        help="4-frame sub-steps per agent step",
+    )
+    parser.add_argument(
+        "--out", type=Path, help="output .npz path (default: the shipped file of --sub-steps)"
+    )
     parser.add_argument("--cell", type=int, default=10, help="grid cell size in pixels")
     parser.add_argument("--max-steps", type=int, default=50, help="goals reachable within this")
     parser.add_argument("--test-fraction", type=float, default=0.25, help="share of held-out goals")
     parser.add_argument("--seed", type=int, default=0, help="seed of the train/test permutation")
     args = parser.parse_args()
+    out = args.out or ASSETS / GOAL_FILES[args.sub_steps]
 
     t0 = time.perf_counter()
-    xy, depth, parent, action = explore(PacmanEmulator())
+    xy, depth, parent, action = explore(PacmanEmulator(), args.sub_steps)
     goal_index = choose_goals(xy, depth, args.cell, args.max_steps)
     paths = np.full((len(goal_index), args.max_steps), -1, dtype=np.int8)
     for row, node in enumerate(goal_index):
@@ -128,9 +142,9 @@ def main() -> None:
     test_mask[order[: round(args.test_fraction * len(goal_index))]] = True
     wall = time.perf_counter() - t0
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
-        args.out,
+        out,
         explored_xy=xy,
         explored_steps=depth,
         start_xy=xy[0],
@@ -143,13 +157,14 @@ def main() -> None:
         split_seed=np.int64(args.seed),
         intro_frames=np.int16(INTRO_FRAMES),
         frame_skip=np.int16(FRAME_SKIP),
+        sub_steps=np.int16(args.sub_steps),
     )
     print(
         f"explored {len(xy)} positions (deepest {depth.max()} steps); "
         f"{len(goal_index)} goals: {int((~test_mask).sum())} train, {int(test_mask.sum())} test; "
         f"x in [{xy[goal_index, 0].min()}, {xy[goal_index, 0].max()}], "
         f"y in [{xy[goal_index, 1].min()}, {xy[goal_index, 1].max()}]; "
-        f"{wall:.1f} s; wrote {args.out}"
+        f"{wall:.1f} s; wrote {out}"
     )
 
 

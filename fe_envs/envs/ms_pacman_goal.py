@@ -1,4 +1,4 @@
-"""Goal-reward Ms. Pac-Man (``fe/MsPacmanGoal-v0``): reach a goal position in the maze."""
+"""Goal-reward Ms. Pac-Man (``fe/MsPacmanGoal-v2``, v1, v0): reach a goal position in the maze."""
 
 from __future__ import annotations
 
@@ -20,10 +20,16 @@ from fe_envs.envs._contract import (
     spawn_generators,
 )
 from fe_envs.envs._render import HumanWindow
-from fe_envs.envs.pacman_emulator import ACTION_NAMES, SCREEN_SHAPE, SPRITE_OFFSET, PacmanEmulator
+from fe_envs.envs.pacman_emulator import (
+    ACTION_NAMES,
+    SCREEN_SHAPE,
+    SPRITE_OFFSET,
+    PacmanEmulator,
+)
 from fe_envs.envs.pacman_goals import (
     POSITION_SCALE,
     SUCCESS_RADIUS,
+    goal_file,
     goal_reward,
     load_goal_set,
 )
@@ -36,6 +42,11 @@ CROP_ROWS = 170  # the maze; below it are the score and the lives
 DEATH_PENALTY = -1.0
 #: v1: a capture also costs the capture point's dense reward this many more times (see Rewards).
 CAPTURE_STEPS = 20
+#: v2: the paper's agent step, three 4-frame sub-steps (12 frames).
+PAPER_SUB_STEPS = 3
+#: The default capture_steps of each step length: the agent steps the death animation lasts (75-81
+#: frames from the capture to the lost life): 19-21 steps of 4 frames (v1 charges 20), 6-7 of 12.
+CAPTURE_STEPS_BY_SUB_STEPS = {1: CAPTURE_STEPS, PAPER_SUB_STEPS: 7}
 MAX_CAPTURE_STEPS = 10_000
 GOAL_BONUS = 1.0
 GOAL_RGB = (255, 0, 255)  # a colour the game never draws
@@ -55,39 +66,49 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
     ## Action Space
 
-    `Discrete(5)`: 0 NOOP (keep going), 1 UP, 2 RIGHT, 3 LEFT, 4 DOWN. Each action is held for 4
-    emulator frames. Anything outside the space raises `ValueError`. `step` before `reset` raises
-    `RuntimeError`, and so does `step` on a copy made with `pickle` or `copy.deepcopy` (only the
-    constructor arguments are copied, so a copy starts without an episode).
+    `Discrete(5)`: 0 NOOP (keep going), 1 UP, 2 RIGHT, 3 LEFT, 4 DOWN. Each action is held for one
+    agent step of `sub_steps` sub-steps of 4 emulator frames: 12 frames in v2 (the paper's code, whose
+    frame stack repeats its 4-frame step three times), 4 in v1 and v0. Anything outside the space
+    raises `ValueError`. `step` before `reset` raises `RuntimeError`, and so does `step` on a copy
+    made with `pickle` or `copy.deepcopy` (only the constructor arguments are copied, so a copy
+    starts without an episode).
 
     ## Observation Space
 
     - `obs_type="pixels"` (default): `Box(0, 255, (4, 84, 84), uint8)`, the paper's preprocessing:
-      the grayscale screen, max-pooled over the last two of the 4 frames, cropped to rows 0:170
-      (the maze), resized with `cv2.INTER_AREA`; the last 4 such frames stacked, oldest first. At
-      reset the first frame fills all 4 slots.
+      one frame per 4-frame sub-step, the grayscale screen max-pooled over its last two frames,
+      cropped to rows 0:170 (the maze), resized with `cv2.INTER_AREA`; the last 4 such frames
+      stacked, oldest first. Each sub-step pushes its frame, as the paper's frame stack does, so a
+      12-frame step (v2) pushes three and keeps the newest frame of the step before. At reset the
+      first frame fills all 4 slots.
     - `obs_type="ram"`: `Box(0, 255, (128,), uint8)`, the console RAM after the step, for
       CPU-scale runs. Ms. Pac-Man's position is `(ram[10], ram[16])`.
 
     ## Rewards
 
     Positions are in pixels: x = `ram[10]` (rightwards), y = `ram[16]` (downwards). One unit is one
-    screen pixel; the sprite's centre is drawn at about (x - 8.5, y + 5.5), one frame late. With p
-    the position after the step and g the goal, both divided by 170,
+    screen pixel; the sprite's centre is drawn at about (x - 8.5, y + 5.5), one frame late. The
+    reward, the success test and the position are read once per agent step, after its last sub-step
+    (the paper's goal wrapper sits outside its frame stack); the game's own score, which that stack
+    sums over the sub-steps before the goal wrapper replaces it, plays no part. With p the position
+    after the step and g the goal, both divided by 170,
 
         r = -|p - g|_1 + 1[success] - 1[caught] (1 + capture_steps |p - g|_1),
 
     where success means a Chebyshev distance of at most 6 px to the goal without being caught.
-    Being caught wins when both happen on the same step. With the default `capture_steps=20` a
-    capture costs the dense reward of the capture point 20 more times: as if she stood there
-    through the ~20 frozen steps the game takes before it takes the life (the paper's code played
-    them out). It is charged undiscounted on the capture step, so for any discount it weighs at
+    Being caught wins when both happen on the same step. A capture costs the dense reward of the
+    capture point `capture_steps` more times: as if she stood there through the frozen steps the
+    game takes before it takes the life (the paper's code played them out: the life goes 75-81
+    frames after the capture, 6-7 more steps of 12 frames, each paying the frozen point's dense
+    reward, the last also -1). The default is that length: 7 at 12-frame steps (v2), 20 at 4-frame
+    steps (v1). It is charged undiscounted on the capture step, so for any discount it weighs at
     least as much as those steps would; with `capture_steps=0` (v0), being caught early was worth
     more than a long way to a far goal. `scripts/make_pacman_captures.py` searches the game for the
     best capture of every goal, and the tests replay it against the best path found to the goal:
-    with gamma = 0.9 the path's return is the higher for every shipped goal. The dense term is the function of the
-    Perturbing Function section (the reward holds exactly the float32 value of
-    `info["function_sample"]["y"]` plus the terminal terms); the +1 and -1 are not part of it.
+    with gamma = 0.9 the path's return is the higher for every shipped goal, at v1 and at v2. The
+    dense term is the function of the Perturbing Function section (the reward holds exactly the
+    float32 value of `info["function_sample"]["y"]` plus the terminal terms); the +1 and -1 are not
+    part of it.
 
     ## Starting State
 
@@ -100,19 +121,26 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
     - Termination on success (Chebyshev distance <= 6 px from the goal).
     - Termination when Ms. Pac-Man is caught: on the frame the death animation starts (RAM byte 39
-      enters 73..83), 75-81 frames (about 20 steps) before the game takes the life, or on a lost
-      life, whichever comes first. The step ends at that frame.
-    - Truncation after 50 steps by the registered `TimeLimit`. Every shipped goal has a stored
-      path of at most 50 steps.
+      enters 73..83), 75-81 frames (about 20 steps of 4 frames, 6-7 of 12) before the game takes the
+      life, or on a lost life, whichever comes first. The step ends at that frame (its remaining
+      sub-steps are not played).
+    - Truncation after 50 agent steps by the registered `TimeLimit` (600 frames in v2, 200 in v1).
+      Every shipped goal has a stored path of at most 50 steps.
 
     ## Perturbing Function
 
     The goal g = (x, y) in pixels, and with it the reward function r(p) = -|p - g|_1 / 170. Goals
-    are drawn uniformly with `self.np_random` from a shipped set of 144 reachable maze positions
-    (x in [18, 158], y in [2, 158]), split into 108 training and 36 held-out goals.
-    `reset(options={"goal": (x, y)})` sets any goal inside the explored maze's bounding box
-    (x in [12, 171], y in [2, 158]), reachable or not: an unreachable goal simply never succeeds.
-    `scripts/make_pacman_goals.py` derived the set; `fe_envs/assets/ms_pacman/README.md` says how.
+    are drawn uniformly with `self.np_random` from a shipped set of reachable maze positions, one set
+    per step length, each split into training and held-out goals by the same rule:
+
+    | step | goals | train / held-out | x | y | explicit goals: x, y |
+    |---|---|---|---|---|---|
+    | 4 frames (v1, v0) | 144 | 108 / 36 | [18, 158] | [2, 158] | [12, 171], [2, 158] |
+    | 12 frames (v2) | 150 | 112 / 38 | [18, 158] | [2, 158] | [12, 171], [2, 158] |
+
+    `reset(options={"goal": (x, y)})` sets any goal inside the explored maze's bounding box (the
+    last column), reachable or not: an unreachable goal simply never succeeds.
+    `scripts/make_pacman_goals.py` derived the sets; `fe_envs/assets/ms_pacman/README.md` says how.
 
     `info` on reset and on every step:
 
@@ -139,7 +167,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     | `n_example_points` | `int` | `10_000` | N (a square for `"grid"`), at most 1 000 000; 0 = no data |
     | `repeat_action_probability` | `float` | `0.0` | sticky actions (ALE v5 rule), [0, 1) |
     | `render_mode` | `"rgb_array"`, `"human"`, `None` | `None` | `render()` gives the RGB screen with the goal drawn; `"human"` shows it in a pygame window |
-    | `capture_steps` | `int` | `20` | how many more times a capture costs the capture point's dense reward, 0 to 10 000 (v0: 0) |
+    | `sub_steps` | `int` | `1` | 4-frame sub-steps per agent step: 1 (v1, v0) or 3 (v2, the paper's 12 frames), the step lengths a goal set ships for |
+    | `capture_steps` | `int`, `None` | `None` | how many more times a capture costs the capture point's dense reward, 0 to 10 000; `None`: the death animation's length in agent steps (20 at `sub_steps=1`, 7 at 3; v0: 0) |
 
     Sticky actions are off by default, as in the paper's code (a no-frameskip v4 base); 0.25 gives
     v5 behaviour, with the per-frame draws from a generator spawned from the reset seed.
@@ -150,14 +179,23 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
     ## Registered Configurations
 
-    - `fe/MsPacmanGoal-v1`: the defaults, `max_episode_steps=50`. `import fe_envs` then
-      `gym.make("fe/MsPacmanGoal-v1")`, or `gym.make("fe_envs:fe/MsPacmanGoal-v1")`.
+    - `fe/MsPacmanGoal-v2`: `sub_steps=3` (the paper's 12-frame step), `max_episode_steps=50`.
+      `import fe_envs` then `gym.make("fe/MsPacmanGoal-v2")`, or `gym.make("fe_envs:fe/MsPacmanGoal-v2")`.
+    - `fe/MsPacmanGoal-v1`: the defaults (4-frame steps), `max_episode_steps=50`; kept so that earlier
+      results can be reproduced.
     - `fe/MsPacmanGoal-v0`: `capture_steps=0`, kept so that earlier results can be reproduced.
 
     ## Version History
 
+    - v2: the paper's time scale. An agent step is three 4-frame sub-steps (12 frames; `sub_steps=3`),
+      each pushing its pooled frame onto the stack, with the position, success and reward read once
+      per agent step: 50 steps are 600 frames instead of 200. A goal set derived for that step
+      (`goals_v2.npz`), and a capture cost of the animation's 7 steps of 12 frames
+      (`capture_steps=7`). v1 and v0 are kept unchanged beside it.
     - v1: a capture costs `1 + 20 |p - g|_1` instead of 1 (`capture_steps=20`), so that being
-      caught is never better than trying; v0 is kept unchanged beside it.
+      caught is never better than trying; v0 is kept unchanged beside it. Later, without changing
+      any rollout: the `sub_steps` argument (default 1), and `capture_steps=None` as the default,
+      which means 20 at one sub-step.
     - v0: initial version. Later, without changing any rollout of valid inputs: the goal drawn on
       the rendered screen, `render_mode="human"`, `step` before `reset` (or on a pickled copy)
       raises, `n_example_points` accepts numpy integers; `n_example_points` above 1 000 000 and
@@ -174,7 +212,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         n_example_points: int = 10_000,
         repeat_action_probability: float = 0.0,
         render_mode: Literal["rgb_array"] | None = None,
-        capture_steps: int = CAPTURE_STEPS,
+        capture_steps: int | None = None,
+        sub_steps: int = 1,
     ) -> None:
         """Creates the environment; see the class docstring for the arguments.
 
@@ -186,8 +225,11 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         _check_choice("function_data", function_data, ("grid", "random"))
         _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         n_example_points = check_n_example_points(n_example_points)
-        # Far beyond any useful weight; a huge one (10**400) would overflow the float reward.
-        capture_steps = check_size("capture_steps", capture_steps, 0, MAX_CAPTURE_STEPS)
+        goal_file(sub_steps)  # refuses a step length without a shipped goal set
+        sub_steps = int(sub_steps)
+        if capture_steps is not None:
+            # Far beyond any useful weight; a huge one (10**400) would overflow the float reward.
+            capture_steps = check_size("capture_steps", capture_steps, 0, MAX_CAPTURE_STEPS)
         if function_data == "grid" and math.isqrt(n_example_points) ** 2 != n_example_points:
             raise ValueError(
                 f"function_data='grid' needs a square n_example_points (100 x 100 = 10000), "
@@ -202,8 +244,10 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             repeat_action_probability=repeat_action_probability,
             render_mode=render_mode,
             capture_steps=capture_steps,
+            sub_steps=sub_steps,
         )
-        self.capture_steps = int(capture_steps)
+        self.sub_steps = sub_steps
+        self.capture_steps = CAPTURE_STEPS_BY_SUB_STEPS[sub_steps] if capture_steps is None else capture_steps
         self.obs_type = obs_type
         self.goal_set = goal_set
         self.function_data = function_data
@@ -211,7 +255,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         self.render_mode = render_mode
         self._emulator = PacmanEmulator(repeat_action_probability)
 
-        self._goal_data = load_goal_set()
+        self._goal_data = load_goal_set(sub_steps)
         self._goals = self._goal_data.select(goal_set)
         self._box_low = self._goal_data.goal_low * POSITION_SCALE
         self._box_high = self._goal_data.goal_high * POSITION_SCALE
@@ -284,7 +328,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         return self._observation(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Plays one agent step (4 frames).
+        """Plays one agent step (``sub_steps`` sub-steps of 4 frames).
 
         Args:
             action: an integer in [0, 5): NOOP, UP, RIGHT, LEFT, DOWN.
@@ -307,12 +351,10 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             raise ValueError(
                 f"action must be an integer in [0, 5) ({', '.join(ACTION_NAMES)}), got {action!r}"
             )
-        screens = self._screens if self.obs_type == "pixels" else None
-        caught = self._emulator.step(int(action), self._sticky_rng, screens)
-        if screens is not None:
-            np.maximum(screens[0], screens[1], out=screens[0])
-            self._stack[:-1] = self._stack[1:]
-            self._stack[-1] = self._preprocess(screens[0])
+        if self.obs_type == "pixels":
+            caught = self._pixel_step(int(action))
+        else:
+            caught = self._emulator.agent_step(int(action), self.sub_steps, self._sticky_rng)
         info = self._info(caught)
         success = info["is_success"]
         reward = float(info["function_sample"]["y"][0])
@@ -425,6 +467,18 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         ys = np.linspace(self._box_low[1], self._box_high[1], side)
         gx, gy = np.meshgrid(xs, ys)
         return np.stack([gx.ravel(), gy.ravel()], axis=-1).astype(np.float32)
+
+    def _pixel_step(self, action: int) -> bool:
+        # Each sub-step pushes its pooled frame, as the paper's frame stack does; a capture ends the step.
+        screens = self._screens
+        for _ in range(self.sub_steps):
+            caught = self._emulator.step(action, self._sticky_rng, screens)
+            np.maximum(screens[0], screens[1], out=screens[0])
+            self._stack[:-1] = self._stack[1:]
+            self._stack[-1] = self._preprocess(screens[0])
+            if caught:
+                return True
+        return False
 
     def _preprocess(self, screen: np.ndarray) -> np.ndarray:
         return cv2.resize(screen[:CROP_ROWS], (FRAME_SIZE, FRAME_SIZE), interpolation=cv2.INTER_AREA)

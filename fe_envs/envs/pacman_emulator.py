@@ -1,7 +1,7 @@
 """The Ms. Pac-Man emulator core shared by the goal environment and its goal-set script.
 
-One ALE instance, the paper's five actions, a 4-frame skip, and a deterministic start state taken
-once after the game's intro. The constants were measured on ale-py 0.12 with its bundled
+One ALE instance, the paper's five actions, a 4-frame skip (one sub-step; an agent step of the paper's
+code is three of them), and a deterministic start state taken once after the game's intro. The constants were measured on ale-py 0.12 with its bundled
 ``ms_pacman`` ROM; ``tests/envs/test_ms_pacman_goal.py`` re-checks each of them.
 """
 
@@ -136,6 +136,14 @@ class PacmanEmulator:
             if screens is not None and frame >= FRAME_SKIP - 2:
                 ale.getScreenGrayscale(screens[frame - FRAME_SKIP + 2])
         return False
+
+    def agent_step(self, action: int, sub_steps: int, rng: np.random.Generator | None = None) -> bool:
+        """Plays ``sub_steps`` steps of :meth:`step` with the same action, without reading the screen.
+
+        Returns:
+            Whether she was caught; the sub-steps after a capture are not played.
+        """
+        return any(self.step(action, rng) for _ in range(sub_steps))
 
     def caught(self) -> bool:
         """Whether the death animation runs or a life has been lost since the start state."""

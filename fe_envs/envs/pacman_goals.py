@@ -1,6 +1,8 @@
-"""The shipped Ms. Pac-Man goal set (``fe_envs/assets/ms_pacman/goals.npz``) and the goal reward.
+"""The shipped Ms. Pac-Man goal sets (``fe_envs/assets/ms_pacman/goals*.npz``) and the goal reward.
 
-``scripts/make_pacman_goals.py`` writes the file; ``fe_envs/assets/ms_pacman/README.md`` says how.
+One goal set per agent-step length: ``goals.npz`` for steps of one 4-frame sub-step (v0, v1) and
+``goals_v2.npz`` for the paper's three (v2). ``scripts/make_pacman_goals.py`` writes them;
+``fe_envs/assets/ms_pacman/README.md`` says how.
 """
 
 from __future__ import annotations
@@ -8,6 +10,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from importlib import resources
+from numbers import Integral
 from typing import Any
 
 import numpy as np
@@ -16,6 +19,8 @@ import numpy as np
 POSITION_SCALE = 1.0 / 170.0
 #: Success when the Chebyshev distance to the goal is at most this many pixels.
 SUCCESS_RADIUS = 6.0
+#: The shipped goal set of each agent-step length, in 4-frame sub-steps.
+GOAL_FILES = {1: "goals.npz", 3: "goals_v2.npz"}
 
 
 @dataclass(frozen=True)
@@ -70,10 +75,29 @@ class GoalSet:
         return self.goals.max(axis=0).astype(np.float64)
 
 
-@functools.lru_cache(maxsize=1)
-def load_goal_set() -> GoalSet:
-    """Loads the shipped goal set once per process."""
-    path = resources.files("fe_envs") / "assets" / "ms_pacman" / "goals.npz"
+def goal_file(sub_steps: int) -> str:
+    """The asset name of the goal set for agent steps of ``sub_steps`` 4-frame sub-steps.
+
+    Raises:
+        ValueError: if no goal set ships for that step length.
+    """
+    # A bool or a float would pass the dict look-up (True == 1, 3.0 == 3).
+    if isinstance(sub_steps, bool) or not isinstance(sub_steps, Integral) or sub_steps not in GOAL_FILES:
+        raise ValueError(
+            f"sub_steps must be one of {tuple(GOAL_FILES)} (the step lengths a goal set ships for; "
+            f"scripts/make_pacman_goals.py --sub-steps N derives one), got {sub_steps!r}"
+        )
+    return GOAL_FILES[int(sub_steps)]
+
+
+@functools.lru_cache(maxsize=len(GOAL_FILES))
+def load_goal_set(sub_steps: int = 1) -> GoalSet:
+    """Loads the shipped goal set of agent steps of ``sub_steps`` 4-frame sub-steps, once per process.
+
+    Raises:
+        ValueError: if no goal set ships for that step length.
+    """
+    path = resources.files("fe_envs") / "assets" / "ms_pacman" / goal_file(sub_steps)
     with resources.as_file(path) as file, np.load(file, allow_pickle=False) as data:
         arrays = {
             "start": data["start_xy"],

@@ -66,9 +66,11 @@ def sprite_centre(rgb: np.ndarray) -> np.ndarray | None:
 
 @pytest.mark.parametrize("obs_type", ["pixels", "ram"])
 def test_check_env_passes_without_warnings(obs_type: str) -> None:
+    # Made outside the filter: since v2 exists, gym.make warns that v1 is out of date (Gymnasium's rule).
+    env = gym.make(ENV_ID, obs_type=obs_type, render_mode="rgb_array")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(ENV_ID, obs_type=obs_type, render_mode="rgb_array").unwrapped)
+        check_env(env.unwrapped)
 
 
 def test_spaces_and_info_types() -> None:
