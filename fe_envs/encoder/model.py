@@ -5,13 +5,16 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from fe_envs.encoder import _checks, solvers
+
+if TYPE_CHECKING:
+    from fe_envs.encoder.persistence import EncodedFunction
 
 # The most values an intermediate tensor holds when computing without gradients (16 MiB of float32):
 # coefficients of 10⁶ Half-Cheetah transitions then peak near the data's size instead of at the full
@@ -48,6 +51,10 @@ class FunctionEncoder(nn.Module):
     variant's average network is for). The statistics are buffers: they travel with ``state_dict`` and
     ``save``. ``fit`` sets them from the training data unless told not to. Coefficients live in the
     normalised output space.
+
+    What the encoder encodes (the env family and ids it was trained for, the function and its dims) is
+    ``encodes``, an ``EncodedFunction`` or None (unknown); ``save`` records it and the wrappers check it.
+    ``fe-envs train-encoder`` sets it; set it yourself for an encoder you train.
 
     Args:
         input_dim: n, the dimension of a function's input.
@@ -146,6 +153,7 @@ class FunctionEncoder(nn.Module):
         # The method the basis was trained with, None until `fit` runs. An inner-product basis is
         # (near) orthonormal; a least-squares basis is not, so inner products of it are meaningless.
         self.trained_method: str | None = None
+        self.encodes: EncodedFunction | None = None
         self.basis_net = mlp(input_dim, output_dim * n_basis, hidden_size, n_layers, activation)
         self.average_net = (
             mlp(

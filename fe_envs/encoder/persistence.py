@@ -1,7 +1,9 @@
 """Saving and loading function encoders: one file with weights, configuration and statistics.
 
 The file is a ``torch.save`` of plain data (a header, the constructor configuration, the method the basis
-was trained with, and the state dict, which carries the normalisation and coefficient statistics). It is
+was trained with, what the encoder encodes (``EncodedFunction``: the env family and ids it was trained for,
+the function and its dims), and the state dict, which carries the normalisation and coefficient
+statistics). It is
 read with ``weights_only=True``: loading never executes pickled code. It is written atomically
 (``fe_envs.atomic``): an interrupted save leaves the previous file in place.
 
@@ -9,12 +11,17 @@ read with ``weights_only=True``: loading never executes pickled code. It is writ
 within bounds, every tensor of the shape the configuration implies (checked on a skeleton model on the
 ``meta`` device, which allocates nothing), finite, and the statistics positive. A damaged or hostile file
 fails with a ValueError naming the field, never inside torch or by exhausting memory.
+
+Files saved before encoders recorded what they encode (no ``encodes`` field) still load, with a warning
+that their env family and function are unknown: a wrapper can then check only their dims.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
+from dataclasses import asdict, dataclass
 from typing import IO, TYPE_CHECKING, Any
 
 import torch
@@ -45,15 +52,57 @@ _REALS = ("regularization", "gram_penalty")
 _STRINGS = ("method", "layout", "activation")
 # Statistics that divide or scale, so must be positive.
 _POSITIVE = ("x_std", "y_scale", "coefficient_std")
+# Bounds on the metadata's strings and ids: names, not documents.
+_MAX_NAME = 200
+_MAX_IDS = 64
+
+
+@dataclass(frozen=True)
+class EncodedFunction:
+    """What an encoder encodes: the environments it was trained for and the function's dims.
+
+    Saved in the encoder's file and checked by ``FunctionEncodingWrapper``: an encoder used on an env
+    outside ``env_ids``, or on a function of other dims, is refused at construction, naming both sides.
+
+    Args:
+        family: the ``fe_envs.catalog`` family it was trained on (None: not an fe_envs family, or unknown).
+        env_ids: the Gymnasium ids whose function it encodes (empty: unknown, not checked).
+        function: what the function reads, e.g. ``'info["function_data"]'`` or a ``FunctionSpec``'s name
+            (None: unknown).
+        input_dim: n, the dimension of the function's input.
+        output_dim: m, the dimension of its output.
+    """
+
+    family: str | None
+    env_ids: tuple[str, ...]
+    function: str | None
+    input_dim: int
+    output_dim: int
+
+    def describe(self) -> str:
+        """A short description for error messages, e.g. ``family 'tag_po' for fe/TagPO-v0``."""
+        family = "family unknown" if self.family is None else f"family {self.family!r}"
+        return f"{family} for {', '.join(self.env_ids)}" if self.env_ids else family
 
 
 def serialize(model: FunctionEncoder, file: str | os.PathLike[str] | IO[bytes]) -> None:
-    """Writes ``model`` to ``file`` as it is (not atomically: ``save`` is the atomic writer)."""
+    """Writes ``model`` to ``file`` as it is (not atomically: ``save`` is the atomic writer).
+
+    Raises:
+        ValueError: if ``model.encodes`` describes other dims than the model's (before anything is written).
+    """
+    encodes = model.encodes
+    if encodes is not None and (encodes.input_dim, encodes.output_dim) != (model.input_dim, model.output_dim):
+        raise ValueError(
+            f"encoder.encodes describes a function {encodes.input_dim} -> {encodes.output_dim}, but the "
+            f"encoder maps {model.input_dim} -> {model.output_dim}"
+        )
     payload = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "config": dict(model.config),
         "trained_method": model.trained_method,
+        "encodes": None if model.encodes is None else _as_plain(model.encodes),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
     torch.save(payload, file)
@@ -103,10 +152,66 @@ def load(
     except (TypeError, ValueError) as error:
         raise ValueError(f"{path}: config is invalid: {error}") from error
     _check_state(state, skeleton.state_dict(), config, path)
+    if "encodes" in payload:
+        encodes = _checked_encodes(payload["encodes"], config, path)
+    else:
+        encodes = None
+        warnings.warn(
+            f"{path} was saved before encoder files recorded what they encode: the env family, its ids "
+            f"and the function are unknown, so a wrapper checks only its dims "
+            f"({config['input_dim']} -> {config['output_dim']}); set encoder.encodes and save it to "
+            "record them",
+            UserWarning,
+            stacklevel=3,
+        )
     model = cls(**config)
     model.load_state_dict(state)
     model.trained_method = trained_method
+    model.encodes = encodes
     return model
+
+
+def _as_plain(encodes: EncodedFunction) -> dict[str, Any]:
+    # Plain types only: the file is read with weights_only=True, which refuses tuples of custom classes.
+    return {**asdict(encodes), "env_ids": list(encodes.env_ids)}
+
+
+def _checked_encodes(value: Any, config: dict[str, Any], path: Any) -> EncodedFunction | None:
+    if value is None:  # saved by a version that records it, for an encoder that had nothing to record
+        return None
+    fields = {"family", "env_ids", "function", "input_dim", "output_dim"}
+    if not isinstance(value, dict) or set(value) != fields:
+        got = sorted(value) if isinstance(value, dict) else type(value).__name__
+        raise ValueError(f"{path}: encodes must be a dict with the fields {sorted(fields)}, got {got}")
+    for name in ("family", "function"):
+        text = value[name]
+        if text is not None and (not isinstance(text, str) or not 0 < len(text) <= _MAX_NAME):
+            raise ValueError(
+                f"{path}: encodes[{name!r}] must be None or a string of 1 to {_MAX_NAME} characters, "
+                f"got {text!r:.80}"
+            )
+    ids = value["env_ids"]
+    if (
+        not isinstance(ids, list | tuple)
+        or len(ids) > _MAX_IDS
+        or not all(isinstance(i, str) and 0 < len(i) <= _MAX_NAME for i in ids)
+    ):
+        raise ValueError(
+            f"{path}: encodes['env_ids'] must be a list of at most {_MAX_IDS} ids, got {ids!r:.80}"
+        )
+    for name in ("input_dim", "output_dim"):
+        if value[name] != config[name] or isinstance(value[name], bool):
+            raise ValueError(
+                f"{path}: encodes[{name!r}] is {value[name]!r}, but the config's {name} is {config[name]}: "
+                "the file describes another function than the one its weights encode"
+            )
+    return EncodedFunction(
+        family=value["family"],
+        env_ids=tuple(ids),
+        function=value["function"],
+        input_dim=config["input_dim"],
+        output_dim=config["output_dim"],
+    )
 
 
 def _checked_config(config: Any, path: Any) -> dict[str, Any]:
