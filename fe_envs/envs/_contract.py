@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from numbers import Integral
+from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
@@ -104,3 +104,63 @@ def spawn_generators(seed: int | None, n: int) -> tuple[np.random.Generator, ...
     example, the sequence of tasks does not change with the number of example points.
     """
     return tuple(np.random.default_rng(child) for child in np.random.SeedSequence(seed).spawn(n))
+
+
+MAX_STEPS_BETWEEN_TASK_CHANGES = 1_000_000_000
+"""The longest schedule ``task_change_every`` accepts (far beyond any registered episode)."""
+
+NO_TASK_CHANGE = -1
+"""``TaskChanges.next_change``'s answer when the task never changes (no step has this number)."""
+
+
+class TaskChanges:
+    """When the hidden task changes within an episode: every ``every`` steps, or at a seeded random rate.
+
+    Steps are numbered from 1 after each reset. The first step always runs under the reset's task (the
+    one its ``function_data`` describes); with ``every = N`` the task changes before steps N + 1,
+    2N + 1, ...; with ``rate = p`` before each later step with probability p, independently, so the
+    steps between changes are geometric with mean 1/p (drawn once per change, not once per step).
+
+    Args:
+        every: steps between changes, 1 to ``MAX_STEPS_BETWEEN_TASK_CHANGES``, or None.
+        rate: the probability of a change before each step after the first, in [0, 1] (0: none).
+
+    Raises:
+        ValueError: on a schedule that is not a whole number in range, a rate that is not a number in
+            [0, 1], or both given (they are two ways of saying when; one is used).
+    """
+
+    def __init__(self, every: int | None = None, rate: float = 0.0) -> None:
+        if every is not None:
+            every = check_size(
+                "task_change_every", every, 1, MAX_STEPS_BETWEEN_TASK_CHANGES, "steps between task changes"
+            )
+        # bool is an int: True would otherwise read as a change before every step.
+        if isinstance(rate, bool) or not isinstance(rate, Real) or not 0.0 <= rate <= 1.0:
+            raise ValueError(
+                f"expected task_change_rate to be a number in [0, 1] (the probability of a task change "
+                f"before each step; 0 for none), received {rate!r}"
+            )
+        if every is not None and rate > 0:
+            raise ValueError(
+                f"task_change_every and task_change_rate are exclusive (a schedule or a random rate), "
+                f"received task_change_every={every!r} and task_change_rate={rate!r}"
+            )
+        self.every = every
+        self.rate = float(rate)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the task changes within an episode at all."""
+        return self.every is not None or self.rate > 0
+
+    def next_change(self, step: int, rng: np.random.Generator) -> int:
+        """The step before which the task next changes, after a change (or reset: 1) at ``step``.
+
+        Draws from ``rng`` only for a random rate, and only when enabled.
+        """
+        if self.every is not None:
+            return step + self.every
+        if self.rate > 0:
+            return step + int(rng.geometric(self.rate))
+        return NO_TASK_CHANGE

@@ -18,7 +18,9 @@ from gymnasium.utils import EzPickle
 from fe_envs.envs import cheetah_params as params
 from fe_envs.envs._contract import (
     MAX_FRAME_SKIP,
+    NO_TASK_CHANGE,
     STEP_BEFORE_RESET,
+    TaskChanges,
     check_keywords,
     check_n_example_points,
     check_n_threads,
@@ -26,7 +28,12 @@ from fe_envs.envs._contract import (
     check_size,
     spawn_generators,
 )
-from fe_envs.envs.cheetah_model import CheetahModelBuilder, TransitionSimulator, step_routing_warnings
+from fe_envs.envs.cheetah_model import (
+    CheetahModelBuilder,
+    TransitionSimulator,
+    mujoco_warnings_to_python,
+    step_routing_warnings,
+)
 
 STATE_POOL = os.path.join(os.path.dirname(__file__), "..", "assets", "half_cheetah", "state_pool.npz")
 RESET_OPTIONS = ("hidden_params",)
@@ -38,6 +45,8 @@ ARGUMENTS = (
     "forward_reward_weight",
     "ctrl_cost_weight",
     "reset_noise_scale",
+    "task_change_every",
+    "task_change_rate",
 )
 # MujocoEnv's rendering arguments, passed through as HalfCheetah-v5 passes them.
 RENDER_ARGUMENTS = (
@@ -52,6 +61,8 @@ RENDER_ARGUMENTS = (
 )
 # An int, not the enum: indexing an array with the enum costs a microsecond on every step.
 BAD_QACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+# Everything mj_step reads from MjData (time, qpos, qvel, act, ctrl, applied forces, warm start, ...).
+WHOLE_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class _DataViews:
@@ -152,8 +163,22 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
       Omitted when ``n_example_points=0``.
     - on every step, ``info["function_sample"] = {{"x": float32 (23,), "y": float32 (17,)}}``, the
       transition the agent just made (the action clipped to the control range, as MuJoCo applies it).
-    - on reset and step, ``info["task"]``, float32 (14,), the true ratios in the order of
+    - on reset and step, ``info["task"]``, float32 (14,), the true ratios in force, in the order of
       ``hidden_param_names``.
+    - with ``task_change_every`` or ``task_change_rate``, on the step whose transition is the first under
+      a new task, ``info["task_change"] = {{"step": int, "task": float32 (14,)}}``: the step's number in
+      the episode (1 for the first step after reset) and the new ratios (the key is absent on every
+      other step). That step's ``function_sample`` and ``task`` are the new task's; example data of the
+      new task are not given (the reset's ``function_data`` describe the task of the steps before the
+      first change; ``example_transitions`` gives data of the task in force).
+
+    Within an episode the task is fixed unless ``task_change_every`` (a schedule: the task changes
+    before steps N + 1, 2N + 1, ...) or ``task_change_rate`` (before each step after the first with that
+    probability) is given. A new task is drawn as a reset's is, from ``ranges``, but from a third stream
+    spawned from the reset's seed: the episodes' first tasks, start states and example data are those of
+    the same seed without the option, and the changes are reproducible from ``reset(seed=...)``. The
+    simulator state (positions, velocities, the solver's warm start) carries over a change; new
+    lengths rebuild the model (about 0.5 ms), and a longer limb may start that step in the floor.
 
     ``reset(options={{"hidden_params": ...}})`` sets an exact task: 14 ratios, or a name → ratio mapping
     (unnamed parameters at 1). Tooling changes tasks without a reset through ``set_hidden_params`` (same
@@ -170,6 +195,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
     | `forward_reward_weight` | `float` | `1.0` | as HalfCheetah-v5 |
     | `ctrl_cost_weight` | `float` | `0.1` | as HalfCheetah-v5 |
     | `reset_noise_scale` | `float` | `0.1` | as HalfCheetah-v5 |
+    | `task_change_every` | `int \\| None` | `None` | change the task within an episode every N steps, 1 to 10⁹ (None: never) |
+    | `task_change_rate` | `float` | `0.0` | change the task before each step after the first with this probability, in [0, 1] (0: never; exclusive with `task_change_every`) |
     | `render_mode` | `str \\| None` | `None` | as HalfCheetah-v5: `"human"`, `"rgb_array"`, `"depth_array"`, `"rgbd_tuple"` (headless, set `MUJOCO_GL=egl` before importing MuJoCo) |
     | `width`, `height`, `camera_id`, `camera_name`, `default_camera_config`, `max_geom`, `visual_options` | | as MujocoEnv | rendering options, passed to MujocoEnv |
 
@@ -187,7 +214,10 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
       a pickled copy) raises; unknown keywords are refused by name; ``n_example_points`` refuses
       ``bool``; sizes out of range are refused: ``n_example_points`` above 1 000 000, ``n_threads``
       outside [1, 256] (0 and negatives were read as the default) and ``frame_skip`` outside [1, 1000];
-      so are ratios above a parameter's accepted range (10 for lengths, 100 for friction, 10 000 for gears).
+      so are ratios above a parameter's accepted range (10 for lengths, 100 for friction, 10 000 for gears);
+      ``set_hidden_params`` keeps the simulator state, as documented (MuJoCo's ``mj_setConst`` had put
+      qpos back to its initial value); the ``task_change_every`` and ``task_change_rate`` options
+      (tasks that change within an episode, off by default) and ``info["task_change"]`` added.
     """
 
     def __init__(
@@ -199,6 +229,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         forward_reward_weight: float = 1.0,
         ctrl_cost_weight: float = 0.1,
         reset_noise_scale: float = 0.1,
+        task_change_every: int | None = None,
+        task_change_rate: float = 0.0,
         **kwargs: Any,
     ) -> None:
         # Otherwise a misspelt keyword surfaces as a MujocoEnv.__init__() error. (xml_file and
@@ -209,6 +241,7 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         self.n_example_points = check_n_example_points(n_example_points)
         n_threads = check_n_threads(n_threads)
         frame_skip = check_size("frame_skip", frame_skip, 1, MAX_FRAME_SKIP, "physics steps per env step")
+        self.task_changes = TaskChanges(task_change_every, task_change_rate)
         self._builder = CheetahModelBuilder(visual=kwargs.get("render_mode") is not None)
         HalfCheetahEnv.__init__(
             self,
@@ -227,6 +260,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
             forward_reward_weight=forward_reward_weight,
             ctrl_cost_weight=ctrl_cost_weight,
             reset_noise_scale=reset_noise_scale,
+            task_change_every=task_change_every,
+            task_change_rate=task_change_rate,
             **kwargs,
         )
         # Bounded by the largest float rather than inf: every finite observation lies inside, and
@@ -239,6 +274,9 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         self._simulator = TransitionSimulator(frame_skip, n_threads or min(2, os.cpu_count() or 1))
         self._task_rng: np.random.Generator | None = None
         self._data_rng: np.random.Generator | None = None
+        self._change_rng: np.random.Generator | None = None
+        self._steps = 0
+        self._next_change = NO_TASK_CHANGE
         self._obs = np.zeros(17)
         self._dt = self.dt
         self._has_episode = False
@@ -288,7 +326,7 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         Raises:
             ValueError: on unknown names, a wrong shape, or a ratio outside its physical range.
         """
-        self._set_dynamics(params.parse_hidden_params(ratios))
+        self._set_dynamics(params.parse_hidden_params(ratios), keep_state=True)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -303,12 +341,15 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         exact = params.parse_hidden_params(options["hidden_params"]) if "hidden_params" in options else None
         gym.Env.reset(self, seed=seed)  # seeds self.np_random, used only for v5's start-state noise
         if seed is not None or self._task_rng is None:
-            self._task_rng, self._data_rng = spawn_generators(seed, 2)
+            # A third stream for the task changes, so that the first two draw what they draw without them.
+            self._task_rng, self._data_rng, self._change_rng = spawn_generators(seed, 3)
         # The task stream advances on every reset, exact or not, so later tasks do not depend on it.
         sampled = self._ranges.sample(self._task_rng)
-        self._set_dynamics(sampled if exact is None else exact)
+        self._set_dynamics(sampled if exact is None else exact, keep_state=False)
         mujoco.mj_resetData(self.model, self.data)  # also zeroes MuJoCo's warning counters
         self._bad_qacc_count = 0
+        self._steps = 0
+        self._next_change = self.task_changes.next_change(1, self._change_rng)
         self._obs = self.reset_model()
         self._has_episode = True
         info: dict[str, Any] = {"x_position": self.data.qpos[0], "task": self.task}
@@ -341,6 +382,8 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         values = checked.tolist()
         if not math.isfinite(sum(values)):
             raise ValueError(f"action must be 6 finite numbers, got {action!r}")
+        self._steps += 1
+        change = self._change_task() if self._steps == self._next_change else None
         if self.data is not self._views.data:
             self._views = _DataViews(self.data)
         views = self._views
@@ -379,9 +422,17 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
             "function_sample": {"x": x, "y": (obs - previous).astype(np.float32)},
             "task": self._task.copy(),
         }
+        if change is not None:
+            info["task_change"] = change
         if unstable:
             return obs, self._unstable(info), False, True, info
         return obs, float(forward_reward - ctrl_cost), False, False, info
+
+    def _change_task(self) -> dict[str, Any]:
+        """Draws the next task from ``ranges`` (the change stream), schedules the change after it."""
+        self._set_dynamics(self.sample_hidden_params(self._change_rng), keep_state=True)
+        self._next_change = self.task_changes.next_change(self._steps, self._change_rng)
+        return {"step": self._steps, "task": self.task}
 
     def _unstable(self, info: dict[str, Any]) -> float:
         """Marks a diverged step (see Episode End) and returns its reward, 0."""
@@ -423,7 +474,15 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
         next_qpos, next_qvel = self._simulator.next_states(self.model, qpos, qvel, actions)
         return np.concatenate([next_qpos[:, 1:], next_qvel], axis=1) - x[:, :17]
 
-    def _set_dynamics(self, ratios: np.ndarray) -> None:
+    def _set_dynamics(self, ratios: np.ndarray, *, keep_state: bool) -> None:
+        """Sets the model to ``ratios``; with ``keep_state`` the simulation carries on from its state.
+
+        (mj_setConst, which every change calls, computes at qpos0 in ``self.data`` and leaves it there.)
+        """
+        state = None
+        if keep_state:
+            state = np.empty(mujoco.mj_stateSize(self.model, WHOLE_STATE))
+            mujoco.mj_getState(self.model, self.data, state, WHOLE_STATE)
         lengths_changed = not np.array_equal(ratios[params.LENGTHS], self.hidden_params[params.LENGTHS])
         if lengths_changed:
             model = self._builder.build(ratios, self.data)
@@ -435,6 +494,10 @@ class HalfCheetahHiPEnv(HalfCheetahEnv):
             self._refresh_renderer()
         else:
             self._builder.set_in_place(self.model, ratios, self.data)
+        if state is not None:
+            mujoco.mj_setState(self.model, self.data, state, WHOLE_STATE)
+            with mujoco_warnings_to_python():  # positions and contacts in the new model, for render()
+                mujoco.mj_forward(self.model, self.data)
         self.hidden_params = np.array(ratios, dtype=np.float64)
         self._task = self.hidden_params.astype(np.float32)
 

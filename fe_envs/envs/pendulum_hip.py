@@ -13,7 +13,9 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from fe_envs.envs._contract import (
+    NO_TASK_CHANGE,
     STEP_BEFORE_RESET,
+    TaskChanges,
     check_n_example_points,
     check_reset_options,
     spawn_generators,
@@ -149,8 +151,21 @@ class PendulumHiPEnv(gym.Env, EzPickle):
       ``n_example_points=0``.
     - on every step, ``info["function_sample"] = {{"x": float32 (4,), "y": float32 (3,)}}``, the transition
       the agent just made (the torque clipped, as applied).
-    - on reset and step, ``info["task"]``, float32 (4,): the parameters in the order of
+    - on reset and step, ``info["task"]``, float32 (4,): the parameters in force, in the order of
       ``hidden_param_names``.
+    - with ``task_change_every`` or ``task_change_rate``, on the step whose transition is the first under
+      a new task, ``info["task_change"] = {{"step": int, "task": float32 (4,)}}``: the step's number in
+      the episode (1 for the first step after reset) and the new task (the key is absent on every other
+      step). That step's ``function_sample`` and ``task`` are the new task's; example data of the new
+      task are not given (the reset's ``function_data`` describe the task of the steps before the first
+      change; ``example_transitions`` gives data of the task in force).
+
+    Within an episode the task is fixed unless ``task_change_every`` (a schedule: the task changes before
+    steps N + 1, 2N + 1, ...) or ``task_change_rate`` (before each step after the first with that
+    probability) is given. A new task is drawn as a reset's is, from ``ranges``, but from a third stream
+    spawned from the reset's seed: the episodes' first tasks, start states and example data are those of
+    the same seed without the option, and the changes are reproducible from ``reset(seed=...)``. The
+    state (θ, θ̇) carries over a change.
 
     ``reset(options={{"hidden_params": ...}})`` sets an exact task: 4 values, or a name → value mapping
     (unnamed parameters at their defaults). As with fe/HalfCheetahHiP, tooling changes tasks without a
@@ -162,6 +177,8 @@ class PendulumHiPEnv(gym.Env, EzPickle):
     |---|---|---|---|
     | `ranges` | `str` | `"train"` | `"train"` draws each parameter from its range, `"ood"` from its OOD range |
     | `n_example_points` | `int` | `200` | N example transitions in reset info, at most 1 000 000 (0 turns them off) |
+    | `task_change_every` | `int \\| None` | `None` | change the task within an episode every N steps, 1 to 10⁹ (None: never) |
+    | `task_change_rate` | `float` | `0.0` | change the task before each step after the first with this probability, in [0, 1] (0: never; exclusive with `task_change_every`) |
     | `render_mode` | `str \\| None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture (rod length to scale, torque as an arc); `"human"`: the same in a pygame window at 20 frames per second |
 
     ## Registered Configurations
@@ -171,19 +188,34 @@ class PendulumHiPEnv(gym.Env, EzPickle):
     ## Version History
     - v0: initial release. Later, without changing any rollout of valid inputs: `n_example_points`
       above 1 000 000 and hidden parameters outside their accepted range are refused; the `ranges`
-      argument and fe/PendulumHiP-OOD-v0 added (the default draws are unchanged).
+      argument and fe/PendulumHiP-OOD-v0 added (the default draws are unchanged); the
+      ``task_change_every`` and ``task_change_rate`` options (tasks that change within an episode, off
+      by default) and ``info["task_change"]`` added.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": int(round(1 / DT))}
 
     def __init__(
-        self, n_example_points: int = 200, render_mode: str | None = None, ranges: str = "train"
+        self,
+        n_example_points: int = 200,
+        render_mode: str | None = None,
+        ranges: str = "train",
+        task_change_every: int | None = None,
+        task_change_rate: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"expected render_mode in {(None, *RENDER_MODES)}, received {render_mode!r}")
         if ranges not in RANGES:
             raise ValueError(f"expected ranges in {RANGES}, received {ranges!r}")
-        EzPickle.__init__(self, n_example_points=n_example_points, render_mode=render_mode, ranges=ranges)
+        self.task_changes = TaskChanges(task_change_every, task_change_rate)
+        EzPickle.__init__(
+            self,
+            n_example_points=n_example_points,
+            render_mode=render_mode,
+            ranges=ranges,
+            task_change_every=task_change_every,
+            task_change_rate=task_change_rate,
+        )
         self.ranges = ranges
         self.n_example_points = check_n_example_points(n_example_points)
         self.render_mode = render_mode
@@ -199,6 +231,9 @@ class PendulumHiPEnv(gym.Env, EzPickle):
         self._last_torque = 0.0
         self._task_rng: np.random.Generator | None = None
         self._data_rng: np.random.Generator | None = None
+        self._change_rng: np.random.Generator | None = None
+        self._steps = 0
+        self._next_change = NO_TASK_CHANGE
         self._window = HumanWindow("fe/PendulumHiP-v0", self.metadata["render_fps"])
 
     @property
@@ -231,12 +266,15 @@ class PendulumHiPEnv(gym.Env, EzPickle):
         exact = parse_hidden_params(options["hidden_params"]) if "hidden_params" in options else None
         super().reset(seed=seed)
         if seed is not None or self._task_rng is None:
-            self._task_rng, self._data_rng = spawn_generators(seed, 2)
+            # A third stream for the task changes, so that the first two draw what they draw without them.
+            self._task_rng, self._data_rng, self._change_rng = spawn_generators(seed, 3)
         # The task stream advances on every reset, exact or not, so later tasks do not depend on it.
         sampled = self.sample_hidden_params(self._task_rng)
         self.hidden_params = sampled if exact is None else exact
         self._state = self.np_random.uniform(low=[-np.pi, -1.0], high=[np.pi, 1.0])
         self._last_torque = 0.0
+        self._steps = 0
+        self._next_change = self.task_changes.next_change(1, self._change_rng)
         info: dict[str, Any] = {"task": self.task}
         if self.n_example_points > 0:
             info["function_data"] = self.example_transitions(self.n_example_points, self._data_rng)
@@ -257,6 +295,8 @@ class PendulumHiPEnv(gym.Env, EzPickle):
         if torque.shape != (1,) or not np.isfinite(torque[0]):
             raise ValueError(f"expected an action of one finite number, received {action!r}")
         u = float(np.clip(torque[0], -MAX_TORQUE, MAX_TORQUE))
+        self._steps += 1
+        change = self._change_task() if self._steps == self._next_change else None
         previous = self._observation()
         theta, theta_dot = self._state
         cost = _normalise_angle(theta) ** 2 + 0.1 * theta_dot**2 + 0.001 * u**2
@@ -270,9 +310,17 @@ class PendulumHiPEnv(gym.Env, EzPickle):
                 "y": obs - previous,
             },
         }
+        if change is not None:
+            info["task_change"] = change
         if self.render_mode == "human":
             self.render()
         return obs, -float(cost), False, False, info
+
+    def _change_task(self) -> dict[str, Any]:
+        """Draws the next task from ``ranges`` (the change stream), schedules the change after it."""
+        self.hidden_params = self.sample_hidden_params(self._change_rng)
+        self._next_change = self.task_changes.next_change(self._steps, self._change_rng)
+        return {"step": self._steps, "task": self.task}
 
     def example_transitions(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """N transitions of the current dynamics: x = (obs, action) float32 (N, 4), y = Δobs (N, 3)."""
