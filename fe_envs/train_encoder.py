@@ -9,18 +9,26 @@ shipped encoders in ``fe_envs/assets/encoders`` are replaced only when asked (``
 Both files are locked and their folder checked before the work starts (a read-only folder, or another run
 writing the same encoder, fails in the first second); they are written to temporary files, the encoder is
 loaded back to validate it, and both are renamed into place together. The card records the SHA-256 of the
-``.pt`` it describes.
+``.pt`` it describes (``encoder_sha256``), that of its weights alone (``weights_sha256``), and what it
+encodes (``encodes``: the family, its ids, the function and its dims), which the file carries too.
+
+``python -m fe_envs.train_encoder --refresh-shipped`` re-saves the shipped encoders with what they encode
+recorded and rewrites their cards' ``encodes``, ``weights_sha256`` and ``encoder_sha256``, without
+retraining: it refuses to install a file whose weights are not bit-identical to the old one's.
 """
 
 from __future__ import annotations
 
+import argparse
 import hashlib
+import io
 import json
 import math
 import os
 import shlex
 import sys
 import time
+import warnings
 from dataclasses import asdict
 from typing import Any
 
@@ -28,10 +36,14 @@ import numpy as np
 import torch
 
 from fe_envs.atomic import atomic_paths, output_lock
-from fe_envs.catalog import FAMILIES, Recipe
+from fe_envs.catalog import FAMILIES, Family, Recipe, family_of
 from fe_envs.collect import collect
 from fe_envs.encoder import FunctionEncoder, persistence
+from fe_envs.encoder.persistence import EncodedFunction
 from fe_envs.wrappers.pretrained import ENCODER_DIR, PRETRAINED
+
+# What a family's encoder encodes: the reset's example data (the same function as info["function_sample"]).
+FUNCTION = 'info["function_data"]'
 
 # Id -> its family's recipe (the catalog's; tests may patch an entry). Not for a family's OOD id: its
 # encoder is the family's, trained on the training tasks.
@@ -85,14 +97,69 @@ def train(
     with output_lock(*paths):
         encoder, card = _train(env_id, seed, scale, progress, command)
         with atomic_paths(*paths) as (tmp_encoder, tmp_card):
-            persistence.serialize(encoder, tmp_encoder)
-            FunctionEncoder.load(tmp_encoder)  # the file we are about to install must load
-            with open(tmp_encoder, "rb") as written:
-                card["encoder_sha256"] = hashlib.sha256(written.read()).hexdigest()
-            with open(tmp_card, "w") as out:
-                json.dump(card, out, indent=2)
-                out.write("\n")
+            _write_pair(encoder, card, tmp_encoder, tmp_card)
     return card
+
+
+def encoded_function(family: Family) -> EncodedFunction:
+    """What the encoder of ``family`` encodes (recorded in its file and card)."""
+    return EncodedFunction(family.name, family.ids, FUNCTION, family.n, family.m)
+
+
+def _write_pair(
+    encoder: FunctionEncoder, card: dict[str, Any], tmp_encoder: str, tmp_card: str
+) -> FunctionEncoder:
+    """Writes the encoder and its card to the temporary files; returns the encoder loaded back from them."""
+    # Serialised through memory: torch names the archive inside the file after the file, so a write to
+    # a randomly named temporary would give other bytes (and another encoder_sha256) for the same model.
+    buffer = io.BytesIO()
+    persistence.serialize(encoder, buffer)
+    with open(tmp_encoder, "wb") as out:
+        out.write(buffer.getvalue())
+    written = FunctionEncoder.load(tmp_encoder)  # the file we are about to install must load
+    card["encodes"] = None if written.encodes is None else written.encodes.to_dict()
+    card["weights_sha256"] = persistence.weights_sha256(written)
+    card["encoder_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    with open(tmp_card, "w") as out:
+        json.dump(card, out, indent=2)
+        out.write("\n")
+    return written
+
+
+def refresh_shipped(folder: str | os.PathLike[str] = ENCODER_DIR) -> list[str]:
+    """Records what each shipped encoder in ``folder`` encodes, in its file and card, without retraining.
+
+    Each ``<family>.pt`` is loaded, given its family's ``encoded_function`` and re-saved; its card gets
+    ``encodes``, ``weights_sha256`` and the new ``encoder_sha256`` (every other entry is kept). Both are
+    written atomically under their locks, after checking that the new file's weights, configuration and
+    training method are bit-identical to the old one's. Running it again changes nothing.
+
+    Returns:
+        The encoder files refreshed.
+
+    Raises:
+        RuntimeError: if a re-saved file's weights differ from the old one's (nothing is installed).
+    """
+    done = []
+    for family in FAMILIES:
+        paths = (os.path.join(folder, f"{family.name}.pt"), os.path.join(folder, f"{family.name}.json"))
+        if not os.path.exists(paths[0]):
+            continue
+        with output_lock(*paths):
+            with warnings.catch_warnings():  # the metadata an old file lacks is what this adds
+                warnings.filterwarnings("ignore", "(?s).*before encoder files recorded", UserWarning)
+                encoder = FunctionEncoder.load(paths[0])
+            before = (persistence.weights_sha256(encoder), encoder.config, encoder.trained_method)
+            encoder.encodes = encoded_function(family)
+            with open(paths[1]) as f:
+                card = json.load(f)
+            with atomic_paths(*paths) as (tmp_encoder, tmp_card):
+                written = _write_pair(encoder, card, tmp_encoder, tmp_card)
+                after = (persistence.weights_sha256(written), written.config, written.trained_method)
+                if after != before:
+                    raise RuntimeError(f"re-saving {paths[0]} changed its weights or configuration")
+        done.append(paths[0])
+    return done
 
 
 def _train(
@@ -132,6 +199,7 @@ def _train(
     test_x, test_y = _functions(held_out["x"], held_out["y"])
     torch.manual_seed(seed)
     encoder = FunctionEncoder(**recipe.encoder)
+    encoder.encodes = encoded_function(family_of(env_id))
     start = time.perf_counter()
     history = encoder.fit(
         train_x,
@@ -192,3 +260,15 @@ def main(env_id: str, out_dir: str, seed: int, scale: float, replace_shipped: bo
     )
     print(f"wrote {path} and its card; use it with FunctionEncodingWrapper(env, encoder={path!r})")
     return card
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(
+        prog="python -m fe_envs.train_encoder",
+        description="Re-record the shipped encoders' metadata and cards, weights unchanged (training is "
+        "`fe-envs train-encoder ENV_ID`).",
+    )
+    parser.add_argument("--refresh-shipped", action="store_true", required=True, help="do it")
+    parser.parse_args()
+    for path in refresh_shipped():
+        print(f"refreshed {os.path.relpath(path)} and its card")

@@ -18,6 +18,7 @@ that their env family and function are unknown: a wrapper can then check only th
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import warnings
@@ -84,6 +85,10 @@ class EncodedFunction:
         family = "family unknown" if self.family is None else f"family {self.family!r}"
         return f"{family} for {', '.join(self.env_ids)}" if self.env_ids else family
 
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, as saved in the file and on the card (the ids as a list)."""
+        return {**asdict(self), "env_ids": list(self.env_ids)}
+
 
 def serialize(model: FunctionEncoder, file: str | os.PathLike[str] | IO[bytes]) -> None:
     """Writes ``model`` to ``file`` as it is (not atomically: ``save`` is the atomic writer).
@@ -102,10 +107,24 @@ def serialize(model: FunctionEncoder, file: str | os.PathLike[str] | IO[bytes]) 
         "version": FORMAT_VERSION,
         "config": dict(model.config),
         "trained_method": model.trained_method,
-        "encodes": None if model.encodes is None else _as_plain(model.encodes),
+        "encodes": None if model.encodes is None else model.encodes.to_dict(),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
     torch.save(payload, file)
+
+
+def weights_sha256(model: FunctionEncoder) -> str:
+    """The SHA-256 of the model's state dict (names, dtypes, shapes and bytes, in name order).
+
+    Unlike the file's SHA-256 it depends on the weights and statistics alone, not on the metadata saved
+    beside them: equal digests mean bit-identical tensors.
+    """
+    digest = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        tensor = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{tensor.dtype}:{tuple(tensor.shape)}:".encode())
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
 
 
 def save(model: FunctionEncoder, path: str | os.PathLike[str]) -> None:
@@ -169,11 +188,6 @@ def load(
     model.trained_method = trained_method
     model.encodes = encodes
     return model
-
-
-def _as_plain(encodes: EncodedFunction) -> dict[str, Any]:
-    # Plain types only: the file is read with weights_only=True, which refuses tuples of custom classes.
-    return {**asdict(encodes), "env_ids": list(encodes.env_ids)}
 
 
 def _checked_encodes(value: Any, config: dict[str, Any], path: Any) -> EncodedFunction | None:
