@@ -15,7 +15,17 @@ import benchmarks.sysid
 from benchmarks import _output
 from benchmarks._output import RESULTS
 from benchmarks.sysid.cache import RunCache
-from benchmarks.sysid.config import LABELS, SCALES, load_data
+from benchmarks.sysid.config import (
+    ALL_LABELS,
+    BUDGET_MODELS,
+    BUDGETS,
+    CONTROLS,
+    SCALES,
+    budget_scale,
+    load_data,
+    max_evaluation_examples,
+    query_start,
+)
 from benchmarks.sysid.report import write_figures
 from benchmarks.sysid.training import ABLATIONS, run_ablation, run_main, train_seed
 
@@ -41,9 +51,31 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         help="run this ablation (over k or over example points) instead",
     )
     parser.add_argument(
+        "--budget",
+        choices=sorted(BUDGETS),
+        default="equal_data",
+        help="data per step: equal_data (the scale's, every model alike) or paper_data (the FE on the "
+        "paper's 5,000 examples per function, the transformer on 200, trained until converged; "
+        "benchmarks.sysid.config.BUDGETS)",
+    )
+    parser.add_argument(
         "--models",
-        default=",".join(LABELS),
-        help="comma-separated subset of the comparison's models (mlp is always included)",
+        default=None,
+        help="comma-separated subset of the comparison's models (mlp is always included); default: the "
+        f"budget's ({', '.join(f'{b}: {len(m)} models' for b, m in BUDGET_MODELS.items())}), controls "
+        f"{', '.join(CONTROLS)} included",
+    )
+    parser.add_argument(
+        "--eval-examples",
+        default=None,
+        metavar="1000,5000",
+        help="also score every FE with each of these numbers of evaluation examples per held-out function "
+        "(JSON key evaluation_examples); 'max' is every input outside the evaluation queries",
+    )
+    parser.add_argument(
+        "--partial",
+        action="store_true",
+        help="write the result from the unfinished runs' checkpoints as they are, marked partial",
     )
     parser.add_argument("--out-dir", default=str(RESULTS))
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a busy CPU)")
@@ -72,14 +104,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             payload = json.load(f)
         write_figures(payload, args.replot[: -len(".json")])
         return payload
-    names = ["mlp"] + [n for n in LABELS if n in args.models.split(",") and n != "mlp"]
-    unknown = set(args.models.split(",")) - set(LABELS)
+    asked = (args.models or ",".join(BUDGET_MODELS[args.budget])).split(",")
+    names = ["mlp"] + [n for n in ALL_LABELS if n in asked and n != "mlp"]
+    unknown = set(asked) - set(ALL_LABELS)
     if unknown:
-        parser.error(f"unknown model(s) {sorted(unknown)}; choose from {list(LABELS)}")
+        parser.error(f"unknown model(s) {sorted(unknown)}; choose from {list(ALL_LABELS)}")
     torch.set_num_threads(args.threads)
-    scale = SCALES[args.scale]
+    try:
+        scale = budget_scale(args.scale, args.budget)
+    except ValueError as error:
+        parser.error(str(error))
     if args.points is not None:
-        needed = scale.eval_examples + scale.eval_queries
+        needed = max(scale.eval_examples, query_start(scale)) + scale.eval_queries
         if args.points < needed:
             parser.error(
                 f"--points must be at least {needed} at --scale {args.scale} (its evaluation draws "
@@ -92,22 +128,31 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     seeds = list(range(args.seeds))
     data, collect_s = load_data(scale, args.device)
     n_steps = args.steps or (scale.ablation_steps if args.ablation else scale.n_steps)
-    cache = RunCache(args.cache_dir or None, f"{args.scale}_{scale.n_points}points")
+    budget_tag = "" if args.budget == "equal_data" else f"_{args.budget}"
+    cache = RunCache(args.cache_dir or None, f"{args.scale}_{scale.n_points}points{budget_tag}")
+    counts = None
+    if args.eval_examples:
+        most = max_evaluation_examples(data, scale)
+        counts = [most if c == "max" else int(c) for c in args.eval_examples.split(",")]
+        if max(counts) > most:
+            parser.error(f"--eval-examples: at most {most} inputs lie outside the evaluation queries")
     if args.train_seeds is not None:
         if args.ablation:
             parser.error("--train-seeds trains the comparison's models, not an ablation")
         for seed in (int(s) for s in args.train_seeds.split(",")):
-            train_seed(data, scale, seed, args.device, n_steps, names, cache)
+            train_seed(data, scale, seed, args.device, n_steps, names, cache, args.partial)
         print(f"trained seeds {args.train_seeds} into {args.cache_dir}")
         return {}
     if args.ablation:
         result = run_ablation(args.ablation, data, scale, seeds, args.device, n_steps)
     else:
-        result = run_main(data, scale, seeds, args.device, n_steps, names, cache)
+        result = run_main(data, scale, seeds, args.device, n_steps, names, cache, counts, args.partial)
     # Only the default run of a scale writes the canonical file names; variants say what they changed.
-    suffix = ("" if args.scale == "cpu" else f"_{args.scale}") + (f"_{n_steps}steps" if args.steps else "")
-    suffix += points_tag
-    suffix += "" if args.ablation or names == list(LABELS) else "_" + "-".join(names)
+    suffix = ("" if args.scale == "cpu" else f"_{args.scale}") + budget_tag
+    suffix += (f"_{n_steps}steps" if args.steps else "") + points_tag
+    default_names = ["mlp"] + [n for n in ALL_LABELS if n in BUDGET_MODELS[args.budget] and n != "mlp"]
+    suffix += "" if args.ablation or names == default_names else "_" + "-".join(names)
+    suffix += "_partial" if args.partial else ""
     stem = os.path.join(args.out_dir, (f"ablation_{args.ablation}" if args.ablation else "sysid") + suffix)
     meta = {
         **_output.machine(),
@@ -115,6 +160,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "device": args.device,
         "scale": args.scale,
         "n_steps": n_steps,
+        "budget": args.budget,
+        "partial": args.partial,
         "load_average_start": load_start,
         "load_average_end": os.getloadavg()[0],
         "command": _output.command("benchmarks.sysid", argv),

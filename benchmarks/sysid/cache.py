@@ -3,6 +3,8 @@
 One entry per (scale, inputs, model, seed, steps), ``<scale>_<D>points_<model>_seed<seed>_<steps>steps.pt``
 with D the shared inputs per function, holds the module's ``state_dict`` and the training record
 (per-step times, the learning curve, the final MSE).
+A seed's unfinished lockstep run keeps a checkpoint beside them (``..._lockstep-<models>_seed<seed>_<steps>
+steps.ckpt``), from which it resumes; it is removed once its models are cached.
 The key names no code revision: clear the folder after changing a model or the training loop.
 """
 
@@ -26,6 +28,14 @@ class RunCache:
         if self.folder is None:
             raise ValueError("this cache keeps nothing (folder None)")
         return os.path.join(self.folder, f"{self.scale}_{name}_seed{seed}_{n_steps}steps.pt")
+
+    def checkpoint_path(self, names: list[str], seed: int, n_steps: int) -> str | None:
+        """Where a seed's unfinished lockstep run of ``names`` checkpoints itself; None keeps none."""
+        if self.folder is None:
+            return None
+        return os.path.join(
+            self.folder, f"{self.scale}_lockstep-{'-'.join(names)}_seed{seed}_{n_steps}steps.ckpt"
+        )
 
     def load(self, name: str, seed: int, n_steps: int, module: torch.nn.Module) -> dict[str, Any] | None:
         """The record of a finished run, its weights loaded into ``module``; None if there is none."""

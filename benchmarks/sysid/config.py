@@ -72,6 +72,79 @@ class Scale:
     rollout_horizon: int
     rollout_functions: int  # test functions rolled out
     rollout_starts: int  # start states per function
+    # Where the evaluation's query block starts in its fixed order of the inputs (None: after the first
+    # eval_examples). Examples past it are taken after the block, so a budget that evaluates on more
+    # examples keeps the same query points as one that evaluates on fewer.
+    eval_query_start: int | None = None
+    stop_when_converged: bool = (
+        False  # end the run at the first curve step past n_steps / 3 where all converged
+    )
+    mlp_examples: int | None = None  # the MLP's example (and at most query) points per step; None: n_examples
+    checkpoint_every: int = 0  # steps between resumable checkpoints of a seed's lockstep run (0: none)
+
+
+# The equal-data control of a budget: these FEs train on the transformer's examples and queries per step
+# (200 + 200 at --scale cpu) and are evaluated as the other FEs.
+CONTROLS = {"fe_inner_product_equal": "fe_inner_product", "fe_least_squares_equal": "fe_least_squares"}
+# Every model's label: the comparison's (LABELS, the default --models) and the controls.
+ALL_LABELS = {
+    **LABELS,
+    "fe_inner_product_equal": "FE (inner product), trained on the transformer's examples",
+    "fe_least_squares_equal": "FE (least squares), trained on the transformer's examples",
+}
+
+# Data per gradient step, applied over a scale's sizes (``--budget``). ``equal_data`` is the scale as it
+# is (at --scale cpu: 10 functions x (200 examples + 200 queries), every model alike). ``paper_data``
+# gives the FE the paper's 5,000 examples per function (training and evaluation) and keeps the
+# transformer at the paper's 200 (its memory limit there); the queries and functions per step are what
+# one seed affords in about an hour of one shared core (docs/sysid.md); the run goes on until every
+# model's curve gains under 5 % over its last fifth, or 3,000 steps, with resumable checkpoints.
+BUDGETS: dict[str, dict[str, dict[str, object]]] = {
+    "equal_data": {},  # every scale as it is
+    "paper_data": {
+        "cpu": {
+            "n_examples": 5000,
+            "n_queries": 1000,
+            "functions_per_step": 10,
+            "mlp_examples": 1000,
+            "eval_examples": 5000,
+            "eval_query_start": 1000,  # the cpu scale's query block: both budgets score the same points
+            "n_steps": 3000,
+            "eval_every": 50,
+            "stop_when_converged": True,
+            "checkpoint_every": 50,
+        },
+        # The same path at test size.
+        "tiny": {
+            "n_examples": 80,
+            "n_queries": 20,
+            "functions_per_step": 6,
+            "mlp_examples": 40,
+            "eval_examples": 150,
+            "eval_query_start": 100,
+            "n_steps": 12,
+            "eval_every": 2,
+            "stop_when_converged": True,
+            "checkpoint_every": 3,
+        },
+    },
+}
+
+
+def budget_scale(scale_name: str, budget: str) -> Scale:
+    """The scale's sizes with the budget's data per step; raises if the budget has no entry for it."""
+    if budget != "equal_data" and scale_name not in BUDGETS[budget]:
+        raise ValueError(
+            f"budget {budget!r} is defined for --scale {sorted(BUDGETS[budget])}, not {scale_name!r}"
+        )
+    return dataclasses.replace(SCALES[scale_name], **BUDGETS[budget].get(scale_name, {}))
+
+
+# The models a budget trains when --models is not given.
+BUDGET_MODELS = {
+    "equal_data": list(LABELS),
+    "paper_data": ["mlp", "transformer", "fe_inner_product", "fe_least_squares", *CONTROLS],
+}
 
 
 SCALES = {
@@ -140,14 +213,17 @@ SCALES = {
         rollout_functions=20,
         rollout_starts=10,
     ),
-    # The paper's sizes: 100 + 100 functions, 5,000 example + 45,000 query points,
-    # k = 100 per output, FE 700×4, MLP 1000×4, transformer d_model 200, 4 heads, 4 + 4 layers limited to
-    # 200 examples + 200 queries; 1000 steps, ablations after 500. For a GPU (--device cuda).
+    # The paper's sizes: 100 + 100 functions on 200,000 shared inputs, every training function in each
+    # step with 5,000 example + 45,000 query points, k = 100 per output, FE 700×4, MLP 1000×4, transformer
+    # d_model 200, 4 heads, 4 + 4 layers limited to 200 examples + 200 queries (the oracle too: its inputs
+    # differ per function, so it cannot share them, and 100 × 50,000 points of a 1000×4 MLP exceed a GPU's
+    # memory); 1000 steps, ablations after 500. For a GPU: python -m benchmarks.sysid --scale paper
+    # --device cuda (docs/sysid.md).
     "paper": Scale(
         n_functions=200,
         test_fraction=0.5,
         n_ood=100,
-        n_points=50_000,
+        n_points=200_000,
         n_basis=100,
         fe_hidden=700,
         n_layers=4,
@@ -156,7 +232,7 @@ SCALES = {
         tf_heads=4,
         tf_layers=4,
         n_steps=1000,
-        functions_per_step=10,
+        functions_per_step=100,
         n_examples=5000,
         n_queries=45_000,
         tf_examples=200,
@@ -224,3 +300,31 @@ def load_data(scale: Scale, device: str) -> tuple[Data, float]:
         t["x"], y, task, t["x"].mean(0), std(t["x"]), std(flat_y), task["train"].mean(0), std(task["train"])
     )
     return data, collect_s
+
+
+def evaluation_order(data: Data) -> torch.Tensor:
+    """The fixed order of the shared inputs from which every evaluation takes its examples and queries."""
+    return torch.randperm(data.x.shape[0], generator=torch.Generator().manual_seed(12345)).to(data.x.device)
+
+
+def query_start(scale: Scale) -> int:
+    return scale.eval_examples if scale.eval_query_start is None else scale.eval_query_start
+
+
+def evaluation_examples(data: Data, scale: Scale, n_examples: int) -> torch.Tensor:
+    """Indices of ``n_examples`` evaluation examples: the order's head, then past the query block.
+
+    The first ``query_start`` of the order come first and the points after the ``eval_queries`` query
+    points next, so every count up to ``max_evaluation_examples`` scores the same queries.
+    """
+    order, start = evaluation_order(data), query_start(scale)
+    if n_examples > max_evaluation_examples(data, scale):
+        raise ValueError(
+            f"{n_examples} evaluation examples asked, but only {max_evaluation_examples(data, scale)} of the "
+            f"{data.x.shape[0]} inputs lie outside the {scale.eval_queries} evaluation queries"
+        )
+    return torch.cat([order[: min(n_examples, start)], order[start + scale.eval_queries :]])[:n_examples]
+
+
+def max_evaluation_examples(data: Data, scale: Scale) -> int:
+    return data.x.shape[0] - scale.eval_queries

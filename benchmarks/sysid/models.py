@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from benchmarks._sizing import matched_mlp_width, n_parameters
-from benchmarks.sysid.config import LR, N_IN, N_OUT, N_TASK, Data, Scale
+from benchmarks.sysid.config import CONTROLS, LR, N_IN, N_OUT, N_TASK, Data, Scale
 from fe_envs.encoder import FunctionEncoder, solvers
 from fe_envs.encoder.baselines import ExampleTransformer, MLPRegressor
 from fe_envs.encoder.training import step_loss
@@ -49,6 +49,31 @@ def shared_step_loss(
             parts.append(module.config["gram_penalty"] * torch.mean((diagonal - 1.0) ** 2))
     prediction = torch.einsum("dmk,fmk->fdm", g_q, coefficients)  # f̂ = Σ_k c_k g_k (Eq. 5)
     return torch.mean((prediction - target_q) ** 2) + sum(parts)
+
+
+def shared_coefficients(module: FunctionEncoder, ex_x: torch.Tensor, ex_y: torch.Tensor) -> torch.Tensor:
+    """``encode`` of functions sharing their examples ex_x (e, n), ex_y (f, e, m): coefficients (f, m, k).
+
+    Every example goes through the networks once instead of once per function.
+    """
+    x_n = module.normalize_x(ex_x)
+    g = module.basis(x_n)  # (e, m, k)
+    target = ex_y / module.y_scale - module.average(x_n)
+    b = torch.einsum("fdm,dmk->fmk", target, g) / g.shape[0]  # c = ⟨f, g⟩ (Eq. 4)
+    if module.method == "inner_product":
+        return b
+    gram_matrix = torch.einsum("dmk,dml->mkl", g, g) / g.shape[0]
+    # c = (G + λI)⁻¹ ⟨f, g⟩ with one G for every function.
+    return solvers.solve_regularised(
+        gram_matrix.expand(b.shape[0], -1, -1, -1), b, module.config["regularization"]
+    )
+
+
+def shared_decode(module: FunctionEncoder, q_x: torch.Tensor, coefficients: torch.Tensor) -> torch.Tensor:
+    """``decode`` at queries q_x (q, n) shared by the functions: predictions (f, q, m) in raw units."""
+    q_n = module.normalize_x(q_x)
+    prediction = module.average(q_n) + torch.einsum("dmk,fmk->fdm", module.basis(q_n), coefficients)
+    return prediction * module.y_scale
 
 
 def transformer(scale: Scale, dim_feedforward: int) -> ExampleTransformer:
@@ -130,7 +155,13 @@ class Model:
     ) -> torch.Tensor:
         """Predictions (f, q, m) in raw units at q_x (f, q, n), given example data of each function."""
         if self.kind == "fe":
-            coefficients, _ = self.module.encode(ex_x, ex_y)
+            # Examples or queries shared by the functions (expanded, stride 0) go through the networks once.
+            if ex_x.stride(0) == 0 and self.module.layout == "per_output":
+                coefficients = shared_coefficients(self.module, ex_x[0], ex_y)
+            else:
+                coefficients, _ = self.module.encode(ex_x, ex_y)
+            if q_x.stride(0) == 0 and self.module.layout == "per_output":
+                return shared_decode(self.module, q_x[0], coefficients)
             return self.module.decode(q_x, coefficients)
         if self.kind == "transformer":
             d = self.data
@@ -168,6 +199,12 @@ def build_model(
 
     fe_params = n_parameters(encoder(scale.n_basis))
     torch.manual_seed(seed)
+    n_queries = scale.tf_queries if name == "transformer" else scale.n_queries
+    if name in CONTROLS:
+        # The equal-data control: trained on the transformer's data per step, evaluated as the FE it twins.
+        model = build_model(CONTROLS[name], data, scale, seed, device, n_basis=n_basis)
+        model.name, model.n_examples, model.n_queries = name, scale.tf_examples, scale.tf_queries
+        return model
     if name.startswith("fe_"):
         module = encoder(
             n_basis or scale.n_basis,
@@ -192,6 +229,11 @@ def build_model(
         module.x_std.copy_(torch.cat([data.x_std, data.task_std]) if oracle else data.x_std)
         module.y_scale.copy_(data.y_std)
         kind, n_examples, eval_examples = name, scale.n_examples, 0
+        if oracle:
+            # Its inputs (x, task) differ per function, so no point is shared: the transformer's points.
+            n_examples, n_queries = scale.tf_examples, scale.tf_queries
+        elif scale.mlp_examples is not None:
+            n_examples, n_queries = scale.mlp_examples, min(scale.mlp_examples, scale.n_queries)
     module.to(device).train()
     model = Model(
         name,
@@ -200,7 +242,7 @@ def build_model(
         data,
         n_examples,
         eval_examples,
-        scale.tf_queries if kind == "transformer" else scale.n_queries,
+        n_queries,
     )
     model.generator.manual_seed(seed)
     if kind == "fe":

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._output import pyplot, save_figure, write_text
-from benchmarks.sysid.config import ENV_ID
+from benchmarks.sysid.config import CONTROLS, ENV_ID
 
 COLOURS = {
     "mlp": "tab:gray",
@@ -18,6 +18,12 @@ COLOURS = {
     "fe_mlp": "tab:green",
     "oracle": "black",
 }
+# The equal-data controls share their twin's colour, drawn dashed.
+COLOURS.update({name: COLOURS[twin] for name, twin in CONTROLS.items()})
+
+
+def line_style(model: str) -> str:
+    return "--" if model in CONTROLS else "-"
 
 
 def plot_curves(result: dict[str, Any], path: str, title: str) -> None:
@@ -27,7 +33,7 @@ def plot_curves(result: dict[str, Any], path: str, title: str) -> None:
     for ax, (split, name) in zip(axes, panels, strict=True):
         for model, r in result["models"].items():
             steps, values = r["curve"]["steps"], np.asarray(r["curve"][split])
-            ax.plot(steps, np.median(values, 0), label=r["label"], color=COLOURS[model])
+            ax.plot(steps, np.median(values, 0), label=r["label"], color=COLOURS[model], ls=line_style(model))
             ax.fill_between(steps, values.min(0), values.max(0), color=COLOURS[model], alpha=0.2, lw=0)
         ax.set_yscale("log")
         ax.set_xlabel("gradient step")
@@ -48,7 +54,7 @@ def plot_rollout(result: dict[str, Any], path: str, title: str) -> None:
     horizons = np.arange(1, rollout["horizon"] + 1)
     for model, r in rollout["models"].items():
         values = np.asarray(r["error"])
-        ax.plot(horizons, np.median(values, 0), label=r["label"], color=COLOURS[model])
+        ax.plot(horizons, np.median(values, 0), label=r["label"], color=COLOURS[model], ls=line_style(model))
         ax.fill_between(horizons, values.min(0), values.max(0), color=COLOURS[model], alpha=0.2, lw=0)
     if "chaos_floor" in rollout:
         floor = rollout["chaos_floor"]

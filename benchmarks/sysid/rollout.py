@@ -19,21 +19,38 @@ import numpy as np
 import torch
 
 from benchmarks import _timing
-from benchmarks.sysid.config import ENV_ID, LABELS, N_OUT, Data, Scale
+from benchmarks.sysid.config import ALL_LABELS, ENV_ID, N_OUT, Data, Scale, evaluation_examples
 from benchmarks.sysid.models import Model
 
 # Predicted states are clipped here so that a diverging rollout stays finite (its error is then huge).
 STATE_LIMIT = 1e6
 
 
+# Below this many unseen pool states (the dataset drew nearly every pool state: the shipped pool holds
+# 10,000 and --scale paper draws 200,000 inputs from it), held-out states are simulated instead.
+MIN_HELD_OUT_STATES = 500
+WALK_STEPS = 5  # random-action steps of the default dynamics from a pool state to a held-out state
+
+
 def held_out_pool_states(data: Data) -> np.ndarray:
-    """States (P, 17) of the shipped state pool that are not among the dataset's inputs."""
+    """States (P, 17) that are not among the dataset's inputs.
+
+    The shipped pool's states that the dataset did not draw; when fewer than ``MIN_HELD_OUT_STATES``
+    are left, the states reached from pool states by ``WALK_STEPS`` uniformly random actions under the
+    default dynamics (continuous states: none is a pool state, so none is a dataset input).
+    """
     from fe_envs.envs.half_cheetah_hip import load_state_pool
 
     pool_qpos, pool_qvel = load_state_pool()
     pool = np.concatenate([pool_qpos[:, 1:], pool_qvel], axis=1).astype(np.float32)
     seen = {row.tobytes() for row in data.x[:, :N_OUT].cpu().numpy()}
-    return pool[[i for i, row in enumerate(pool) if row.tobytes() not in seen]]
+    unseen = pool[[i for i, row in enumerate(pool) if row.tobytes() not in seen]]
+    if len(unseen) >= MIN_HELD_OUT_STATES:
+        return unseen
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1.0, 1.0, size=(1, len(pool), WALK_STEPS, 6))
+    walked = simulate(np.ones((1, data.task["train"].shape[1])), pool[None].astype(np.float64), actions)
+    return walked[0, :, -1].astype(np.float32)
 
 
 def simulate(tasks: np.ndarray, start: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -87,8 +104,7 @@ def model_rollout(
     model: Model, data: Data, scale: Scale, start: torch.Tensor, actions: torch.Tensor
 ) -> torch.Tensor:
     """Predicted states (F, R, T + 1, 17) from ``start`` (F, R, 17) under ``actions`` (F, R, T, 6)."""
-    order = torch.randperm(data.x.shape[0], generator=torch.Generator().manual_seed(12345)).to(data.x.device)
-    ex = order[: model.eval_examples]
+    ex = evaluation_examples(data, scale, model.eval_examples)
     f = start.shape[0]
     ex_x, ex_y = data.x[ex].expand(f, -1, -1), data.y["test"][:f, ex]
     task = data.task["test"][:f]
@@ -136,7 +152,7 @@ def rollout_errors(trained: list[list[Model]], data: Data, scale: Scale) -> dict
         "functions x starts",
         "models": {
             name: {
-                "label": LABELS[name],
+                "label": ALL_LABELS[name],
                 "error": curves,
                 "error_at_horizon_summary": _timing.summary(at_horizon[name]),
             }

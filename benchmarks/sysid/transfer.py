@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from benchmarks import _timing
-from benchmarks.sysid.config import LABELS, Data, Scale
+from benchmarks.sysid.config import ALL_LABELS, Data, Scale
 from benchmarks.sysid.models import Model
 
 SPLIT = "linear_combination"
@@ -55,7 +55,7 @@ def transfer_table(
     table: dict[str, Any] = {}
     for name, seed_runs in runs.items():
         row = {
-            "label": LABELS[name],
+            "label": ALL_LABELS[name],
             "held_out": _timing.summary([r["final"]["test"] for r in seed_runs]),
             "ood": _timing.summary([r["final"]["ood"] for r in seed_runs]),
         }
