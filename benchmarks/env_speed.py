@@ -4,7 +4,9 @@ Usage:
     python -m benchmarks.env_speed [--quick] [--out benchmarks/results/env_speed.json]
 
 fe/HalfCheetahHiP-v0, against goals:
-- steps/s with ``n_example_points=0`` relative to HalfCheetah-v5, both through ``gym.make`` (goal ≥ 0.95×);
+- steps/s with ``n_example_points=0`` relative to HalfCheetah-v5, both through ``gym.make`` (goal ≥ 0.95×),
+  the median of 31 rounds of 1,000 steps each in a shuffled order, on the wall clock and on the process CPU
+  clock;
 - a reset with new dynamics, in ms (goal ≤ 3 ms);
 - generating N = 1,000 and 5,000 example transitions, relative to the bare physics floor of N × frame_skip
   ``mj_step`` calls from set states in a plain loop (goal ≤ 1.3×).
@@ -32,22 +34,32 @@ from fe_envs.envs.half_cheetah_hip import HalfCheetahHiPEnv
 
 
 def _stepper(env: gym.Env, n_steps: int):
+    """A call that steps ``env`` n_steps times and returns (steps per wall second, per CPU second)."""
     actions = np.random.default_rng(0).uniform(-1, 1, size=(n_steps, 6)).astype(np.float32)
     env.reset(seed=0)
 
-    def run() -> float:
-        start = time.perf_counter()
+    def steps() -> None:
         for action in actions:
             _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 env.reset()
-        return n_steps / (time.perf_counter() - start)
+
+    def run() -> tuple[float, float]:
+        wall, cpu = _timing.clocks(steps)
+        return n_steps / wall, n_steps / cpu
 
     return run
 
 
+def _ratios(rates: dict[str, list[tuple[float, float]]], name: str, clock: int) -> list[float]:
+    """Per round: steps/s of ``name`` over HalfCheetah-v5's, on the wall (0) or CPU (1) clock."""
+    return [ours[clock] / v5[clock] for ours, v5 in zip(rates[name], rates["v5"], strict=True)]
+
+
 def cheetah(quick: bool) -> dict:
-    repeats, n_steps = (3, 500) if quick else (9, 3000)
+    # Many short rounds in a shuffled order: on a shared machine a round's neighbour (and whatever else
+    # runs then) changes from round to round instead of always favouring one candidate.
+    repeats, rounds, round_steps = (3, 3, 500) if quick else (9, 31, 1000)
     with mujoco_warnings_to_python(), warnings.catch_warnings():
         # The stock model's deprecated settotalmass warns on every compile; that is not ours to fix.
         warnings.simplefilter("ignore")
@@ -57,11 +69,14 @@ def cheetah(quick: bool) -> dict:
     # the environment itself; sampled dynamics also change the physics' own cost (e.g. more contacts).
     ones = gym.make("fe/HalfCheetahHiP-v0", n_example_points=0, ranges=dict.fromkeys(params.NAMES, 1.0))
     steps = _timing.interleaved(
-        {"v5": _stepper(stock, n_steps), "hip": _stepper(ours, n_steps), "ones": _stepper(ones, n_steps)},
-        repeats,
+        {
+            "v5": _stepper(stock, round_steps),
+            "hip": _stepper(ours, round_steps),
+            "ones": _stepper(ones, round_steps),
+        },
+        rounds,
+        shuffle_seed=0,
     )
-    ratios = [h / v for h, v in zip(steps["hip"], steps["v5"], strict=True)]
-    ratios_ones = [h / v for h, v in zip(steps["ones"], steps["v5"], strict=True)]
 
     env = HalfCheetahHiPEnv(n_example_points=0)
     env.reset(seed=0)
@@ -110,11 +125,15 @@ def cheetah(quick: bool) -> dict:
         }
     return {
         "steps_per_second": {
-            "HalfCheetah-v5": _timing.median(steps["v5"]),
-            "fe/HalfCheetahHiP-v0": _timing.median(steps["hip"]),
+            "HalfCheetah-v5": _timing.median([wall for wall, _ in steps["v5"]]),
+            "fe/HalfCheetahHiP-v0": _timing.median([wall for wall, _ in steps["hip"]]),
         },
-        "steps_ratio": _timing.median(ratios_ones),
-        "steps_ratio_sampled_dynamics": _timing.median(ratios),
+        "steps_ratio": _timing.median(_ratios(steps, "ones", 0)),
+        "steps_ratio_sampled_dynamics": _timing.median(_ratios(steps, "hip", 0)),
+        # Process CPU time: what the steps themselves cost, the steadier clock on a shared machine.
+        "steps_ratio_cpu": _timing.median(_ratios(steps, "ones", 1)),
+        "steps_ratio_sampled_dynamics_cpu": _timing.median(_ratios(steps, "hip", 1)),
+        "steps_rounds": {"rounds": rounds, "steps_per_round": round_steps, "order": "shuffled"},
         "steps_ratio_goal": 0.95,
         "reset_new_dynamics_ms": reset_ms,
         "reset_friction_gear_only_ms": reset_in_place_ms,
@@ -161,7 +180,9 @@ def main() -> None:
     cheetah_result = result["fe/HalfCheetahHiP-v0"]
     print(
         f"fe/HalfCheetahHiP-v0 / HalfCheetah-v5 steps/s: {cheetah_result['steps_ratio']:.3f} with v5's "
-        f"dynamics (goal >= 0.95), {cheetah_result['steps_ratio_sampled_dynamics']:.3f} with sampled dynamics"
+        f"dynamics (goal >= 0.95), {cheetah_result['steps_ratio_sampled_dynamics']:.3f} with sampled "
+        f"dynamics; CPU clock {cheetah_result['steps_ratio_cpu']:.3f} and "
+        f"{cheetah_result['steps_ratio_sampled_dynamics_cpu']:.3f}"
     )
     print(f"reset with new dynamics: {cheetah_result['reset_new_dynamics_ms']:.2f} ms (goal <= 3)")
     for n, ex in cheetah_result["example_transitions"].items():
