@@ -1,0 +1,409 @@
+"""When the task changes within an episode: how fast online coefficients follow, how well their uncertainty is
+calibrated, and what following costs (issue 32, item 3).
+
+Usage:
+    python -m benchmarks.nonstationary [--quick] [--envs pendulum cheetah] [--out PATH]
+
+Each episode runs ``before`` steps of one task, then the environment's ``task_change_every`` option draws a
+new one, and ``after`` more steps follow; the actions are uniform random, the same for every estimator. The
+estimators, all on the shipped pretrained encoder:
+
+- ``FunctionEncodingWrapper(source="online", forgetting=β, uncertainty=True)``, re-solving after every step
+  (``update_every=1, sample_every=1``): β = 1 is today's full stream, β < 1 recursive least squares with
+  forgetting; and two at the wrapper's default cadence (a sample every 5th step after 100, a solve every
+  25 samples);
+- a sliding window: the batch least-squares solve on the last W transitions.
+
+Reported against the steps since the change (s new-task transitions seen), as means over episodes:
+
+- held-out MSE of the dynamics: the coefficients' prediction of Δobs on 500 example transitions of the task
+  in force (the env's own example distribution), and its ratio to the estimator's stationary level (its
+  mean over the 20 steps before the change); recovery is the first s from which the ratio stays ≤ 1.2;
+- one-step MSE: the error predicting each next transition before it is seen (what an agent meets);
+- coefficient error ‖c − c*‖/‖c*‖ against the batch least-squares solve c* of 2,000 example transitions
+  of the task in force, and the coverage of the 90 % intervals c ± 1.645·``standard_errors`` of c*'s
+  entries, with the factor the standard errors would need for 90 %;
+
+and the online wrapper's speed (full episodes per second, side by side with the bare env). Writes
+``benchmarks/results/nonstationary.json`` and ``nonstationary.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import fe_envs  # noqa: F401  (registers the ids)
+from benchmarks import _output, _timing
+from benchmarks.wrapper_overhead import DEFAULT_ONLINE
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.wrappers import FunctionEncodingWrapper
+from fe_envs.wrappers.pretrained import load_pretrained
+
+Z90 = 1.6448536269514722  # the standard normal's 95th percentile: a two-sided 90 % interval
+RECOVERY_RATIO = 1.2
+GOALS = {
+    "recovery_steps": 50,
+    "recovery_ratio": RECOVERY_RATIO,
+    "coverage_90": (0.85, 0.95),
+    "online_speed_ratio": 0.7,
+}
+EVERY_STEP = {"update_every": 1, "sample_every": 1, "dense_steps": 0}
+# name -> wrapper options (forgetting, cadence); the sliding windows are solved here, not by the wrapper.
+STREAMS: dict[str, dict[str, Any]] = {
+    "full stream (β=1)": {"forgetting": 1.0, **EVERY_STEP},
+    **{f"β={b}": {"forgetting": b, **EVERY_STEP} for b in (0.99, 0.97, 0.95, 0.9)},
+    "full stream, default cadence": {"forgetting": 1.0, **DEFAULT_ONLINE},
+    "β=0.9, default cadence": {"forgetting": 0.9, **DEFAULT_ONLINE},
+}
+GRID = (0, 1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 35, 40, 45, 50, 60, 70, 80, 90, 100, 125, 150)
+GRID += (175, 200, 250, 300, 400, 500, 600, 700, 800, 900, 1000)
+STATIONARY_STEPS = 20  # the stationary level: the mean over this many steps before the change
+N_FIT, N_EVAL = 2000, 500
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One environment's study: steps before and after the change, episodes, sliding windows."""
+
+    env_id: str
+    before: int
+    after: int
+    episodes: int
+    windows: tuple[int, ...]
+    speed_episode_steps: int
+
+
+SETTINGS = {
+    "pendulum": Setting("fe/PendulumHiP-v0", 150, 1000, 50, (25, 50), 200),
+    "cheetah": Setting("fe/HalfCheetahHiP-v0", 200, 300, 12, (25, 50), 1000),
+}
+QUICK = {
+    "pendulum": Setting("fe/PendulumHiP-v0", 45, 30, 2, (10, 20), 50),
+    "cheetah": Setting("fe/HalfCheetahHiP-v0", 45, 20, 1, (10, 20), 50),
+}
+
+
+def make_env(setting: Setting) -> gym.Env:
+    return gym.make(
+        setting.env_id,
+        n_example_points=0,
+        task_change_every=setting.before,
+        max_episode_steps=setting.before + setting.after,
+    )
+
+
+def run_episode(
+    setting: Setting, wrappers: dict[str, gym.Env], encoder: FunctionEncoder, seed: int
+) -> dict[str, Any] | None:
+    """One episode through every wrapper: their coefficients and standard errors at every step, the
+    transitions, and the reference data of both tasks. None if the simulation diverged."""
+    n_steps = setting.before + setting.after
+    first = next(iter(wrappers.values()))
+    space = first.action_space
+    actions = np.random.default_rng(seed).uniform(space.low, space.high, (n_steps, *space.shape))
+    reference_rng = np.random.default_rng(10_000 + seed)
+    coefficients = {name: np.empty((n_steps + 1, *encoder.coefficient_shape)) for name in wrappers}
+    errors = {name: np.full((n_steps + 1, *encoder.coefficient_shape), np.nan) for name in wrappers}
+    references = []
+    for name, env in wrappers.items():
+        _, info = env.reset(seed=seed)
+        coefficients[name][0] = info["coefficients"]
+    base = first.unwrapped
+
+    def reference() -> dict[str, Any]:  # the batch solve and the held-out points of the task in force
+        fit = base.example_transitions(N_FIT, reference_rng)
+        return {
+            "c": encoder.compute_coefficients(fit["x"], fit["y"]),
+            "eval": base.example_transitions(N_EVAL, reference_rng),
+        }
+
+    references.append(reference())
+    xs, ys = [], []
+    for t, action in enumerate(actions.astype(np.float32), start=1):
+        samples = []
+        for name, env in wrappers.items():
+            _, _, _, truncated, info = env.step(action)
+            if info.get("unstable") or (truncated and t < n_steps):
+                return None
+            coefficients[name][t] = info["coefficients"]
+            if "coefficient_standard_errors" in info:
+                errors[name][t] = info["coefficient_standard_errors"]
+            samples.append(info["function_sample"]["y"])
+        # Every wrapper wraps the same seeded env and gets the same actions: one trajectory.
+        assert all(np.array_equal(samples[0], y) for y in samples[1:])
+        if t == setting.before + 1:
+            assert info["task_change"]["step"] == t
+            references.append(reference())
+        xs.append(info["function_sample"]["x"])
+        ys.append(info["function_sample"]["y"])
+    xs, ys = np.array(xs), np.array(ys)
+    for w in setting.windows:
+        # The window's solve after step t uses transitions t - w + 1 .. t (t >= w; earlier steps unused).
+        windows_x = np.lib.stride_tricks.sliding_window_view(xs, w, axis=0).transpose(0, 2, 1)
+        windows_y = np.lib.stride_tricks.sliding_window_view(ys, w, axis=0).transpose(0, 2, 1)
+        solved = np.full((n_steps + 1, *encoder.coefficient_shape), np.nan)
+        solved[w:] = encoder.compute_coefficients(
+            np.ascontiguousarray(windows_x), np.ascontiguousarray(windows_y)
+        )
+        coefficients[f"window W={w}"] = solved
+    return {"coefficients": coefficients, "errors": errors, "xs": xs, "ys": ys, "references": references}
+
+
+def episode_metrics(setting: Setting, encoder: FunctionEncoder, episode: dict[str, Any]) -> dict[str, Any]:
+    """Per estimator: held-out MSE, coefficient error and coverage at the grid steps and before the change,
+    and the one-step MSE at every step."""
+    before = setting.before
+    grid = [s for s in GRID if s <= setting.after]
+    stationary = list(range(before - STATIONARY_STEPS + 1, before + 1))
+    old, new = episode["references"]
+    out = {}
+    for name, c in episode["coefficients"].items():
+        rows = {}
+        for label, steps, ref in (
+            ("stationary", stationary, old),
+            ("after", [before + s for s in grid], new),
+        ):
+            cs = c[steps]
+            evaluation = ref["eval"]
+            x = np.broadcast_to(evaluation["x"], (len(steps), *evaluation["x"].shape))
+            predicted = encoder.predict(np.ascontiguousarray(x), cs.astype(np.float32))
+            relative = np.linalg.norm((cs - ref["c"]).reshape(len(steps), -1), axis=1) / np.linalg.norm(
+                ref["c"]
+            )
+            se = episode["errors"].get(name, np.full_like(c, np.nan))[steps]
+            z = np.abs(cs - ref["c"]) / se
+            rows[label] = {
+                "mse": np.mean((predicted - evaluation["y"]) ** 2, axis=(1, 2)),
+                "coefficient_error": relative,
+                "covered": (z <= Z90).reshape(len(steps), -1).mean(axis=1) if np.isfinite(se).all() else None,
+                "z": z.reshape(len(steps), -1),
+            }
+        # One step ahead: transition t predicted by the coefficients after step t - 1.
+        known = np.isfinite(c[:-1]).reshape(len(c) - 1, -1).all(axis=1)
+        one_step = np.full(len(c) - 1, np.nan)
+        prediction = encoder.predict(episode["xs"][known][:, None], c[:-1][known].astype(np.float32))
+        one_step[known] = np.mean((prediction[:, 0] - episode["ys"][known]) ** 2, axis=1)
+        rows["one_step"] = one_step
+        out[name] = rows
+    return out
+
+
+def summarise(setting: Setting, per_episode: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means over episodes, the ratios to the stationary levels, recovery steps and coverage."""
+    grid = [s for s in GRID if s <= setting.after]
+    summary: dict[str, Any] = {}
+    for name in per_episode[0]:
+        rows = [episode[name] for episode in per_episode]
+        stationary_mse = float(np.mean([r["stationary"]["mse"] for r in rows]))
+        curve = np.mean([r["after"]["mse"] for r in rows], axis=0)
+        ratio = curve / stationary_mse
+        one_step = np.mean([r["one_step"] for r in rows], axis=0)
+        one_step_stationary = float(np.mean(one_step[setting.before - STATIONARY_STEPS : setting.before]))
+        # 5-step means after the change (the one-step error of single transitions is noisy).
+        after = one_step[setting.before :]
+        binned = [float(np.mean(after[i : i + 5])) for i in range(0, len(after) - 4, 5)]
+        entry = {
+            "held_out_mse": {
+                "stationary": stationary_mse,
+                "after_change": curve.tolist(),
+                "ratio": ratio.tolist(),
+                "recovery_steps": recovery(grid, ratio),
+            },
+            "one_step_mse": {
+                "stationary": one_step_stationary,
+                "after_change_5_step_means": binned,
+                "recovery_steps": recovery(
+                    list(range(5, 5 * len(binned) + 1, 5)), np.array(binned) / one_step_stationary
+                ),  # fmt: skip
+            },
+            "coefficient_error": {
+                "stationary": float(np.mean([r["stationary"]["coefficient_error"] for r in rows])),
+                "after_change": np.mean([r["after"]["coefficient_error"] for r in rows], axis=0).tolist(),
+            },
+        }
+        if rows[0]["after"]["covered"] is not None:
+            z_stationary = np.concatenate([r["stationary"]["z"].ravel() for r in rows])
+            late = [i for i, s in enumerate(grid) if s >= GOALS["recovery_steps"]]
+            z_late = np.concatenate([r["after"]["z"][late].ravel() for r in rows]) if late else z_stationary
+            entry["coverage_90"] = {
+                "stationary": float(np.mean(z_stationary <= Z90)),
+                "after_change": np.mean([r["after"]["covered"] for r in rows], axis=0).tolist(),
+                f"from_{GOALS['recovery_steps']}_steps_after": float(np.mean(z_late <= Z90)),
+                # What the standard errors would need to be multiplied by for 90 % at stationarity.
+                "scale_for_90_stationary": float(np.quantile(z_stationary, 0.9) / Z90),
+            }
+        summary[name] = entry
+    return {"steps_since_change": grid, "estimators": summary}
+
+
+def recovery(steps: list[int], ratio: np.ndarray) -> int | None:
+    """The first step from which the ratio stays within RECOVERY_RATIO (None if it does not by the end)."""
+    above = [s for s, r in zip(steps, ratio, strict=True) if r > RECOVERY_RATIO]
+    if not above:
+        return steps[0]
+    later = [s for s in steps if s > above[-1]]
+    return later[0] if later else None
+
+
+def speed(setting: Setting, encoder: FunctionEncoder, repeats: int) -> dict[str, Any]:
+    """Full episodes per second: the bare env and the online wrapper at its default cadence, side by side."""
+
+    def bare() -> gym.Env:
+        return gym.make(
+            setting.env_id, n_example_points=0, task_change_every=setting.speed_episode_steps // 2
+        )
+
+    candidates = {
+        "bare": bare(),
+        "online, full stream (today)": FunctionEncodingWrapper(bare(), encoder, source="online"),
+        "online, β=0.95 + uncertainty": FunctionEncodingWrapper(
+            bare(), encoder, source="online", forgetting=0.95, uncertainty=True
+        ),
+    }
+    actions = (
+        np.random.default_rng(0)
+        .uniform(
+            candidates["bare"].action_space.low,
+            candidates["bare"].action_space.high,
+            (setting.speed_episode_steps, *candidates["bare"].action_space.shape),
+        )
+        .astype(np.float32)
+    )
+
+    def episodes_per_second(env: gym.Env, n: int = 2) -> float:
+        def episode() -> None:
+            env.reset()
+            for action in actions:
+                env.step(action)
+
+        env.reset(seed=0)
+        return _timing.rate(episode, n)
+
+    rates = _timing.interleaved(
+        {name: lambda env=env: episodes_per_second(env) for name, env in candidates.items()},
+        repeats,
+        shuffle_seed=0,
+    )
+    ratios = {
+        name: _timing.median([v / b for v, b in zip(values, rates["bare"], strict=True)])
+        for name, values in rates.items()
+        if name != "bare"
+    }
+    return {
+        "episode_steps": setting.speed_episode_steps,
+        "episodes_per_second": {name: _timing.median(values) for name, values in rates.items()},
+        "ratio_to_bare": ratios,
+        "ratio_to_bare_all_repeats": {
+            name: [v / b for v, b in zip(values, rates["bare"], strict=True)]
+            for name, values in rates.items()
+            if name != "bare"
+        },
+    }
+
+
+def study(setting: Setting, repeats: int) -> dict[str, Any]:
+    encoder = load_pretrained(setting.env_id).eval()
+    wrappers = {
+        name: FunctionEncodingWrapper(
+            make_env(setting), encoder, source="online", uncertainty=True, **options
+        )
+        for name, options in STREAMS.items()
+    }
+    per_episode, diverged = [], 0
+    with torch.no_grad():
+        for episode in range(setting.episodes):
+            result = run_episode(setting, wrappers, encoder, seed=episode)
+            if result is None:
+                diverged += 1
+                continue
+            per_episode.append(episode_metrics(setting, encoder, result))
+    return {
+        "setting": asdict(setting),
+        "episodes_used": len(per_episode),
+        "episodes_diverged": diverged,
+        "streams": STREAMS,
+        **summarise(setting, per_episode),
+        "speed": speed(setting, encoder, repeats),
+    }
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    plt = _output.pyplot()
+    envs = [k for k in results if k.startswith("fe/")]
+    fig, axes = plt.subplots(len(envs), 3, figsize=(15, 3.8 * len(envs)), squeeze=False)
+    for row, env_id in enumerate(envs):
+        result = results[env_id]
+        steps = np.maximum(result["steps_since_change"], 0.5)  # s = 0 drawn at 0.5 on the log axis
+        for name, entry in result["estimators"].items():
+            style = "--" if "window" in name else (":" if "cadence" in name else "-")
+            axes[row][0].plot(steps, entry["held_out_mse"]["ratio"], style, label=name)
+            axes[row][1].plot(steps, entry["coefficient_error"]["after_change"], style, label=name)
+            if "coverage_90" in entry:
+                axes[row][2].plot(steps, entry["coverage_90"]["after_change"], style, label=name)
+        axes[row][0].axhline(RECOVERY_RATIO, color="k", lw=0.8)
+        axes[row][0].axvline(GOALS["recovery_steps"], color="k", lw=0.8)
+        axes[row][0].set_yscale("log")
+        axes[row][0].set_ylabel("held-out MSE / stationary level")
+        axes[row][1].set_yscale("log")
+        axes[row][1].set_ylabel("‖c − c*‖ / ‖c*‖ (batch solve)")
+        axes[row][2].axhspan(*GOALS["coverage_90"], color="g", alpha=0.15)
+        axes[row][2].set_ylabel("coverage of the 90 % intervals")
+        for ax in axes[row]:
+            ax.set_xscale("log")
+            ax.set_xlabel("steps since the task change")
+            ax.set_title(env_id, fontsize=9)
+            ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    _output.save_figure(fig, path, dpi=100)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--quick", action="store_true", help="seconds, for tests")
+    parser.add_argument("--envs", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
+    parser.add_argument("--out", default=str(_output.RESULTS / "nonstationary.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    settings = QUICK if args.quick else SETTINGS
+    results: dict[str, Any] = {
+        "machine": _output.machine(),
+        "command": _output.command("benchmarks.nonstationary"),
+        "quick": args.quick,
+        "goals": GOALS,
+    }
+    for name in args.envs:
+        setting = settings[name]
+        results[setting.env_id] = study(setting, repeats=2 if args.quick else 5)
+        print(report(setting.env_id, results[setting.env_id]), flush=True)
+    _output.write_json(args.out, results)
+    plot(results, Path(args.out).with_suffix(".png"))
+    print(f"wrote {args.out} and {Path(args.out).with_suffix('.png')}")
+
+
+def report(env_id: str, result: dict[str, Any]) -> str:
+    lines = [f"{env_id}: {result['episodes_used']} episodes ({result['episodes_diverged']} diverged)"]
+    for name, entry in result["estimators"].items():
+        mse, coverage = entry["held_out_mse"], entry.get("coverage_90", {})
+        lines.append(
+            f"  {name:30s} stationary MSE {mse['stationary']:.3g}, back within {RECOVERY_RATIO}x after "
+            f"{mse['recovery_steps']} steps (one-step MSE: {entry['one_step_mse']['recovery_steps']})"
+            + (f"; 90 % coverage {coverage['stationary']:.2f} stationary" if coverage else "")
+        )
+    for name, ratio in result["speed"]["ratio_to_bare"].items():
+        lines.append(f"  speed {name}: {ratio:.2f}x the bare env")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,54 @@
+"""benchmarks.nonstationary end to end at a tiny size: every estimator is measured after the task change,
+the windows recover within their width, the JSON and the figure are written."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+def test_a_tiny_run_measures_every_estimator_after_the_change(tmp_path):
+    out = tmp_path / "nonstationary.json"
+    command = [sys.executable, "-m", "benchmarks.nonstationary", "--quick", "--out", str(out)]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, (done.stdout + done.stderr)[-3000:]
+    assert (tmp_path / "nonstationary.png").stat().st_size > 0
+
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.nonstationary import QUICK, STREAMS
+
+    results = json.loads(out.read_text())
+    assert results["goals"]["recovery_steps"] == 50
+    for setting in QUICK.values():
+        result = results[setting.env_id]
+        assert result["episodes_used"] + result["episodes_diverged"] == setting.episodes
+        grid = result["steps_since_change"]
+        assert grid[0] == 0 and grid[-1] <= setting.after
+        names = set(STREAMS) | {f"window W={w}" for w in setting.windows}
+        assert set(result["estimators"]) == names
+        for name, entry in result["estimators"].items():
+            mse = entry["held_out_mse"]
+            assert len(mse["after_change"]) == len(grid) and np.isfinite(mse["after_change"]).all()
+            assert mse["stationary"] > 0
+            np.testing.assert_allclose(np.array(mse["after_change"]) / mse["stationary"], mse["ratio"])
+            if name in STREAMS:  # the wrapper's estimators report standard errors, the windows do not
+                coverage = entry["coverage_90"]
+                assert 0 <= coverage["stationary"] <= 1 and len(coverage["after_change"]) == len(grid)
+            else:
+                assert "coverage_90" not in entry
+        # A window of W transitions holds only new-task ones W steps after the change: its error has
+        # left the old task behind by then (the change itself lifts it well above the stationary level).
+        for w in setting.windows:
+            ratio = dict(
+                zip(grid, result["estimators"][f"window W={w}"]["held_out_mse"]["ratio"], strict=True)
+            )
+            assert ratio[0] > 1.5 * ratio[max(s for s in grid if s <= w)]
+        speed = result["speed"]["ratio_to_bare"]
+        assert set(speed) == {"online, full stream (today)", "online, β=0.95 + uncertainty"}
+        assert all(0 < v < 1.5 for v in speed.values())
