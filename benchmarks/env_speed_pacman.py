@@ -1,4 +1,5 @@
-"""Steps per second of fe/MsPacmanGoal-v0 against ALE's Ms. Pac-Man with the same preprocessing.
+"""Steps per second of fe/MsPacmanGoal-v0 against ALE's Ms. Pac-Man with the same preprocessing, and the
+cost of v2's 12-frame agent step against v1's 4-frame one.
 
 Pairs, measured in the same process in alternating episodes so that machine drift hits both:
 
@@ -14,6 +15,11 @@ baseline first plays the 66 intro steps untimed (intro frames are cheaper to emu
 the environment under test skips the intro at reset). Resets are timed separately. The goal is a
 step-rate ratio of at least 0.9.
 
+``v2_vs_v1``: ``fe/MsPacmanGoal-v2`` against ``fe/MsPacmanGoal-v1`` (both without example data, so
+that only the step is compared), per observation type, in alternating episodes of the same actions:
+milliseconds per agent step (wall and CPU time), their ratio (median over episode pairs), and the CPU
+seconds 250,000 agent steps take in one env (the study's budget per seed).
+
 Usage::
 
     python -m benchmarks.env_speed_pacman --out benchmarks/results/env_speed_pacman.json
@@ -25,6 +31,7 @@ import argparse
 import functools
 import json
 import statistics
+import time
 from pathlib import Path
 
 import ale_py
@@ -42,6 +49,8 @@ gym.register_envs(fe_envs)
 DEFAULT_OUT = _output.RESULTS / "env_speed_pacman.json"
 EPISODE_STEPS = 50
 INTRO_STEPS = INTRO_FRAMES // FRAME_SKIP
+STUDY_STEPS = 250_000  # agent steps per seed in the Pac-Man study
+VERSION_GOAL = (150.0, 158.0)  # one goal for both versions (their goal sets differ), a far corner
 
 
 def make_fe(obs_type: str) -> gym.Env:
@@ -121,6 +130,71 @@ def compare(obs_type: str, duration_s: float, actions: np.ndarray) -> dict[str, 
     }
 
 
+def version_episode(env: gym.Env, actions: list[int]) -> tuple[float, float, int]:
+    """Resets ``env`` and plays one episode of at most ``EPISODE_STEPS`` steps of ``actions``.
+
+    Returns:
+        ``(wall seconds, CPU seconds of this process, steps)`` of the step calls alone.
+    """
+    env.reset(options={"goal": VERSION_GOAL})
+    wall = cpu = 0.0
+    steps = 0
+    for action in actions[:EPISODE_STEPS]:
+        w0, c0 = time.perf_counter(), time.process_time()
+        _, _, terminated, truncated, _ = env.step(action)
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+        steps += 1
+        if terminated or truncated:
+            break
+    return wall, cpu, steps
+
+
+def compare_versions(obs_type: str, duration_s: float, actions: np.ndarray) -> dict[str, float]:
+    """Milliseconds per agent step of v2 and v1 in alternating episodes, and their median ratio.
+
+    Both play the same actions from the same start with the same goal, so the difference is the
+    emulation of 12 frames a step instead of 4 (and the two extra frames pushed in pixels). CPU time
+    is reported beside wall time: on a shared machine it is what one free core would take, and the
+    250k-step figures are computed from it.
+    """
+    envs = {
+        version: gym.make(f"fe/MsPacmanGoal-{version}", obs_type=obs_type, n_example_points=0)
+        for version in ("v1", "v2")
+    }
+    for env in envs.values():
+        env.reset(seed=0)
+    totals = {version: [0.0, 0.0, 0] for version in envs}
+    ratios, episode = [], 0
+    while sum(t[0] for t in totals.values()) < duration_s:
+        chunk = [int(a) for a in np.roll(actions, -episode * EPISODE_STEPS)[:EPISODE_STEPS]]
+        per_step = {}
+        for version, env in envs.items():
+            wall, cpu, steps = version_episode(env, chunk)
+            for i, value in enumerate((wall, cpu, steps)):
+                totals[version][i] += value
+            per_step[version] = wall / steps
+        ratios.append(per_step["v2"] / per_step["v1"])
+        episode += 1
+    for env in envs.values():
+        env.close()
+    wall_ms = {version: 1e3 * wall / steps for version, (wall, _, steps) in totals.items()}
+    cpu_ms = {version: 1e3 * cpu / steps for version, (_, cpu, steps) in totals.items()}
+    return {
+        "v1_ms_per_step": round(wall_ms["v1"], 4),
+        "v2_ms_per_step": round(wall_ms["v2"], 4),
+        "v1_cpu_ms_per_step": round(cpu_ms["v1"], 4),
+        "v2_cpu_ms_per_step": round(cpu_ms["v2"], 4),
+        "ratio": round(statistics.median(ratios), 3),
+        "ratio_p10": round(float(np.percentile(ratios, 10)), 3),
+        "ratio_p90": round(float(np.percentile(ratios, 90)), 3),
+        "cpu_ratio": round(cpu_ms["v2"] / cpu_ms["v1"], 3),
+        "episode_pairs": episode,
+        "v1_cpu_s_per_250k_steps": round(STUDY_STEPS * cpu_ms["v1"] / 1e3, 1),
+        "v2_cpu_s_per_250k_steps": round(STUDY_STEPS * cpu_ms["v2"] / 1e3, 1),
+    }
+
+
 def run(duration_s: float = 2.0) -> dict:
     """Measures both observation types, spending about ``duration_s`` seconds on each.
 
@@ -132,10 +206,14 @@ def run(duration_s: float = 2.0) -> dict:
         ``{"pixels": {...}, "ram": {...}, "meta": {...}}``; each pair holds ``fe_steps_per_s``,
         ``baseline_steps_per_s`` (all timed steps), ``ratio`` (median over episode pairs) with
         its 10th and 90th percentiles, ``ratio_best`` (fastest episode against fastest episode,
-        the least disturbed by other load) and ``fe_reset_ms``/``baseline_reset_ms``.
+        the least disturbed by other load) and ``fe_reset_ms``/``baseline_reset_ms``;
+        ``"v2_vs_v1"`` holds :func:`compare_versions` per observation type.
     """
     actions = np.random.default_rng(0).integers(0, 5, size=4096)
     result: dict = {obs_type: compare(obs_type, duration_s, actions) for obs_type in ("pixels", "ram")}
+    result["v2_vs_v1"] = {
+        obs_type: compare_versions(obs_type, duration_s, actions) for obs_type in ("pixels", "ram")
+    }
     result["meta"] = {
         **_output.machine(),
         "duration_s_per_obs_type": duration_s,
