@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     points_tag = f"_{args.points}points" if args.points is not None else ""  # in the file names
     start, load_start = time.perf_counter(), os.getloadavg()[0]
     seeds = list(range(args.seeds))
-    data, collect_s = load_data(scale, args.device)
+    data, collect_s = load_data(scale, args.device, args.cache_dir or None)
     n_steps = args.steps or (scale.ablation_steps if args.ablation else scale.n_steps)
     budget_tag = "" if args.budget == "equal_data" else f"_{args.budget}"
     cache = RunCache(args.cache_dir or None, f"{args.scale}_{scale.n_points}points{budget_tag}")

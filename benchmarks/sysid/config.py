@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 import time
 
+import numpy as np
 import torch
 
+from fe_envs.atomic import atomic_path
 from fe_envs.collect import collect
 
 ENV_ID = "fe/HalfCheetahHiP-v0"
@@ -267,20 +268,36 @@ class Data:
     task_std: torch.Tensor
 
 
-def load_data(scale: Scale, device: str) -> tuple[Data, float]:
-    """Collects the scale's dataset (seed 0) into tensors on ``device``; returns it and the seconds taken."""
+DATASET_KEYS = ("x", "y", "task", "y_ood", "task_ood", "is_test")
+
+
+def load_data(scale: Scale, device: str, cache_dir: str | None = None) -> tuple[Data, float]:
+    """Collects the scale's dataset (seed 0) into tensors on ``device``; returns it and the seconds taken.
+
+    With ``cache_dir`` the collected arrays are kept there (one file per functions, split and inputs) and
+    read back by later runs: a resumed or ``--partial`` run does not collect again.
+    """
     start = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
+    name = f"{scale.n_functions}f_test{scale.test_fraction:.3f}_{scale.n_ood}ood_{scale.n_points}points"
+    path = os.path.join(cache_dir, f"dataset_{name}.npz") if cache_dir else None
+    if path is not None and os.path.exists(path):
+        with np.load(path) as saved:
+            raw = {k: saved[k] for k in DATASET_KEYS}
+    else:
         raw = collect(
             ENV_ID,
             scale.n_functions,
             scale.n_points,
-            os.path.join(tmp, "sysid.npz"),
+            None,
             test_fraction=scale.test_fraction,
             n_ood_functions=scale.n_ood,
             seed=0,
             progress=False,
         )
+        if path is not None:
+            os.makedirs(cache_dir, exist_ok=True)
+            with atomic_path(path, suffix=".npz") as tmp:
+                np.savez(tmp, **{k: raw[k] for k in DATASET_KEYS})
     collect_s = time.perf_counter() - start
     t = {
         k: torch.as_tensor(v, device=device)

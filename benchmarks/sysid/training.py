@@ -67,16 +67,12 @@ def evaluate(
 def new_state_queries(data: Data, scale: Scale, seed: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
     """Queries at states no model trained on: ``x`` (Q, 23) and the test functions' true Δs (F, Q, 17).
 
-    The states are the shipped pool's states that are not among the dataset's inputs, with uniformly
-    random actions (the training distribution of actions); ``Q = eval_queries``.
+    The states are ``held_out_pool_states`` (the shipped pool's states that are not among the dataset's
+    inputs, or simulated ones when the dataset drew nearly all of them), with uniformly random actions
+    (the training distribution of actions); ``Q = eval_queries``.
     """
     rng = np.random.default_rng(seed)
     pool = held_out_pool_states(data)
-    if len(pool) == 0:
-        raise ValueError(
-            f"the dataset's {data.x.shape[0]} inputs cover every state of the shipped pool: no unseen state "
-            "is left to score; use fewer points"
-        )
     states = pool[rng.choice(len(pool), size=scale.eval_queries, replace=len(pool) < scale.eval_queries)]
     tasks = data.task["test"].cpu().numpy().astype(np.float64)
     actions = rng.uniform(-1.0, 1.0, size=(len(tasks), scale.eval_queries, 1, 6))

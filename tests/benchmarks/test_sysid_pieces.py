@@ -166,7 +166,7 @@ def test_new_state_queries_are_states_no_model_trained_on_with_the_true_deltas()
     env.close()
 
 
-def test_new_state_queries_refuse_a_dataset_that_covers_the_whole_pool():
+def test_new_state_queries_of_a_dataset_that_covers_the_whole_pool_are_simulated_states():
     from benchmarks.sysid.config import SCALES, load_data
     from benchmarks.sysid.training import new_state_queries
     from fe_envs.envs.half_cheetah_hip import load_state_pool
@@ -176,8 +176,10 @@ def test_new_state_queries_refuse_a_dataset_that_covers_the_whole_pool():
     qpos, qvel = load_state_pool()
     states = torch.as_tensor(np.concatenate([qpos[:, 1:], qvel], axis=1), dtype=data.x.dtype)
     covering = dataclasses.replace(data, x=torch.cat([states, torch.zeros(len(states), 6)], dim=1))
-    with pytest.raises(ValueError, match="cover every state of the shipped pool"):
-        new_state_queries(covering, scale)
+    x, _ = new_state_queries(covering, scale)
+    seen = {row.tobytes() for row in covering.x[:, :17].numpy()}
+    assert x.shape == (scale.eval_queries, 23)
+    assert not any(row.tobytes() in seen for row in x[:, :17].numpy())
 
 
 def test_points_changes_the_inputs_and_names_the_files(tmp_path):
