@@ -31,19 +31,16 @@ import torch.optim as optim
 import tyro
 
 import fe_envs
-from fe_envs import agent_goals, contexts
-from fe_envs import agent_tools as tools
-from fe_envs import checkpoint as ckpt
-from fe_envs.agent_tools import RunArgs
+from fe_envs import rl
 from fe_envs.catalog import family_of
 
 gym.register_envs(fe_envs)
 
 
 @dataclass
-class Args(contexts.TransformerArgs, RunArgs):
-    """DQN for Discrete actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), the
-    transformer context's (fe_envs.contexts.TransformerArgs), then DQN's."""
+class Args(rl.TransformerArgs, rl.RunArgs):
+    """DQN for Discrete actions: the arguments every agent takes (fe_envs.rl.RunArgs), the
+    transformer context's (fe_envs.rl.TransformerArgs), then DQN's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
@@ -179,7 +176,7 @@ class Agent(nn.Module):
         ctx_dim: int,
         n_actions: int,
         args: Args,
-        context_net: contexts.ExampleSetTransformer | None = None,
+        context_net: rl.ExampleSetTransformer | None = None,
     ) -> None:
         super().__init__()
         self.context_net = context_net  # --context transformer: c from an example set, trained with Q
@@ -290,11 +287,11 @@ def greedy(q_network: Agent, dims, device: torch.device):
     infos), for evaluation."""
 
     def act(obs, reset_infos: list[dict] | None = None) -> np.ndarray:
-        base, ctx = tools.split_obs(obs, *dims)
+        base, ctx = rl.split_obs(obs, *dims)
         with torch.no_grad():
             ctx = torch.as_tensor(ctx, device=device)
             if q_network.context_net is not None:
-                ctx = contexts.contexts_of_infos(q_network.context_net, reset_infos, device)
+                ctx = rl.contexts_of_infos(q_network.context_net, reset_infos, device)
             q = q_network(torch.as_tensor(base, device=device), ctx)
         return q.argmax(1).cpu().numpy()
 
@@ -303,8 +300,8 @@ def greedy(q_network: Agent, dims, device: torch.device):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    setup = tools.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
-    device, resumed, start_iteration = tools.load_resumed(args)
+    setup = rl.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
+    device, resumed, start_iteration = rl.load_resumed(args)
     if args.obs_type == "pixels" and device.type == "cpu":
         # Measured here: about 8 steps/s on a 2-core CPU, so the paper's 250k steps take about 9 hours.
         print(
@@ -312,8 +309,8 @@ if __name__ == "__main__":
             "--obs-type ram trains the same task far faster, a GPU runs the frames"
         )
     unit = f"vector step ({args.num_envs} envs)"
-    num_iterations = ckpt.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
-    # A checkpoint holds the actions taken (ckpt.ActionHistory): a resumed run replays them, which puts
+    num_iterations = rl.plan_iterations(args.total_timesteps, args.num_envs, unit, start_iteration)
+    # A checkpoint holds the actions taken (rl.ActionHistory): a resumed run replays them, which puts
     # the envs and the replay buffer back as they were. One written before that existed holds no actions:
     # the run goes on with new episodes and refills the buffer for learning-starts steps before learning.
     exact = resumed is not None and "actions" in resumed["state_dicts"]
@@ -333,24 +330,22 @@ if __name__ == "__main__":
             f"--total-timesteps {args.total_timesteps} ({num_iterations * args.num_envs} env steps) is not"
             f" larger than {where}: the Q-network would never be trained"
         )
-    run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
+    run = rl.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
     rng, writer = run.rng, run.writer  # rng: replay samples and epsilon draws
 
     # Goal envs: every goal of every split once per evaluation (None: seeded episodes, eval_envs).
-    goal_evals = agent_goals.goal_evaluations(args, run.encoder)
-    envs, eval_envs = tools.make_run_envs(
-        args, run.encoder, with_eval=goal_evals is None, run_dir=run.run_dir
-    )
+    goal_evals = rl.goal_evaluations(args, run.encoder)
+    envs, eval_envs = rl.make_run_envs(args, run.encoder, with_eval=goal_evals is None, run_dir=run.run_dir)
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
         "only discrete action space is supported"
     )
 
-    base_space, dims = tools.observation_layout(envs)
+    base_space, dims = rl.observation_layout(envs)
     n_actions = int(envs.single_action_space.n)
     # Each training goal's context, computed once (from the env's own example data, or the goal itself),
     # or, --context transformer, each goal's example set, which the networks' transformers read.
-    relabel = agent_goals.make_relabeller(
-        args, run.encoder, lambda o: tools.split_obs(tools.stack_observations([o]), *dims)[1][0], device
+    relabel = rl.make_relabeller(
+        args, run.encoder, lambda o: rl.split_obs(rl.stack_observations([o]), *dims)[1][0], device
     )
     learned = args.context == "transformer"
     if learned and relabel is None:
@@ -362,7 +357,7 @@ if __name__ == "__main__":
 
     def network() -> Agent:
         family = family_of(args.env_id)
-        net = contexts.ExampleSetTransformer.from_args(args, family.n, family.m) if learned else None
+        net = rl.ExampleSetTransformer.from_args(args, family.n, family.m) if learned else None
         ctx_dim = args.transformer_context_dim if learned else dims[1]
         return Agent(base_space, ctx_dim, n_actions, args, net).to(device)
 
@@ -374,17 +369,17 @@ if __name__ == "__main__":
 
     stateful = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}
     if exact:
-        stateful["actions"] = ckpt.ActionHistory(envs.action_space, args.seed)
+        stateful["actions"] = rl.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
-    history = stateful.setdefault("actions", ckpt.ActionHistory(envs.action_space, env_seed))
+    history = stateful.setdefault("actions", rl.ActionHistory(envs.action_space, env_seed))
     next_eval = (global_step // args.eval_every + 1) * args.eval_every if args.eval_every else 0
 
     def run_evaluation() -> dict:
-        seed, act = args.seed + tools.EVAL_SEED_OFFSET, greedy(q_network, dims, device)
+        seed, act = args.seed + rl.EVAL_SEED_OFFSET, greedy(q_network, dims, device)
         if goal_evals is not None:
             result = {name: evaluation.run(act, seed) for name, evaluation in goal_evals.items()}
         else:
-            result = {name: tools.evaluate(e, seed, act) for name, e in eval_envs.items()}
+            result = {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
 
     def soft_update_target() -> None:  # Polyak averaging
@@ -399,7 +394,7 @@ if __name__ == "__main__":
     def start_episodes(infos: dict, slots) -> None:
         """Keeps the example sets of the episodes that begin in ``slots`` (a reset's or autoreset's infos)."""
         if learned and len(slots):
-            for i, info in zip(slots, contexts.vector_reset_infos(infos, slots), strict=True):
+            for i, info in zip(slots, rl.vector_reset_infos(infos, slots), strict=True):
                 episode_infos[i] = info
             episode_contexts[0] = None
 
@@ -409,7 +404,7 @@ if __name__ == "__main__":
             return torch.as_tensor(ctx, device=device)
         if episode_contexts[0] is None:
             with torch.no_grad():
-                episode_contexts[0] = contexts.contexts_of_infos(q_network.context_net, episode_infos, device)
+                episode_contexts[0] = rl.contexts_of_infos(q_network.context_net, episode_infos, device)
         return episode_contexts[0]
 
     def after_step(obs, actions, next_obs, rewards, terminations, truncations, infos) -> None:
@@ -418,16 +413,16 @@ if __name__ == "__main__":
         start_episodes(infos, np.flatnonzero(np.logical_or(terminations, truncations)))
         # Under SAME_STEP autoreset `next_obs` already starts the next episode where one ended; the
         # transition's real next observation is infos["final_obs"].
-        base, ctx = tools.split_obs(obs, *dims)
-        next_base, next_ctx = (np.array(a) for a in tools.split_obs(next_obs, *dims))
+        base, ctx = rl.split_obs(obs, *dims)
+        next_base, next_ctx = (np.array(a) for a in rl.split_obs(next_obs, *dims))
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             last = infos["final_obs"][i]
             last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
-            next_base[i], next_ctx[i] = (a[0] for a in tools.split_obs(last, *dims))
+            next_base[i], next_ctx[i] = (a[0] for a in rl.split_obs(last, *dims))
         # Only termination is stored as the end of the return; truncations bootstrap (below).
         # What relabelling needs: her position after the step and whether she was caught on it.
         no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))
-        position, caught = agent_goals.step_goal_info(infos) if "caught" in infos else no_goal
+        position, caught = rl.step_goal_info(infos) if "caught" in infos else no_goal
         rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
 
     every_env = list(range(args.num_envs))
@@ -441,7 +436,7 @@ if __name__ == "__main__":
     setup.done()
     for iteration in range(start_iteration + 1, num_iterations + 1):
         global_step += args.num_envs
-        base, ctx = tools.split_obs(obs, *dims)
+        base, ctx = rl.split_obs(obs, *dims)
         if global_step <= args.learning_starts:
             actions = envs.action_space.sample()
         else:

@@ -47,10 +47,7 @@ from stable_baselines3.common.torch_layers import CombinedExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import fe_envs
-from fe_envs import agent_goals
-from fe_envs import agent_tools as tools
-from fe_envs import checkpoint as ckpt
-from fe_envs.agent_tools import RunArgs
+from fe_envs import rl
 from fe_envs.catalog import family_of
 from fe_envs.wrappers.goal import GoalObservationWrapper
 
@@ -58,8 +55,8 @@ gym.register_envs(fe_envs)
 
 
 @dataclass
-class Args(RunArgs):
-    """DQN + HER: the arguments every agent takes (fe_envs.agent_tools.RunArgs), then SB3's DQN and HER's."""
+class Args(rl.RunArgs):
+    """DQN + HER: the arguments every agent takes (fe_envs.rl.RunArgs), then SB3's DQN and HER's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
@@ -220,7 +217,7 @@ class BoltzmannDQN(DQN):
 def check_goal_env(env_id: str) -> None:
     """Refuses an env without goals: HER needs achieved and desired goals and the env's reward for them."""
     family = family_of(env_id)
-    if agent_goals.evaluation_goals(env_id) is None:
+    if rl.evaluation_goals(env_id) is None:
         raise ValueError(
             f"her_dqn.py needs a goal env (achieved and desired goals, e.g. fe/MsPacmanGoal-v1); received "
             f"--env-id {env_id} (family {family.name!r}, which has no goal set)"
@@ -316,7 +313,7 @@ class RunCallback(BaseCallback):
     next rollout: the cycle's gradient steps done, its transitions stored) prints progress, evaluates
     and checkpoints as due."""
 
-    def __init__(self, run: tools.Run, args: Args, total: int, evaluate, checkpoint) -> None:
+    def __init__(self, run: rl.Run, args: Args, total: int, evaluate, checkpoint) -> None:
         super().__init__()
         self.run, self.args, self.total = run, args, total
         self.evaluate, self.checkpoint = evaluate, checkpoint
@@ -363,9 +360,9 @@ class RunCallback(BaseCallback):
 if __name__ == "__main__":
     args = tyro.cli(Args)
     check_goal_env(args.env_id)
-    device, resumed, cycles_done = tools.load_resumed(args)
+    device, resumed, cycles_done = rl.load_resumed(args)
     unit = f"training cycle ({args.train_frequency} env steps)"
-    cycles = ckpt.plan_iterations(args.total_timesteps, args.train_frequency, unit, cycles_done)
+    cycles = rl.plan_iterations(args.total_timesteps, args.train_frequency, unit, cycles_done)
     total = cycles * args.train_frequency
     # A resumed run without a saved buffer refills it for learning-starts steps (SB3State).
     start_step = cycles_done * args.train_frequency
@@ -377,15 +374,15 @@ if __name__ == "__main__":
             f"{learning_from}, where learning starts (--learning-starts {args.learning_starts}; a resumed "
             "run without a saved buffer: from the checkpoint's step): the Q-network would never be trained"
         )
-    run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
+    run = rl.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
 
     family = family_of(args.env_id)
     video_dir = os.path.join(run.run_dir, "videos") if args.capture_video else None
     # SB3's own wrappers, shown: Monitor (episode statistics in info["episode"]), then its vector env.
     venv = DummyVecEnv([lambda: Monitor(make_env(args.env_id, args, family.train_kwargs, video_dir)())])
-    goals = agent_goals.evaluation_goals(args.env_id)
+    goals = rl.evaluation_goals(args.env_id)
     goal_evals = {
-        name: agent_goals.GoalEvaluation(
+        name: rl.GoalEvaluation(
             make_env(split_id or args.env_id, args, kwargs), goals[name], args.eval_episodes
         )
         for name, (split_id, kwargs) in family.eval_splits.items()
@@ -408,7 +405,7 @@ if __name__ == "__main__":
         def act(obs, _reset_infos: list[dict]) -> np.ndarray:  # it reads the goal from the observation
             return model.predict(obs, deterministic=True)[0]
 
-        seed = args.seed + tools.EVAL_SEED_OFFSET
+        seed = args.seed + rl.EVAL_SEED_OFFSET
         result = {name: evaluation.run(act, seed) for name, evaluation in goal_evals.items()}
         return run.log.record_eval(run.writer, result, step)
 

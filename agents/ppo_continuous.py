@@ -3,14 +3,14 @@
 `--context none|fe|oracle|transformer` chooses what the agent is told about the episode's task: nothing,
 the function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper),
 the true task (TaskContextWrapper; for tag the paper's one-hot "OHE" baseline), or a context vector that a
-transformer computes from the reset's example pairs (fe_envs.contexts; the paper's "PPO + Trans"), trained
-with the PPO loss. Held-out
-tasks are evaluated deterministically, with no training on them, every `--eval-every` updates and at
-the end; a JSON summary is written beside the TensorBoard logs.
+transformer computes from the reset's example pairs (fe_envs.rl.learned_context; the paper's
+"PPO + Trans"), trained with the PPO loss. Held-out tasks are evaluated deterministically, with no
+training on them, every `--eval-every` updates and at the end; a JSON summary is written beside the
+TensorBoard logs.
 
     python agents/ppo_continuous.py --env-id fe/PendulumHiP-v0 --context fe
 
-The environments (wrapper stack, training tasks, evaluation splits) come from fe_envs.agent_tools, which
+The environments (wrapper stack, training tasks, evaluation splits) come from fe_envs.rl.environments, which
 reads them from the catalog (fe_envs.catalog): any catalog id with Box actions runs unchanged.
 """
 
@@ -27,19 +27,16 @@ import tyro
 from torch.distributions.normal import Normal
 
 import fe_envs
-from fe_envs import agent_runners, contexts
-from fe_envs import agent_tools as tools
-from fe_envs import checkpoint as ckpt
-from fe_envs.agent_tools import RunArgs
+from fe_envs import rl
 from fe_envs.catalog import family_of
 
 gym.register_envs(fe_envs)
 
 
 @dataclass
-class Args(contexts.TransformerArgs, RunArgs):
-    """PPO for Box actions: the arguments every agent takes (fe_envs.agent_tools.RunArgs), the transformer
-    context's (fe_envs.contexts.TransformerArgs), then PPO's."""
+class Args(rl.TransformerArgs, rl.RunArgs):
+    """PPO for Box actions: the arguments every agent takes (fe_envs.rl.RunArgs), the transformer
+    context's (fe_envs.rl.TransformerArgs), then PPO's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
@@ -73,7 +70,7 @@ class Args(contexts.TransformerArgs, RunArgs):
     num_minibatches: int = 32
     """the number of mini-batches"""
     episode_minibatches: bool = False
-    """deal whole episodes, not single steps, into the mini-batches (fe_envs.contexts.episode_minibatches):
+    """deal whole episodes, not single steps, into the mini-batches (fe_envs.rl.episode_minibatches):
     --context transformer then runs its transformer on a mini-batch's own episodes only (4x fewer example
     sets on tag's benchmark)"""
     update_epochs: int = 10
@@ -106,7 +103,7 @@ class Args(contexts.TransformerArgs, RunArgs):
     """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
     context_noise: float = 0.0
     """--context fe|oracle: shift each training episode's context (as the policy sees it: FE coefficients
-    are standardised) by Gaussian noise of this std, fixed for the episode (fe_envs.contexts.ContextNoise;
+    are standardised) by Gaussian noise of this std, fixed for the episode (fe_envs.rl.ContextNoise;
     evaluations see the true context)"""
     context_bottleneck: int = 0
     """--context fe|oracle: map the context through one learned linear layer to this many features, shared
@@ -126,7 +123,7 @@ class Args(contexts.TransformerArgs, RunArgs):
 
 
 def rescale_actions(env: gym.Env) -> gym.Env:
-    """The last wrappers of the stack (fe_envs.agent_tools.make_env has the rest): the policy acts in
+    """The last wrappers of the stack (fe_envs.rl.make_env has the rest): the policy acts in
     [-1, 1] whatever the box (tag's is [0, 1], the pendulum's [-2, 2]); float32 bounds keep Box quiet."""
     if not isinstance(env.action_space, gym.spaces.Box):
         raise ValueError(
@@ -242,7 +239,7 @@ def greedy_policy(agent: Agent, device: torch.device):
             x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
             learned = None
             if agent.context_net is not None:
-                learned = contexts.contexts_of_infos(agent.context_net, reset_infos, device)
+                learned = rl.contexts_of_infos(agent.context_net, reset_infos, device)
             return agent.actor_mean(agent.inputs(x, learned)).cpu().numpy()
 
     return act
@@ -250,18 +247,18 @@ def greedy_policy(agent: Agent, device: torch.device):
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    setup = tools.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
+    setup = rl.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
-    device, resumed, start_iteration = tools.load_resumed(args)
+    device, resumed, start_iteration = rl.load_resumed(args)
     unit = f"update ({args.num_envs} envs x {args.num_steps} steps)"
-    args.num_iterations = ckpt.plan_iterations(args.total_timesteps, args.batch_size, unit, start_iteration)
-    run = tools.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
+    args.num_iterations = rl.plan_iterations(args.total_timesteps, args.batch_size, unit, start_iteration)
+    run = rl.Run.start(args, device, resumed)  # TensorBoard (a new run, or the resumed one), seeds
     rng, writer = run.rng, run.writer  # rng: the minibatch order
 
     # Tag: every runner of each split, equally often, on fixed episodes; other envs: one vector env per split.
-    runner_evals = agent_runners.runner_evaluations(args, run.encoder, rescale_actions)
-    envs, eval_envs = tools.make_run_envs(
+    runner_evals = rl.runner_evaluations(args, run.encoder, rescale_actions)
+    envs, eval_envs = rl.make_run_envs(
         args, run.encoder, rescale_actions, with_eval=runner_evals is None, run_dir=run.run_dir
     )
     assert isinstance(envs.single_action_space, gym.spaces.Box), "only continuous action space is supported"
@@ -278,7 +275,7 @@ if __name__ == "__main__":
                 f"evaluation (every runner) hands the policy; received --env-id {args.env_id}"
             )
         family = family_of(args.env_id)
-        context_net = contexts.ExampleSetTransformer.from_args(args, family.n, family.m)
+        context_net = rl.ExampleSetTransformer.from_args(args, family.n, family.m)
         ctx_dim = args.transformer_context_dim
     agent = Agent(obs_dim, ctx_dim, action_dim, args, context_net).to(device)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
@@ -293,16 +290,16 @@ if __name__ == "__main__":
     values = torch.zeros((args.num_steps, args.num_envs)).to(device)
     episode_rows = torch.zeros((args.num_steps, args.num_envs), dtype=torch.long)  # transformer: the episode
 
-    # A checkpoint holds the actions taken (ckpt.ActionHistory): a resumed run replays them, which puts
+    # A checkpoint holds the actions taken (rl.ActionHistory): a resumed run replays them, which puts
     # the envs back mid-episode and the discounted return and the current episodes' examples with them.
     # One written before that existed holds no actions: the run goes on with new episodes.
     stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
     exact = resumed is not None and "actions" in resumed["state_dicts"]
     if exact:
-        stateful["actions"] = ckpt.ActionHistory(envs.action_space, args.seed)
+        stateful["actions"] = rl.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
-    history = stateful.setdefault("actions", ckpt.ActionHistory(envs.action_space, env_seed))
-    noise = contexts.ContextNoise(
+    history = stateful.setdefault("actions", rl.ActionHistory(envs.action_space, env_seed))
+    noise = rl.ContextNoise(
         args.num_envs, obs_dim, 0 if learned else ctx_dim, args.context_noise, args.seed, device
     )
 
@@ -314,22 +311,22 @@ if __name__ == "__main__":
         return agent.normalize(x)
 
     def run_evaluation() -> dict:
-        seed, act = args.seed + tools.EVAL_SEED_OFFSET, greedy_policy(agent, device)
+        seed, act = args.seed + rl.EVAL_SEED_OFFSET, greedy_policy(agent, device)
         if runner_evals is not None:
             result = {name: e.run(act, seed) for name, e in runner_evals.items()}
         else:
-            result = {name: tools.evaluate(e, seed, act) for name, e in eval_envs.items()}
+            result = {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
 
     next_done = torch.zeros(args.num_envs).to(device)
     # --context transformer: each episode's examples, and the current episodes' contexts (recomputed
     # when the weights or the episodes change; in the update, again with gradients).
-    episodes = contexts.EpisodeContexts(args.num_envs, device)
+    episodes = rl.EpisodeContexts(args.num_envs, device)
     starts: list[dict | None] = [None] * args.num_envs  # --context transformer: each slot's latest reset info
 
     def note_reset(_obs, infos: dict) -> None:
         if learned:
-            starts[:] = contexts.vector_reset_infos(infos, range(args.num_envs))
+            starts[:] = rl.vector_reset_infos(infos, range(args.num_envs))
 
     def replayed_step(_obs, _actions, _next_obs, reward, terminations, truncations, infos) -> None:
         """What the loop carries from step to step, as it was (the statistics are the checkpoint's)."""
@@ -340,7 +337,7 @@ if __name__ == "__main__":
         over = np.flatnonzero(episode_over)
         noise.start(over)
         if learned and len(over):
-            for i, info in zip(over, contexts.vector_reset_infos(infos, over), strict=True):
+            for i, info in zip(over, rl.vector_reset_infos(infos, over), strict=True):
                 starts[i] = info
         next_done[:] = torch.as_tensor(episode_over, dtype=torch.float32)
 
@@ -415,7 +412,7 @@ if __name__ == "__main__":
             ):  # under SAME_STEP autoreset, infos hold the new episodes' reset
                 for i, info in zip(
                     np.flatnonzero(episode_over),
-                    contexts.vector_reset_infos(infos, np.flatnonzero(episode_over)),
+                    rl.vector_reset_infos(infos, np.flatnonzero(episode_over)),
                     strict=True,
                 ):
                     episodes.start(int(i), info)
@@ -451,11 +448,11 @@ if __name__ == "__main__":
         b_rows = episode_rows.reshape(-1)
 
         b_inds = np.arange(args.batch_size)
-        b_episodes = contexts.step_episodes(dones.cpu().numpy()) if args.episode_minibatches else None
+        b_episodes = rl.step_episodes(dones.cpu().numpy()) if args.episode_minibatches else None
         clipfracs = []
         for _epoch in range(args.update_epochs):
             if args.episode_minibatches:
-                minibatches = contexts.episode_minibatches(b_episodes, args.num_minibatches, rng)
+                minibatches = rl.episode_minibatches(b_episodes, args.num_minibatches, rng)
             else:
                 rng.shuffle(b_inds)
                 minibatches = [

@@ -61,3 +61,79 @@ def results_table(variants: dict[str, dict], splits: list[str], metrics: dict[st
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def per_task_scores(runs: dict[int, dict], split: str, prefix: str) -> np.ndarray | None:
+    """(seeds, tasks): each seed's final score on every task of ``split``, read from its summary's
+    ``eval[split]`` keys ``<prefix><task>`` (tag: ``return/runner_<i>``), tasks in one order for all.
+    None when a summary lacks them."""
+    names = None
+    rows = []
+    for seed in sorted(runs):
+        metrics = runs[seed]["eval"][split]
+        keys = sorted((k for k in metrics if k.startswith(prefix)), key=lambda k: int(k.rsplit("_", 1)[1]))
+        if not keys or (names is not None and keys != names):
+            return None
+        names = keys
+        rows.append([float(metrics[k]) for k in keys])
+    return np.asarray(rows)
+
+
+def task_intervals(
+    summaries: dict[str, dict[int, dict]],
+    splits: list[str],
+    prefix: str,
+    comparisons: list[tuple[str, str]],
+    min_seeds: int = 3,
+) -> dict:
+    """IQM over seeds x tasks with a stratified-bootstrap 95 % interval per variant and split, and the
+    paired IQM difference (tasks drawn together) for each comparison ``(x, y)``, both through
+    ``fe_envs.evaluation``. Variants with fewer than ``min_seeds`` seeds are left out (an interval over
+    one seed's tasks says nothing about another seed)."""
+    from fe_envs.evaluation import iqm, paired_difference, probability_of_improvement
+
+    scores = {
+        name: {split: per_task_scores(runs, split, prefix) for split in splits}
+        for name, runs in summaries.items()
+        if len(runs) >= min_seeds
+    }
+    out: dict = {"min_seeds": min_seeds, "iqm": {}, "paired": []}
+    for name, by_split in scores.items():
+        out["iqm"][name] = {s: iqm(a) for s, a in by_split.items() if a is not None}
+    for x, y in comparisons:
+        for split in splits:
+            a, b = scores.get(x, {}).get(split), scores.get(y, {}).get(split)
+            if a is None or b is None:
+                continue
+            out["paired"].append(
+                {"x": x, "y": y, "split": split, **paired_difference(a, b),
+                 "probability_of_improvement": probability_of_improvement(a, b)}
+            )  # fmt: skip
+    return out
+
+
+def intervals_markdown(
+    intervals: dict, labels: dict[str, str], splits: list[str], digits: int = 2, tasks: str = "tasks"
+) -> str:
+    """Two Markdown tables: each variant's IQM [95 % interval] per split, and the paired comparisons
+    (``tasks``: what a task is called in the header, e.g. runners)."""
+    f = f".{digits}f"
+    lines = ["| variant | " + " | ".join(f"`{s}` IQM [95 % CI]" for s in splits) + " |"]
+    lines.append("|" + "---|" * (len(splits) + 1))
+    for name, by_split in intervals["iqm"].items():
+        cells = [f"{by_split[s]['iqm']:{f}} [{by_split[s]['low']:{f}}, {by_split[s]['high']:{f}}]"
+                 if s in by_split else "—" for s in splits]  # fmt: skip
+        lines.append(f"| {labels.get(name, name)} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"| comparison | split | IQM difference [95 % CI] | {tasks} better | P(improvement) [95 % CI] |",
+    ]
+    lines.append("|---|---|---|---|---|")
+    for row in intervals["paired"]:
+        p = row["probability_of_improvement"]
+        lines.append(
+            f"| {row['x']} − {row['y']} | `{row['split']}` | {row['difference']:+{f}} [{row['low']:+{f}}, "
+            f"{row['high']:+{f}}] | {100 * row['fraction_better']:.0f} % | {p['probability']:.2f} "
+            f"[{p['low']:.2f}, {p['high']:.2f}] |"
+        )
+    return "\n".join(lines)

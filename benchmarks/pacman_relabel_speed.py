@@ -31,9 +31,8 @@ import numpy as np
 import torch
 
 from benchmarks import _output, _timing
-from fe_envs import agent_goals
-from fe_envs import agent_tools as tools
-from fe_envs.contexts import ExampleSetTransformer
+from fe_envs import rl
+from fe_envs.rl.learned_context import ExampleSetTransformer
 
 ROOT = Path(__file__).resolve().parents[1]
 GOALS = (1, 8, 40)
@@ -53,7 +52,7 @@ def filled_buffer(dqn, args, rng: np.random.Generator):
     """A replay buffer of 10,000 transitions: random RAM and contexts, positions at maze goals."""
     space = gym.spaces.Box(0, 255, (128,), np.uint8)
     rb = dqn.ReplayBuffer(10_000, space, CONTEXT_DIM)
-    goals = agent_goals.split_goals(args.env_id, {"goal_set": "all"})
+    goals = rl.split_goals(args.env_id, {"goal_set": "all"})
     n = rb.size
     ram = rng.integers(0, 256, (n, 128), dtype=np.uint8)
     ctx = rng.standard_normal((n, CONTEXT_DIM)).astype(np.float32)
@@ -92,8 +91,8 @@ def updates(dqn, args, relabel, rb, rng, n: int):
 
 def acting_rate(dqn, args, n_steps: int) -> float:
     """Env steps per second of the agent's acting loop on one env: step, greedy forward, store."""
-    encoder, _ = dqn.ckpt.load_run_encoder(args)
-    envs, _ = tools.make_run_envs(args, encoder, with_eval=False)
+    encoder, _ = dqn.rl.load_run_encoder(args)
+    envs, _ = rl.make_run_envs(args, encoder, with_eval=False)
     base_space = envs.envs[0].unwrapped.observation_space
     ctx_dim = envs.single_observation_space.shape[0] - 128
     q_network = dqn.Agent(base_space, ctx_dim, 5, args)
@@ -106,8 +105,8 @@ def acting_rate(dqn, args, n_steps: int) -> float:
         for _ in range(n_steps):
             actions = act(obs)
             next_obs, rewards, terminations, _, infos = envs.step(actions)
-            base, ctx = tools.split_obs(obs, 128, ctx_dim)
-            position, caught = agent_goals.step_goal_info(infos)
+            base, ctx = rl.split_obs(obs, 128, ctx_dim)
+            position, caught = rl.step_goal_info(infos)
             rb.add(base, ctx, base, ctx, actions, rewards, terminations, position, caught)
             obs = next_obs
 
@@ -130,14 +129,14 @@ def main() -> None:
     args = dqn.Args(obs_type="ram", context="fe", head="psi")
     rng = np.random.default_rng(0)
     rb = filled_buffer(dqn, args, rng)
-    goals = agent_goals.split_goals(args.env_id, {"goal_set": "train"})
+    goals = rl.split_goals(args.env_id, {"goal_set": "train"})
     contexts = rng.standard_normal((len(goals), CONTEXT_DIM)).astype(np.float32)
-    relabel = agent_goals.GoalRelabeller(goals, contexts, 20, torch.device("cpu"))
+    relabel = rl.GoalRelabeller(goals, contexts, 20, torch.device("cpu"))
     examples = (
         rng.uniform(-1, 1, (len(goals), TRANSFORMER_EXAMPLES, 2)),
         -rng.random((len(goals), TRANSFORMER_EXAMPLES, 1)),
     )
-    learned = agent_goals.GoalRelabeller(goals, contexts[:, :0], 20, torch.device("cpu"), examples)
+    learned = rl.GoalRelabeller(goals, contexts[:, :0], 20, torch.device("cpu"), examples)
     n, repeats = (2, 2) if cli.quick else (20, 7)
     tasks = {"off": updates(dqn, args, None, rb, rng, n)}
     for k in GOALS:

@@ -58,7 +58,7 @@ from benchmarks._agent_runs import (
     work_folder,
 )
 from benchmarks._output import command, machine, write_json, write_text
-from benchmarks._report import fmt_summary, plot_curves, results_table
+from benchmarks._report import fmt_summary, intervals_markdown, plot_curves, results_table, task_intervals
 from benchmarks._timing import summary
 
 ENV_ID = "fe/TagPO-v1"
@@ -82,7 +82,7 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
         ["--context", "transformer", "--n-example-points", "200", "--episode-minibatches"],
     ),
     # Ours: each training episode's coefficients shifted by N(0, 0.5²) per (standardised) dimension, against
-    # the policy memorising the 121 training runners' coefficient vectors (fe_envs.contexts.ContextNoise).
+    # the policy memorising the 121 training runners' coefficient vectors (fe_envs.rl.ContextNoise).
     "fe_noise": (
         "PPO + FE, context noise 0.5 (ours, one seed)",
         ["--context", "fe", "--n-example-points", "200", "--context-noise", "0.5"],
@@ -109,6 +109,13 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
 # Records: variants run at the cpu scale only, at this many seeds whatever --seeds says (levers tried and
 # reported, and controls; fe_noise's first seed did not help on held-out runners, docs/results.md).
 TAG_RECORD_SEEDS = {"fe_noise": 1, "fe_bottleneck": 1, "fe_episode_minibatches": 1}
+
+
+# The comparisons the README and docs/results.md state, each with a paired interval over runners.
+TAG_COMPARISONS = [
+    ("fe", "none"), ("fe", "oracle"), ("fe_lambda", "none"), ("fe_lambda", "oracle"), ("fe_lambda", "fe"),
+    ("transformer", "none"), ("transformer", "oracle"), ("transformer", "fe_lambda"), ("transformer", "fe"),
+]  # fmt: skip
 
 
 def scale_variants(scale_name: str) -> dict[str, tuple[str, list[str]]]:
@@ -215,6 +222,9 @@ def main() -> None:
         "agent_command": shell_line(agent_cmd),
         "variants": variants,
         "reference": references(summaries, splits),
+        "intervals": task_intervals(
+            {name: summaries[name] for name in variants}, splits, "return/runner_", TAG_COMPARISONS
+        ),
         "paper": TAG_PAPER,
     }
     write_json(str(out_dir / f"tag{suffix}.json"), payload)
@@ -286,6 +296,20 @@ def markdown(payload: dict, suffix: str) -> str:
     encoder = (variants.get("fe", {}).get("encoder") or {}).get("path", "?")
     if "fe_envs/" in encoder:  # the repository's path, not the machine's
         encoder = "fe_envs/" + encoder.rsplit("fe_envs/", 1)[1]
+    intervals = ""
+    if payload.get("intervals", {}).get("iqm"):
+        labels = {name: variant["label"] for name, variant in variants.items()}
+        intervals = f"""
+## IQM and paired intervals over seeds x runners
+
+Through `fe_envs.evaluation`: each variant's IQM over (seed, runner) final returns with a stratified
+bootstrap 95 % interval (runners resampled, then seeds within each runner); each comparison's IQM
+difference with a paired interval (one draw of runners for both variants), the share of runners whose
+mean over seeds is higher, and the probability of improvement. Variants with at least
+{payload["intervals"]["min_seeds"]} seeds.
+
+{intervals_markdown(payload["intervals"], labels, ["train", "test"], tasks="runners")}
+"""
     return f"""# Zero-shot tag: PPO with and without the function encoding
 
 {ENV_ID} (1 tagger = the ego, 1 runner from a frozen league, each seeing only its own position), PPO
@@ -298,6 +322,7 @@ return.
 {table}
 
 ![evaluation return against steps](tag{suffix}.png)
+{intervals}
 
 Every run:
 
@@ -313,7 +338,8 @@ the machine's load varied). These files were last written by `{meta["command"]}`
 `oracle` context is the one-hot runner id (the paper's OHE); a held-out runner's id was never seen in \
 training. `fe` uses the shipped tag encoder (`{encoder}`), `fe_lambda` the same with the coefficients \
 solved at λ 0.1 instead of the trained 1e-3 (`--encoder-regularization 0.1`); `transformer` is trained \
-with the RL loss (fe_envs.contexts), its mini-batches made of whole episodes (the others' of random steps).
+with the RL loss (fe_envs.rl.learned_context), its mini-batches made of whole episodes (the others' of \
+random steps).
 
 Reference taggers on exactly the final evaluation's episodes (median [min, max] over seeds):
 

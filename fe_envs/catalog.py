@@ -2,7 +2,7 @@
 
 Registration (``fe_envs/__init__.py``), the shipped encoders (``fe_envs.wrappers.pretrained``), the
 encoder recipes (``fe-envs train-encoder``), the dataset tool (``fe-envs collect``), the agents' training
-tasks and evaluation splits (``fe_envs.agent_tools``) and the registry-wide tests all read ``FAMILIES``.
+tasks and evaluation splits (``fe_envs.rl.environments``) and the registry-wide tests all read ``FAMILIES``.
 Adding a family means one ``Family`` entry here, its env module in ``fe_envs/envs/``, its assets (the
 shipped encoder ``fe_envs/assets/encoders/<name>.pt`` and its card) and its tests.
 

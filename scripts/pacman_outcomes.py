@@ -28,9 +28,7 @@ import torch
 import tyro
 
 import fe_envs  # noqa: F401  (registers the environments)
-from fe_envs import agent_goals
-from fe_envs import agent_tools as tools
-from fe_envs import checkpoint as ckpt
+from fe_envs import rl
 from fe_envs.atomic import atomic_path
 from fe_envs.envs.pacman_goals import load_goal_set
 
@@ -62,10 +60,10 @@ def replay(dqn, checkpoint_path: Path) -> dict:
     args = dataclasses.replace(args, **{k: v for k, v in state["args"].items() if k in known})
     if args.context == "transformer":
         raise ValueError(f"{checkpoint_path}: --context transformer runs are not replayed here")
-    encoder, _ = ckpt.load_run_encoder(args)
-    evaluations = agent_goals.goal_evaluations(args, encoder)
-    probe = tools.make_vec(args.env_id, 1, args, encoder, {})
-    base_space, dims = tools.observation_layout(probe)
+    encoder, _ = rl.load_run_encoder(args)
+    evaluations = rl.goal_evaluations(args, encoder)
+    probe = rl.make_vec(args.env_id, 1, args, encoder, {})
+    base_space, dims = rl.observation_layout(probe)
     n_actions = int(probe.single_action_space.n)
     probe.close()
     q_network = dqn.Agent(base_space, dims[1], n_actions, args)
@@ -74,7 +72,7 @@ def replay(dqn, checkpoint_path: Path) -> dict:
     act = dqn.greedy(q_network, dims, torch.device("cpu"))
     result, steps_of = {"global_step": int(state["global_step"])}, path_steps()
     for name, evaluation in evaluations.items():
-        metrics = evaluation.run(act, args.seed + tools.EVAL_SEED_OFFSET)
+        metrics = evaluation.run(act, args.seed + rl.EVAL_SEED_OFFSET)
         episodes = evaluation.episodes
         timed_out = [e for e in episodes if not e["success"] and not e["caught"]]
         result[name] = {

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from fe_envs import agent_tools
+from fe_envs import rl
 from fe_envs.catalog import FAMILIES, all_ids, family_of
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.train_encoder import RECIPES
@@ -44,19 +44,19 @@ def args(**overrides):
 
 
 def test_env_kwargs_turn_off_unread_examples_and_forward_the_familys_options():
-    kwargs = agent_tools.env_kwargs(args(obs_type="pixels"), "fe/MsPacmanGoal-v0", {"goal_set": "test"})
+    kwargs = rl.env_kwargs(args(obs_type="pixels"), "fe/MsPacmanGoal-v0", {"goal_set": "test"})
     assert kwargs == {"goal_set": "test", "obs_type": "pixels"}
     # obs_type is not an argument of the pendulum family: it is not forwarded there.
-    assert agent_tools.env_kwargs(args(obs_type="ram"), "fe/PendulumHiP-v0", {}) == {}
+    assert rl.env_kwargs(args(obs_type="ram"), "fe/PendulumHiP-v0", {}) == {}
     for context, source in (("none", "examples"), ("oracle", "examples"), ("fe", "online")):
-        kwargs = agent_tools.env_kwargs(args(context=context, context_source=source), "fe/TagPO-v0", {})
+        kwargs = rl.env_kwargs(args(context=context, context_source=source), "fe/TagPO-v0", {})
         assert kwargs == {"n_example_points": 0}
-    kwargs = agent_tools.env_kwargs(args(n_example_points=7, max_episode_steps=9), "fe/TagPO-v0", {})
+    kwargs = rl.env_kwargs(args(n_example_points=7, max_episode_steps=9), "fe/TagPO-v0", {})
     assert kwargs == {"n_example_points": 7, "max_episode_steps": 9}
     # Tag's env holds 10,000 runner actions, slow to encode every reset: the agents default to 200.
     for env_id in ("fe/TagPO-v0", "fe/TagPO-v1"):
-        assert agent_tools.env_kwargs(args(), env_id, {}) == {"n_example_points": 200}
-    assert agent_tools.env_kwargs(args(), "fe/HalfCheetahHiP-v0", {}) == {}
+        assert rl.env_kwargs(args(), env_id, {}) == {"n_example_points": 200}
+    assert rl.env_kwargs(args(), "fe/HalfCheetahHiP-v0", {}) == {}
 
 
 def test_a_new_family_trains_its_encoder_through_the_catalog_alone(tmp_path):

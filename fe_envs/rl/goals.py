@@ -13,8 +13,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from fe_envs.agent_tools import make_env, stack_observations
 from fe_envs.catalog import family_of
+from fe_envs.rl.environments import make_env, stack_observations
 
 
 def split_goals(env_id: str, kwargs: Mapping[str, Any]) -> np.ndarray | None:
@@ -104,7 +104,7 @@ class GoalRelabeller:
         """Resets ``env`` (the agent's wrapper stack) once per goal and reads each goal's context from the
         first observation with ``context_of(obs) -> (C,)``, and its example set from the reset's info
         where it has one (``function_data``); the env is closed afterwards."""
-        from fe_envs.contexts import examples_of
+        from fe_envs.rl.learned_context import examples_of
 
         contexts, examples = [], []
         for goal in goals:

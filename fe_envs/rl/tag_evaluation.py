@@ -10,8 +10,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from fe_envs.agent_tools import make_env, stack_observations
 from fe_envs.catalog import family_of
+from fe_envs.rl.environments import make_env, stack_observations
 
 
 def toward(position: np.ndarray, target: np.ndarray) -> np.ndarray:

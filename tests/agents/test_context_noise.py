@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from fe_envs.contexts import ContextNoise
+from fe_envs.rl.learned_context import ContextNoise
 from tests.agents.test_agents import run_agent, run_cli
 
 

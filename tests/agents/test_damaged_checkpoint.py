@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from fe_envs import checkpoint as ckpt
+from fe_envs import rl
 
 ARGS = {"seed": 1, "total_timesteps": 40, "resume": None}
 
@@ -14,9 +14,9 @@ def whole(tmp_path):
     """A valid checkpoint's path and its bytes."""
     path = tmp_path / "whole.pt"
     model = torch.nn.Linear(2, 1)
-    ckpt.save_checkpoint(
+    rl.save_checkpoint(
         path, args=ARGS, run_name="run", global_step=40, iteration=2, objects={"model": model},
-        rng=np.random.default_rng(0), log=ckpt.RunLog(),
+        rng=np.random.default_rng(0), log=rl.RunLog(),
     )  # fmt: skip
     return path, path.read_bytes()
 
@@ -35,7 +35,7 @@ def test_a_damaged_file_names_itself_and_the_problem(tmp_path, whole, damage, pr
     path = tmp_path / "checkpoint.pt"
     path.write_bytes(damage(whole[1]))
     with pytest.raises(ValueError, match=rf"^--resume {path}: {problem}"):
-        ckpt.load_checkpoint(path, ARGS)
+        rl.load_checkpoint(path, ARGS)
 
 
 @pytest.mark.parametrize(
@@ -56,8 +56,8 @@ def test_a_checkpoint_missing_a_field_names_the_field(tmp_path, whole, change, p
     path = tmp_path / "checkpoint.pt"
     torch.save(state, path)
     with pytest.raises(ValueError, match=rf"^--resume {path}: a damaged checkpoint: {problem}"):
-        ckpt.load_checkpoint(path, ARGS)
+        rl.load_checkpoint(path, ARGS)
 
 
 def test_the_whole_checkpoint_still_loads(whole):
-    assert ckpt.load_checkpoint(whole[0], ARGS)["global_step"] == 40
+    assert rl.load_checkpoint(whole[0], ARGS)["global_step"] == 40

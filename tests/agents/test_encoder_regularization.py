@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from fe_envs import checkpoint as ckpt
+from fe_envs import rl
 from fe_envs.encoder import FunctionEncoder
 
 
@@ -25,8 +25,8 @@ def args(path, regularization=None):
 
 def test_the_flag_sets_the_solve_and_the_record(tmp_path):
     path = saved_encoder(tmp_path)
-    default, record = ckpt.load_run_encoder(args(path))
-    damped, damped_record = ckpt.load_run_encoder(args(path, 10.0))
+    default, record = rl.load_run_encoder(args(path))
+    damped, damped_record = rl.load_run_encoder(args(path, 10.0))
     assert damped.config["regularization"] == 10.0 and damped_record["regularization"] == 10.0
     assert "regularization" not in record and damped_record["sha256"] == record["sha256"]
     rng = np.random.default_rng(0)
@@ -38,16 +38,16 @@ def test_the_flag_sets_the_solve_and_the_record(tmp_path):
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
 def test_bad_values_are_refused(tmp_path, bad):
     with pytest.raises(ValueError, match="expected --encoder-regularization > 0"):
-        ckpt.load_run_encoder(args(saved_encoder(tmp_path), bad))
+        rl.load_run_encoder(args(saved_encoder(tmp_path), bad))
 
 
 def test_an_inner_product_encoder_is_refused(tmp_path):
     with pytest.raises(ValueError, match="sets a least-squares λ"):
-        ckpt.load_run_encoder(args(saved_encoder(tmp_path, "inner_product"), 0.1))
+        rl.load_run_encoder(args(saved_encoder(tmp_path, "inner_product"), 0.1))
 
 
 def test_the_flag_without_an_encoder_is_refused(tmp_path):
     plain = args(saved_encoder(tmp_path), 0.1)
     plain.context = "oracle"
     with pytest.raises(ValueError, match="FE coefficients' λ; received --context oracle"):
-        ckpt.load_run_encoder(plain)
+        rl.load_run_encoder(plain)

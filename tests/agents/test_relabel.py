@@ -1,4 +1,4 @@
-"""DQN's goal relabelling and every-goal evaluation (fe_envs.agent_tools), against fe/MsPacmanGoal itself."""
+"""DQN's goal relabelling and every-goal evaluation (fe_envs.rl.goals), against fe/MsPacmanGoal itself."""
 
 from pathlib import Path
 from types import SimpleNamespace
@@ -9,8 +9,7 @@ import pytest
 import torch
 
 import fe_envs
-from fe_envs import agent_goals
-from fe_envs import agent_tools as tools
+from fe_envs import rl
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.envs.pacman_goals import load_goal_set
 
@@ -60,10 +59,10 @@ def test_a_relabelled_batch_has_the_env_rewards_terminations_and_contexts_of_tho
     torch.manual_seed(0)
     encoder = FunctionEncoder(2, 1, n_basis=8, hidden_size=16, n_layers=1) if context == "fe" else None
     args = agent_args(env_id=f"fe/MsPacmanGoal-{version}", context=context)
-    relabel = agent_goals.make_relabeller(args, encoder, context_of, CPU)
+    relabel = rl.make_relabeller(args, encoder, context_of, CPU)
     train_goals = load_goal_set().select("train")
     np.testing.assert_array_equal(relabel.goals.numpy(), train_goals)
-    env = tools.make_env(args.env_id, args, encoder, {"goal_set": "train"})()
+    env = rl.make_env(args.env_id, args, encoder, {"goal_set": "train"})()
     rng = np.random.default_rng(1)
     seen = {"caught": 0, "success": 0}
     for actions in episodes(version):
@@ -91,18 +90,16 @@ def test_a_relabelled_batch_has_the_env_rewards_terminations_and_contexts_of_tho
 def test_fe_coefficients_are_computed_once_per_goal_from_the_env_example_data() -> None:
     torch.manual_seed(0)
     encoder = FunctionEncoder(2, 1, n_basis=8, hidden_size=16, n_layers=1)
-    relabel = agent_goals.make_relabeller(agent_args(context="fe"), encoder, context_of, CPU)
+    relabel = rl.make_relabeller(agent_args(context="fe"), encoder, context_of, CPU)
     assert relabel.contexts.shape == (108, 8)
     assert len(np.unique(relabel.contexts.numpy().round(5), axis=0)) == 108  # one per goal, all different
 
 
 def test_a_learned_context_gets_each_goals_example_set_from_the_env() -> None:
-    relabel = agent_goals.make_relabeller(agent_args(context="transformer"), None, context_of, CPU)
+    relabel = rl.make_relabeller(agent_args(context="transformer"), None, context_of, CPU)
     ex_x, ex_y = relabel.examples
     assert relabel.contexts.shape == (108, 0) and ex_x.shape == (108, 16, 2) and ex_y.shape == (108, 16, 1)
-    goals = agent_goals.split_goals(
-        "fe/MsPacmanGoal-v1", fe_envs.catalog.family_of("fe/MsPacmanGoal-v1").train_kwargs
-    )
+    goals = rl.split_goals("fe/MsPacmanGoal-v1", fe_envs.catalog.family_of("fe/MsPacmanGoal-v1").train_kwargs)
     env = gym.make("fe/MsPacmanGoal-v1", obs_type="ram", n_example_points=16)
     for i in (0, 50, 107):
         _, info = env.reset(options={"goal": (float(goals[i][0]), float(goals[i][1]))})
@@ -120,20 +117,18 @@ def test_a_learned_context_gets_each_goals_example_set_from_the_env() -> None:
 )
 def test_relabelling_refuses_what_it_cannot_relabel(overrides, message) -> None:
     with pytest.raises(ValueError, match=message):
-        agent_goals.make_relabeller(agent_args(**overrides), None, context_of, CPU)
-    assert (
-        agent_goals.make_relabeller(agent_args(relabel_goals=1, **overrides), None, context_of, CPU) is None
-    )
+        rl.make_relabeller(agent_args(**overrides), None, context_of, CPU)
+    assert rl.make_relabeller(agent_args(relabel_goals=1, **overrides), None, context_of, CPU) is None
 
 
 def test_step_goal_info_reads_an_ended_episode_from_final_info() -> None:
     args = agent_args(context="none", max_episode_steps=3)
-    envs = tools.make_vec(args.env_id, 2, args, None, {})
+    envs = rl.make_vec(args.env_id, 2, args, None, {})
     envs.reset(seed=0)
     for _ in range(3):
         _, _, _, truncated, infos = envs.step(np.array([3, 2]))  # LEFT, RIGHT
     assert truncated.all()
-    position, caught = agent_goals.step_goal_info(infos)
+    position, caught = rl.step_goal_info(infos)
     np.testing.assert_array_equal(position, infos["final_info"]["position"])
     assert not (position == infos["position"]).all(1).any()  # not the next episode's start
     assert position[0, 0] < position[1, 0] and not caught.any()
@@ -141,11 +136,11 @@ def test_step_goal_info_reads_an_ended_episode_from_final_info() -> None:
 
 
 def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
-    goals = agent_goals.evaluation_goals("fe/MsPacmanGoal-v1")
+    goals = rl.evaluation_goals("fe/MsPacmanGoal-v1")
     data = load_goal_set()
     assert {name: len(g) for name, g in goals.items()} == {"train": 108, "test": 36}
     np.testing.assert_array_equal(np.concatenate([goals["train"], goals["test"]]).shape, data.goals.shape)
-    evaluations = agent_goals.goal_evaluations(agent_args(context="oracle", max_episode_steps=4), None)
+    evaluations = rl.goal_evaluations(agent_args(context="oracle", max_episode_steps=4), None)
     calls = []
 
     def act(obs, reset_infos):
@@ -167,7 +162,7 @@ def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
         assert max(calls) == 4
         assert evaluation.run(act, seed=0) == result  # deterministic given the goals
         evaluation.close()
-    assert agent_goals.evaluation_goals("fe/TagPO-v0") is None
+    assert rl.evaluation_goals("fe/TagPO-v0") is None
 
 
 @pytest.mark.parametrize("late_layers", [1, 3])
@@ -219,11 +214,9 @@ def test_late_layers_below_one_is_a_clear_error() -> None:
 
 
 def test_the_transformers_default_example_count_fits_the_family() -> None:
-    pacman = tools.env_kwargs(
-        agent_args(context="transformer", n_example_points=None), "fe/MsPacmanGoal-v1", {}
-    )
+    pacman = rl.env_kwargs(agent_args(context="transformer", n_example_points=None), "fe/MsPacmanGoal-v1", {})
     assert pacman["n_example_points"] == 196  # 14 x 14: Ms. Pac-Man's grid needs a square
-    tag = tools.env_kwargs(agent_args(context="transformer", n_example_points=None), "fe/TagPO-v1", {})
+    tag = rl.env_kwargs(agent_args(context="transformer", n_example_points=None), "fe/TagPO-v1", {})
     assert tag["n_example_points"] == 200
-    given = tools.env_kwargs(agent_args(context="transformer", n_example_points=0), "fe/TagPO-v1", {})
+    given = rl.env_kwargs(agent_args(context="transformer", n_example_points=0), "fe/TagPO-v1", {})
     assert given["n_example_points"] == 0  # given, even when 0

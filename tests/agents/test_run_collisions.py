@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from fe_envs import checkpoint as ckpt
+from fe_envs import rl
 from fe_envs.atomic import OutputLockedError
 
 
@@ -22,9 +22,9 @@ HOLDER = textwrap.dedent(
     """
     import sys
     from types import SimpleNamespace
-    from fe_envs import checkpoint as ckpt
+    from fe_envs import rl
     args = SimpleNamespace(resume=sys.argv[1], exp_name="ppo", summary_path=None, track=False)
-    run_dir, _, writer = ckpt.open_run(args, {"global_step": 0, "run_name": "run"})
+    run_dir, _, writer = rl.open_run(args, {"global_step": 0, "run_name": "run"})
     print("held", flush=True)
     sys.stdin.read()  # until the test closes it
     writer.close()
@@ -33,9 +33,9 @@ HOLDER = textwrap.dedent(
 
 
 def test_two_runs_started_in_the_same_second_get_two_folders(tmp_path, monkeypatch):
-    monkeypatch.setattr(ckpt.time, "time", lambda: 1_700_000_000.5)
-    first_dir, first_name, first = ckpt.open_run(run_args(tmp_path), None)
-    second_dir, second_name, second = ckpt.open_run(run_args(tmp_path), None)
+    monkeypatch.setattr(rl.tracking.time, "time", lambda: 1_700_000_000.5)
+    first_dir, first_name, first = rl.open_run(run_args(tmp_path), None)
+    second_dir, second_name, second = rl.open_run(run_args(tmp_path), None)
     first.close(), second.close()
     assert first_dir != second_dir and first_name != second_name
     assert second_name == f"{first_name}-2"
@@ -54,17 +54,17 @@ def test_a_second_resume_of_a_checkpoint_a_live_run_is_resuming_is_refused(tmp_p
         args = run_args(tmp_path, resume=str(checkpoint))
         refused = r"^--resume .*checkpoint.pt: another live run is resuming or writing this checkpoint"
         with pytest.raises(OutputLockedError, match=refused):
-            ckpt.open_run(args, {"global_step": 0, "run_name": "run"})
+            rl.open_run(args, {"global_step": 0, "run_name": "run"})
     finally:
         holder.stdin.close()
         assert holder.wait(timeout=60) == 0
     # The holder let go as it exited, lock files and all: the checkpoint can be resumed again.
     assert not [name for name in os.listdir(run_dir) if name.endswith(".lock")]
-    ckpt.hold_run(str(run_dir), run_args(tmp_path, resume=str(checkpoint)))
+    rl.hold_run(str(run_dir), run_args(tmp_path, resume=str(checkpoint)))
 
 
 def test_a_live_run_holds_its_checkpoint_and_summary(tmp_path):
-    run_dir, _, writer = ckpt.open_run(run_args(tmp_path), None)
+    run_dir, _, writer = rl.open_run(run_args(tmp_path), None)
     writer.close()
     held = {name for name in os.listdir(run_dir) if name.endswith(".lock")}
     assert held == {".checkpoint.pt.lock", ".summary.json.lock", ".ppo.cleanrl_model.lock"}

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import fe_envs
-from fe_envs import agent_runners
+from fe_envs import rl
 from fe_envs.encoder import FunctionEncoder
 from fe_envs.envs.tag_league import default_league
 
@@ -24,7 +24,7 @@ def evaluations(context: str, n_envs: int, rounds: int = 2, encoder=None):
         env_id="fe/TagPO-v0", context=context, context_source="examples", n_example_points=20,
         max_episode_steps=None, eval_rounds=rounds, eval_episodes=n_envs,
     )  # fmt: skip
-    return agent_runners.runner_evaluations(args, encoder)
+    return rl.runner_evaluations(args, encoder)
 
 
 def still(obs, reset_infos):
@@ -106,7 +106,7 @@ def test_ppo_summary_stores_every_runner_and_the_references(tmp_path):
     for split, runners in (("train", league.train_ids), ("test", league.test_ids)):
         metrics = summary["eval"][split]
         assert {f"return/runner_{i}" for i in runners} | {
-            f"reference/{r}" for r in agent_runners.REFERENCES
+            f"reference/{r}" for r in rl.tag_evaluation.REFERENCES
         } <= set(metrics)
         assert np.mean([metrics[f"return/runner_{i}"] for i in runners]) == pytest.approx(metrics["return"])
         assert f"eval/{split}/reference/region" in scalars

@@ -5,17 +5,15 @@ import pytest
 import torch
 import tyro
 
-from fe_envs import contexts
+from fe_envs import rl
 from tests.agents.test_agents import PPO_TINY, agent_module, check_run, run_agent
 
 TINY_TRANSFORMER = ["--transformer-d-model", "16", "--transformer-heads", "2", "--transformer-layers", "1"]
 
 
-def small_net(context_dim: int = 6) -> contexts.ExampleSetTransformer:
+def small_net(context_dim: int = 6) -> rl.ExampleSetTransformer:
     torch.manual_seed(0)
-    return contexts.ExampleSetTransformer(
-        2, 5, context_dim, d_model=16, n_heads=2, n_layers=1, dim_feedforward=32
-    )
+    return rl.ExampleSetTransformer(2, 5, context_dim, d_model=16, n_heads=2, n_layers=1, dim_feedforward=32)
 
 
 def test_context_shapes_and_set_invariance():
@@ -31,7 +29,7 @@ def test_context_shapes_and_set_invariance():
 
 
 def test_episode_contexts_hand_each_step_its_episodes_context():
-    net, episodes = small_net(), contexts.EpisodeContexts(2, torch.device("cpu"))
+    net, episodes = small_net(), rl.EpisodeContexts(2, torch.device("cpu"))
     rng = np.random.default_rng(0)
     infos = [
         {"function_data": {"x": rng.uniform(-1, 1, (10, 2)), "y": rng.uniform(0, 1, (10, 5))}}
@@ -41,7 +39,7 @@ def test_episode_contexts_hand_each_step_its_episodes_context():
     episodes.start(1, infos[1])
     episodes.start(0, infos[2])  # slot 0's next episode
     rows = torch.tensor([2, 1, 2, 0])
-    expected = contexts.contexts_of_infos(net, [infos[2], infos[1], infos[2], infos[0]], "cpu")
+    expected = rl.contexts_of_infos(net, [infos[2], infos[1], infos[2], infos[0]], "cpu")
     torch.testing.assert_close(episodes.contexts(net, rows), expected)
     episodes.keep_current()  # a new rollout keeps the running episodes only
     torch.testing.assert_close(episodes.contexts(net, torch.tensor([0, 1])), expected[:2])
@@ -55,7 +53,7 @@ def test_ppo_loss_reaches_the_transformer():
     net = small_net(args.transformer_context_dim)
     agent = ppo.Agent(2, args.transformer_context_dim, 5, args, net)
     assert any(p is net.head.weight for p in agent.parameters())  # the optimizer gets it
-    episodes = contexts.EpisodeContexts(2, torch.device("cpu"))
+    episodes = rl.EpisodeContexts(2, torch.device("cpu"))
     rng = np.random.default_rng(0)
     for slot in range(2):
         episodes.start(
@@ -152,19 +150,19 @@ def test_episode_minibatches_deal_whole_episodes():
     # two slots over 6 steps; slot 0 starts new episodes at steps 2 and 5, slot 1 at step 3
     first = np.zeros((6, 2))
     first[2, 0] = first[5, 0] = first[3, 1] = 1
-    episodes = contexts.step_episodes(first)
+    episodes = rl.step_episodes(first)
     assert episodes.reshape(6, 2)[:, 0].tolist() == [0, 0, 2, 2, 2, 4]
     assert episodes.reshape(6, 2)[:, 1].tolist() == [1, 1, 1, 3, 3, 3]
-    minibatches = contexts.episode_minibatches(episodes, 2, np.random.default_rng(0))
+    minibatches = rl.episode_minibatches(episodes, 2, np.random.default_rng(0))
     assert len(minibatches) == 2
     assert sorted(np.concatenate(minibatches).tolist()) == list(range(12))  # each step once
     for mb in minibatches:  # an episode is wholly in a minibatch or not at all
         for episode in np.unique(episodes[mb]):
             assert set(np.flatnonzero(episodes == episode)) <= set(mb.tolist())
-    assert len(contexts.episode_minibatches(episodes, 10, np.random.default_rng(0))) == 5  # 5 episodes
+    assert len(rl.episode_minibatches(episodes, 10, np.random.default_rng(0))) == 5  # 5 episodes
     with pytest.raises(ValueError, match="n_minibatches >= 1"):
-        contexts.episode_minibatches(episodes, 0, np.random.default_rng(0))
+        rl.episode_minibatches(episodes, 0, np.random.default_rng(0))
     with pytest.raises(ValueError, match="1-D integer"):
-        contexts.episode_minibatches(episodes.astype(float), 2, np.random.default_rng(0))
+        rl.episode_minibatches(episodes.astype(float), 2, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"\(T, N\)"):
-        contexts.step_episodes(first.reshape(-1))
+        rl.step_episodes(first.reshape(-1))
