@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from fe_envs.wrappers.layout import ContextLayout
-from fe_envs.wrappers.spec import FunctionSpec
+from fe_envs.wrappers.spec import DataCheck, FunctionSpec, check_encoder_fits
 
 SOURCES = ("examples", "online")
 BIG = float(np.finfo(np.float32).max)
@@ -108,11 +108,18 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``info["coefficient_standard_errors"]`` (shape ``encoder.coefficient_shape``, unnormalised)
             and ``info["fit_residual"]``, the fit's RMS error on the recent samples, large when they lie
             outside the basis's span (``StreamingCoefficients``).
+        allow_other_env: use the encoder on an env other than those its file names (``encoder.encodes``),
+            e.g. the shipped fe/HalfCheetahHiP encoder on a stock HalfCheetah-v5 through
+            ``FunctionSpec.transition(17, 6)``; only the dims are then checked.
 
     Raises:
-        ValueError: on an unknown source or observation mode, an observation space that is not a 1-D
-            Box for ``"concat"``, a function spec whose dimensions do not match the encoder, or (at
-            reset) missing or malformed ``function_data``.
+        ValueError: at construction, on an unknown source or observation mode, an observation space that
+            is not a 1-D Box for ``"concat"``, or an encoder that encodes another function: trained for
+            other env ids than this env's, dims other than an fe_envs id's function data, or other than a
+            function spec's (whose declared observation and action dims must match the env's spaces);
+            at reset and step, on missing or malformed ``function_data`` or samples, and on data that is
+            complex, not finite, or beyond ``fe_envs.wrappers.spec.MAX_NORMALIZED`` in the encoder's
+            normalised units (the comment there says why).
 
     Example:
         >>> import gymnasium as gym, numpy as np, torch
@@ -143,9 +150,11 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         observation: str = "auto",
         forgetting: float = 1.0,
         uncertainty: bool = False,
+        allow_other_env: bool = False,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self,
+            allow_other_env=allow_other_env,
             forgetting=forgetting,
             uncertainty=uncertainty,
             encoder=encoder,
@@ -173,13 +182,19 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.sample_every = int(sample_every)
         self.dense_steps = int(dense_steps)
         self.normalize = normalize
-        n, m = self.encoder.input_dim, self.encoder.output_dim
-        if function_spec is not None and (function_spec.input_dim, function_spec.output_dim) != (n, m):
-            raise ValueError(
-                f"function_spec {function_spec.name!r} reads x of dim {function_spec.input_dim} and y of dim "
-                f"{function_spec.output_dim}, but the encoder maps {n} -> {m}"
-            )
-        self.function_spec = function_spec or FunctionSpec.from_info(n, m)
+        env_id = env.spec.id if env.spec is not None else None
+        check_encoder_fits(
+            self.encoder,
+            env_id,
+            env.observation_space,
+            env.action_space,
+            function_spec,
+            allow_other_env=allow_other_env,
+        )
+        self._check_data = DataCheck(self.encoder)
+        self.function_spec = function_spec or FunctionSpec.from_info(
+            self.encoder.input_dim, self.encoder.output_dim
+        )
         self._layout = ContextLayout(
             env.observation_space, coefficient_space(self.encoder), observation, "FunctionEncodingWrapper"
         )
@@ -252,6 +267,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"source='online' reads {self.function_spec.name}, which this step's info lacks "
                 f"({error!r}); pass function_spec= for an environment that does not provide it"
             ) from error
+        x, y = self._check_data(x, y, f"the sample read by {self.function_spec.name}")
         return x[None], y[None]
 
     def _from_examples(self, info: dict[str, Any]) -> np.ndarray:
@@ -262,7 +278,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"{self.env.unwrapped} gave info keys {sorted(info)}; set n_example_points > 0, or use "
                 "source='online'"
             )
-        x, y = np.asarray(data["x"]), np.asarray(data["y"])
+        x, y = self._check_data(data["x"], data["y"], "info['function_data']")
         n, m = self.encoder.input_dim, self.encoder.output_dim
         if x.ndim != 2 or y.ndim != 2 or x.shape[1] != n or y.shape[1] != m:
             raise ValueError(

@@ -10,6 +10,7 @@ from gymnasium.vector.utils import batch_space
 
 from fe_envs.wrappers.function_encoding import coefficient_space, resolve_encoder
 from fe_envs.wrappers.layout import concatenated_box, is_flat_box
+from fe_envs.wrappers.spec import DataCheck, check_encoder_fits
 
 
 class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
@@ -29,6 +30,13 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
         env: a vector env of fe_envs environments with 1-D Box observations.
         encoder: a ``FunctionEncoder``, a path, or None for the encoder shipped for the env's id.
         normalize: standardise the coefficients with the encoder's training statistics.
+        allow_other_env: use the encoder on an env other than those its file names (see
+            ``FunctionEncodingWrapper``); only the dims are then checked.
+
+    Raises:
+        ValueError: at construction, on observations that are not a 1-D Box or an encoder that encodes
+            another function than the env id's (``FunctionEncodingWrapper`` lists the checks); at reset and
+            step, on missing function data, or data that is complex, not finite or absurdly large.
 
     Example:
         >>> import gymnasium as gym, torch
@@ -44,12 +52,24 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
         (2, 25)
     """
 
-    def __init__(self, env: gym.vector.VectorEnv, encoder: Any = None, *, normalize: bool = True) -> None:
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        encoder: Any = None,
+        *,
+        normalize: bool = True,
+        allow_other_env: bool = False,
+    ) -> None:
         super().__init__(env)
         base = env.single_observation_space
         if not is_flat_box(base):
             raise ValueError(f"FunctionEncodingVectorWrapper needs 1-D Box observations, got {base}")
         self.encoder = resolve_encoder(encoder, env).eval()
+        env_id = env.spec.id if env.spec is not None else None
+        check_encoder_fits(
+            self.encoder, env_id, base, env.single_action_space, None, allow_other_env=allow_other_env
+        )
+        self._check_data = DataCheck(self.encoder)
         self.normalize = normalize
         c_space = coefficient_space(self.encoder)
         self.single_observation_space = concatenated_box(base, c_space)
@@ -109,6 +129,7 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
         if rows.size:
             # One batched solve for every sub-environment that started an episode.
             x, y = np.asarray(data["x"])[rows], np.asarray(data["y"])[rows]
+            x, y = self._check_data(x, y, "info['function_data']")
             self._coefficients[rows] = self.encoder.compute_coefficients(x, y)
 
     def _observed(self) -> np.ndarray:

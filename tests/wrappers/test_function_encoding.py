@@ -196,9 +196,9 @@ def test_bad_input_gives_clear_errors(linear_encoder):
         FunctionEncodingWrapper(LinearTaskEnv(bad="dims"), linear_encoder).reset(seed=0)
     with pytest.raises(ValueError, match="needs info\\['function_data'\\]"):
         FunctionEncodingWrapper(LinearTaskEnv(n_example_points=0), linear_encoder).reset(seed=0)
-    with pytest.raises(ValueError, match="ys must be finite"):
+    with pytest.raises(ValueError, match=r"info\['function_data'\]\['y'\] must be finite, but 1 of 64"):
         FunctionEncodingWrapper(LinearTaskEnv(bad="nan"), linear_encoder).reset(seed=0)
-    with pytest.raises(ValueError, match="but the encoder maps 2 -> 1"):
+    with pytest.raises(ValueError, match=r"but the encoder \(family unknown\) maps 2 -> 1"):
         FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, function_spec=FunctionSpec.transition(3, 1))
     with pytest.raises(ValueError, match="source must be one of"):
         FunctionEncodingWrapper(LinearTaskEnv(), linear_encoder, source="oracle")
