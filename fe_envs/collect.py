@@ -28,7 +28,8 @@ keeps the stream seeding so that datasets collected before Ray support can be re
 The target is locked and its folder checked before collection starts, so a read-only folder or a second
 run aimed at the same file fails at once; the archive is written to a unique temporary file beside the
 target and renamed at the end (``fe_envs.atomic``), so an interrupted run never leaves a file that looks
-complete.
+complete. A write that fails (a full disk, a file-size limit) removes the temporary file, leaves the target
+as it was, and raises ``CollectWriteError`` naming the file and the system's reason.
 """
 
 from __future__ import annotations
@@ -51,6 +52,14 @@ FORMAT_VERSION = 1
 
 class CollectWorkerError(RuntimeError):
     """A worker of a ``use_ray`` collection failed; the message names the functions and the worker's error."""
+
+
+class CollectWriteError(CollectWorkerError, OSError):
+    """Writing the dataset failed (a full disk, a file-size limit, an I/O error); the target is unchanged.
+
+    An ``OSError`` with the system's ``errno``. It is also a ``CollectWorkerError`` so that ``fe-envs
+    collect``, which reports a worker's failure on one error line, reports this one so too.
+    """
 
 
 def collect(
@@ -92,6 +101,7 @@ def collect(
         PermissionError: the folder of ``path`` cannot be written.
         fe_envs.atomic.OutputLockedError: another process is writing ``path``.
         CollectWorkerError: a Ray worker failed (the message is the worker's); nothing is written.
+        CollectWriteError: writing ``path`` failed (e.g. the disk is full); ``path`` is as it was.
         ModuleNotFoundError: ``use_ray`` without Ray installed.
     """
     for name, value in (
@@ -138,8 +148,18 @@ def collect(
         raise ValueError(f"path must end in .npz, got {path!r}")
     with output_lock(path):
         arrays = gather()
-        with atomic_path(path) as tmp, open(tmp, "wb") as out:
-            np.savez(out, **arrays)
+        try:
+            with atomic_path(path) as tmp, open(tmp, "wb") as out:
+                np.savez(out, **arrays)
+        except OSError as error:
+            size = sum(a.nbytes for a in arrays.values())
+            written = CollectWriteError(
+                f"could not write {path} ({size / 2**20:.1f} MiB of arrays): {error.strerror or error}; "
+                "the collected data is lost, the file is as it was (free space or raise the file-size "
+                "limit, then run again)"
+            )
+            written.errno = error.errno
+            raise written from error
     return arrays
 
 
