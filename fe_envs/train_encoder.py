@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import json
 import math
 import os
@@ -110,16 +109,12 @@ def _write_pair(
     encoder: FunctionEncoder, card: dict[str, Any], tmp_encoder: str, tmp_card: str
 ) -> FunctionEncoder:
     """Writes the encoder and its card to the temporary files; returns the encoder loaded back from them."""
-    # Serialised through memory: torch names the archive inside the file after the file, so a write to
-    # a randomly named temporary would give other bytes (and another encoder_sha256) for the same model.
-    buffer = io.BytesIO()
-    persistence.serialize(encoder, buffer)
-    with open(tmp_encoder, "wb") as out:
-        out.write(buffer.getvalue())
+    persistence.serialize(encoder, tmp_encoder)
     written = FunctionEncoder.load(tmp_encoder)  # the file we are about to install must load
     card["encodes"] = None if written.encodes is None else written.encodes.to_dict()
     card["weights_sha256"] = persistence.weights_sha256(written)
-    card["encoder_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    with open(tmp_encoder, "rb") as file:
+        card["encoder_sha256"] = hashlib.sha256(file.read()).hexdigest()
     with open(tmp_card, "w") as out:
         json.dump(card, out, indent=2)
         out.write("\n")

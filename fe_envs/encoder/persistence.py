@@ -19,6 +19,7 @@ that their env family and function are unknown: a wrapper can then check only th
 from __future__ import annotations
 
 import hashlib
+import io
 import math
 import os
 import warnings
@@ -93,6 +94,8 @@ class EncodedFunction:
 def serialize(model: FunctionEncoder, file: str | os.PathLike[str] | IO[bytes]) -> None:
     """Writes ``model`` to ``file`` as it is (not atomically: ``save`` is the atomic writer).
 
+    The bytes depend on the model alone, not on the file's name.
+
     Raises:
         ValueError: if ``model.encodes`` describes other dims than the model's (before anything is written).
     """
@@ -110,7 +113,15 @@ def serialize(model: FunctionEncoder, file: str | os.PathLike[str] | IO[bytes]) 
         "encodes": None if model.encodes is None else model.encodes.to_dict(),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
-    torch.save(payload, file)
+    if isinstance(file, str | os.PathLike):
+        # Through memory: torch names the archive inside a file after the file, so the same model saved
+        # to two names (an atomic writer's random temporaries) would differ in bytes and in SHA-256.
+        buffer = io.BytesIO()
+        torch.save(payload, buffer)
+        with open(file, "wb") as out:
+            out.write(buffer.getvalue())
+    else:
+        torch.save(payload, file)
 
 
 def weights_sha256(model: FunctionEncoder) -> str:
