@@ -178,3 +178,30 @@ def test_a_refresh_that_would_change_the_weights_installs_nothing(tmp_path, monk
     with pytest.raises(RuntimeError, match="pendulum_hip.pt changed its weights"):
         train_encoder.refresh_shipped(tmp_path)
     assert {p: sha256(tmp_path / p) for p in before} == before
+
+
+def test_the_same_model_saved_under_two_names_has_the_same_bytes(tmp_path):
+    encoder = small()
+    persistence.serialize(encoder, tmp_path / "a.pt")
+    persistence.serialize(encoder, tmp_path / "a_much_longer_name.pt")
+    assert sha256(tmp_path / "a.pt") == sha256(tmp_path / "a_much_longer_name.pt")
+
+
+def test_train_encoder_records_what_the_encoder_encodes(tmp_path, monkeypatch):
+    tiny = train_encoder.Recipe(
+        encoder={"input_dim": 2, "output_dim": 5, "n_basis": 4, "hidden_size": 16, "n_layers": 1},
+        n_functions=4,
+        n_points=40,
+        n_steps=2,
+        n_examples=10,
+        n_queries=20,
+        test_env_kwargs={"adversary_set": "test"},
+        n_test_functions=2,
+    )
+    monkeypatch.setitem(train_encoder.RECIPES, "fe/TagPO-v0", tiny)
+    card = train_encoder.train("fe/TagPO-v0", tmp_path, progress=False)
+    encoder = FunctionEncoder.load(tmp_path / "tag_po.pt")
+    assert encoder.encodes == train_encoder.encoded_function(FAMILY["tag_po"])
+    assert card["encodes"] == encoder.encodes.to_dict() and card["encodes"]["env_ids"] == ["fe/TagPO-v0"]
+    assert card["weights_sha256"] == persistence.weights_sha256(encoder)
+    assert card["encoder_sha256"] == sha256(tmp_path / "tag_po.pt")
