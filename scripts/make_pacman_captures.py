@@ -1,10 +1,11 @@
 """Search Ms. Pac-Man for the best capture of every goal and the best path to it, for the capture test.
 
 Being caught must never pay better than trying to reach the goal. To test that on the real game, this
-script searches it: a layered search over emulator snapshots, one layer per agent step (4 frames), in
+script searches it: a layered search over emulator snapshots, one layer per agent step (``--sub-steps``
+sub-steps of 4 frames: 1 for v1, 3 for v2), in
 which each layer keeps one snapshot per position (the first found) and tries UP, RIGHT, LEFT and DOWN
 from each. Every step is recorded, the ones on which she is caught included, which gives a graph of
-50 layers (about 30,000 nodes and 110,000 steps from the start state). Dynamic programming on it gives,
+50 layers (at v1 about 30,000 nodes and 110,000 steps from the start state). Dynamic programming on it gives,
 for each shipped goal and the fe/MsPacmanGoal reward of ``--capture-steps``, the action sequence with
 the highest return (discount ``--gamma``) that ends in a capture, and the one with the highest return
 that never gets caught (it reaches the goal, or runs out the 50 steps).
@@ -12,11 +13,15 @@ that never gets caught (it reaches the goal, or runs out the 50 steps).
 The graph is an approximation (another path to the same position may meet the ghosts elsewhere), so
 both sequences are then replayed through the environment itself and their real returns recorded;
 ``tests/envs/test_ms_pacman_goal.py`` replays them again and compares. The capture sequences of v0's
-reward (``--capture-steps 0``) are stored too, to show what v1 changed.
+reward (``--capture-steps 0``) are stored too, to show what v1 changed. Each best capture is also played
+on through the death animation until the game takes the life, as the paper's code did (every step playing
+all its frames and paying the dense reward, the last also -1), and that return is stored beside the
+charged one.
 
-Usage (about a minute on one core)::
+Usage (minutes on one core)::
 
-    nice python scripts/make_pacman_captures.py   # writes fe_envs/assets/ms_pacman/captures.npz
+    nice python scripts/make_pacman_captures.py                 # v1: fe_envs/assets/ms_pacman/captures.npz
+    nice python scripts/make_pacman_captures.py --sub-steps 3   # v2: fe_envs/assets/ms_pacman/captures_v2.npz
 """
 
 from __future__ import annotations
@@ -29,18 +34,27 @@ import gymnasium as gym
 import numpy as np
 
 from fe_envs.atomic import atomic_path
-from fe_envs.envs.ms_pacman_goal import CAPTURE_STEPS, GOAL_BONUS, SUCCESS_RADIUS, MsPacmanGoalEnv
-from fe_envs.envs.pacman_emulator import PacmanEmulator
+from fe_envs.envs.ms_pacman_goal import (
+    CAPTURE_STEPS_BY_SUB_STEPS,
+    DEATH_PENALTY,
+    GOAL_BONUS,
+    SUCCESS_RADIUS,
+    MsPacmanGoalEnv,
+)
+from fe_envs.envs.pacman_emulator import ACTIONS, FRAME_SKIP, PacmanEmulator
 from fe_envs.envs.pacman_goals import POSITION_SCALE, load_goal_set
 
-DEFAULT_OUT = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman" / "captures.npz"
+ASSETS = Path(__file__).resolve().parents[1] / "fe_envs" / "assets" / "ms_pacman"
+CAPTURE_FILES = {1: "captures.npz", 3: "captures_v2.npz"}
 MOVES = (1, 2, 3, 4)  # UP, RIGHT, LEFT, DOWN
 HORIZON = 50  # the registered time limit
 NEG = -1e9
 
 
-def search(horizon: int = HORIZON) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-    """The layered graph.
+def search(
+    sub_steps: int = 1, horizon: int = HORIZON
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """The layered graph, in agent steps of ``sub_steps`` sub-steps.
 
     Returns:
         ``(positions, steps, creators)``: ``positions[l]`` (n_l, 2), the node positions after l steps;
@@ -59,7 +73,7 @@ def search(horizon: int = HORIZON) -> tuple[list[np.ndarray], list[np.ndarray], 
         for parent, (_, state) in enumerate(layer):
             for move in MOVES:
                 emulator.restore(state)
-                caught = emulator.step(move)
+                caught = emulator.agent_step(move, sub_steps)
                 xy = emulator.position()
                 if caught:
                     rows.append((parent, move, -1, 1, *xy))
@@ -147,7 +161,9 @@ def best_trying(
     return actions
 
 
-def dodge(goal: np.ndarray, prefix: list[int], horizon: int = HORIZON, back: int = 10) -> list[list[int]]:
+def dodge(
+    goal: np.ndarray, prefix: list[int], sub_steps: int, horizon: int = HORIZON, back: int = 10
+) -> list[list[int]]:
     """Never-caught ways to the goal that follow ``prefix`` (a capture's actions) and then turn off.
 
     For each cut k of the last ``back`` steps before the capture, a breadth-first search over real
@@ -157,7 +173,7 @@ def dodge(goal: np.ndarray, prefix: list[int], horizon: int = HORIZON, back: int
     found = []
     for k in range(max(len(prefix) - back, 0), len(prefix)):
         emulator.reset()
-        if any(emulator.step(move) for move in prefix[:k]):
+        if any(emulator.agent_step(move, sub_steps) for move in prefix[:k]):
             continue
         frontier, seen = [(emulator.clone(), list(prefix[:k]))], {emulator.position()}
         while frontier and len(frontier[0][1]) < horizon:
@@ -165,7 +181,7 @@ def dodge(goal: np.ndarray, prefix: list[int], horizon: int = HORIZON, back: int
             for state, actions in frontier:
                 for move in MOVES:
                     emulator.restore(state)
-                    if emulator.step(move):
+                    if emulator.agent_step(move, sub_steps):
                         continue
                     xy = emulator.position()
                     if np.abs(np.array(xy, float) - goal).max() <= SUCCESS_RADIUS:
@@ -201,25 +217,74 @@ def replay(env: gym.Env, goal: np.ndarray, actions: np.ndarray, gamma: float) ->
     return total, False, False
 
 
+def played_out(goal: np.ndarray, actions: np.ndarray, sub_steps: int, gamma: float) -> tuple[float, int]:
+    """The return of a capture (``actions`` padded with -1, the last one caught) as the paper's code paid
+    it, with the death animation played out, and the agent steps it added after the capture's step.
+
+    As there, every step plays all its frames (the capture's step too) and pays the dense reward of her
+    position after it (frozen through the animation); the step on which the game takes the life also
+    pays -1 and ends the episode. The time limit is not applied.
+    """
+    emulator = PacmanEmulator()
+    emulator.reset()
+    moves = [int(m) for m in actions[actions >= 0]]
+    goal_scaled = goal * POSITION_SCALE
+    total, discount, step, caught_at = 0.0, 1.0, 0, None
+    while True:
+        # After the capture the joystick does nothing; NOOP stands for whatever the agent pressed.
+        action = ACTIONS[moves[step] if step < len(moves) else 0]
+        for _ in range(FRAME_SKIP * sub_steps):
+            emulator.ale.act(action)
+            if emulator.ale.lives() < emulator.start_lives:
+                break
+        if caught_at is None and emulator.caught():
+            caught_at = step
+        lost = emulator.ale.lives() < emulator.start_lives
+        reward = -np.abs(np.array(emulator.position()) * POSITION_SCALE - goal_scaled).sum()
+        total += discount * (reward + DEATH_PENALTY * lost)
+        discount *= gamma
+        if lost:
+            break
+        step += 1
+        if step > len(moves) + 100:
+            raise RuntimeError("no life lost within 100 steps of the capture")
+    if caught_at != len(moves) - 1:
+        raise ValueError(f"expected the capture on step {len(moves) - 1}, found it on {caught_at}")
+    return total, step - caught_at
+
+
 def main() -> None:
     """Parse arguments, search, pick the sequences, replay them and write the ``.npz`` file."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output .npz path")
+    parser.add_argument(
+        "--sub-steps", type=int, choices=sorted(CAPTURE_FILES), default=1, help="4-frame sub-steps per step"
+    )
+    parser.add_argument(
+        "--out", type=Path, help="output .npz path (default: the shipped file of --sub-steps)"
+    )
     parser.add_argument("--gamma", type=float, default=0.9, help="discount of the returns compared")
-    parser.add_argument("--capture-steps", type=int, default=CAPTURE_STEPS, help="the reward's setting")
+    parser.add_argument(
+        "--capture-steps", type=int, help="the reward's setting (default: the env's for --sub-steps)"
+    )
     args = parser.parse_args()
+    out = args.out or ASSETS / CAPTURE_FILES[args.sub_steps]
+    if args.capture_steps is None:
+        args.capture_steps = CAPTURE_STEPS_BY_SUB_STEPS[args.sub_steps]
 
     start = time.perf_counter()
-    positions, steps, creators = search()
+    positions, steps, creators = search(args.sub_steps)
     searched = time.perf_counter() - start
-    goal_set = load_goal_set()
+    goal_set = load_goal_set(args.sub_steps)
     goals = goal_set.goals.astype(float)
     captures = real_captures(positions, steps, creators)
     graph_trying = best_trying(positions, steps, goals, args.gamma)
     arrays: dict[str, np.ndarray] = {}
     for tag, capture_steps in (("", args.capture_steps), ("_v0", 0)):
         env = gym.wrappers.TimeLimit(
-            MsPacmanGoalEnv(obs_type="ram", n_example_points=0, capture_steps=capture_steps), HORIZON
+            MsPacmanGoalEnv(
+                obs_type="ram", n_example_points=0, capture_steps=capture_steps, sub_steps=args.sub_steps
+            ),
+            HORIZON,
         )
         best = capture_returns(captures, goals, capture_steps, args.gamma).argmax(0)
         capture_actions = np.full((len(goals), HORIZON), -1, np.int8)
@@ -235,13 +300,25 @@ def main() -> None:
             replays = [replay(env, goal, c, args.gamma) for c in candidates]
             if max(r[0] for r in replays if not r[1]) <= capture[-1][0]:
                 # Where the capture's route is the better one, try it without the capture.
-                for way in dodge(goal, sequence):
+                for way in dodge(goal, sequence, args.sub_steps):
                     candidates.append(np.array(way + [-1] * (HORIZON - len(way)), np.int8))
                     replays.append(replay(env, goal, candidates[-1], args.gamma))
             pick = max((r[0], i) for i, r in enumerate(replays) if not r[1])[1]
             trying_actions[g] = candidates[pick]
             trying.append(replays[pick])
         capture, trying = np.array(capture), np.array(trying)
+        if not tag:
+            paper = [
+                played_out(goal, capture_actions[g], args.sub_steps, args.gamma)
+                for g, goal in enumerate(goals)
+            ]
+            arrays["capture_return_played_out"] = np.array([r for r, _ in paper])
+            arrays["animation_steps"] = np.array([n for _, n in paper], np.int16)
+            excess = capture[:, 0] - arrays["capture_return_played_out"]
+            print(
+                f"played out: {arrays['animation_steps'].min()}-{arrays['animation_steps'].max()} more "
+                f"steps; charged - played-out return: min {excess.min():.3f}, max {excess.max():.3f}"
+            )
         arrays |= {
             f"capture_actions{tag}": capture_actions,
             f"capture_return{tag}": capture[:, 0],
@@ -254,17 +331,18 @@ def main() -> None:
             f"{int(capture[:, 1].sum())}/{len(goals)}; trying - best capture: min {margin.min():.3f}, "
             f"goals where the capture pays more: {int((margin <= 0).sum())}"
         )
-    with atomic_path(args.out, suffix=".npz") as tmp:
+    with atomic_path(out, suffix=".npz") as tmp:
         np.savez_compressed(
             tmp,
             **arrays,
             goals_xy=goals.astype(np.int16),
             gamma=np.float64(args.gamma),
             capture_steps=np.int16(args.capture_steps),
+            sub_steps=np.int16(args.sub_steps),
             graph_nodes=np.int64(sum(len(p) for p in positions)),
             graph_steps=np.int64(sum(len(s) for s in steps)),
         )
-    print(f"search {searched:.1f} s, total {time.perf_counter() - start:.1f} s; wrote {args.out}")
+    print(f"search {searched:.1f} s, total {time.perf_counter() - start:.1f} s; wrote {out}")
 
 
 if __name__ == "__main__":
