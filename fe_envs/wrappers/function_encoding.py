@@ -115,8 +115,9 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Raises:
         ValueError: at construction, on an unknown source or observation mode, an observation space that
             is not a 1-D Box for ``"concat"``, or an encoder that encodes another function: trained for
-            other env ids than this env's, dims other than an fe_envs id's function data, or other than a
-            function spec's (whose declared observation and action dims must match the env's spaces);
+            another family than an fe_envs id's (for another env, ids other than its id), of dims other
+            than the id's function data, or other than a function spec's (whose declared observation and
+            action dims must match the env's spaces);
             at reset and step, on missing or malformed ``function_data`` or samples, and on data that is
             complex, not finite, or beyond ``fe_envs.wrappers.spec.MAX_NORMALIZED`` in the encoder's
             normalised units (the comment there says why).

@@ -233,26 +233,24 @@ class DataCheck:
             ValueError: on complex or non-numeric data, NaN or inf, or a value beyond ``MAX_NORMALIZED``.
         """
         x, y = np.asarray(x), np.asarray(y)
-        for name, array, normalized in (
-            ("x", x, lambda a: (a - self._x_mean) / self._x_std),
-            ("y", y, lambda a: a / self._y_scale),
-        ):
+        for name, array, shift, scale in (("x", x, self._x_mean, self._x_std), ("y", y, 0.0, self._y_scale)):
             if array.dtype.kind not in "biuf":
                 raise ValueError(f"{where}['{name}'] must hold real numbers, got dtype {array.dtype}")
+            if array.size == 0 or array.shape[-1] != scale.shape[0]:
+                continue  # the caller's shape check names it
+            largest = np.abs((array - shift) / scale).max()
+            if largest <= MAX_NORMALIZED:  # False for NaN and inf too: one pass on the common path
+                continue
             bad = ~np.isfinite(array)
             if bad.any():
                 raise ValueError(
                     f"{where}['{name}'] must be finite, but {int(bad.sum())} of {array.size} entries are NaN "
                     "or inf"
                 )
-            if array.size == 0 or array.shape[-1] != len(self._x_mean if name == "x" else self._y_scale):
-                continue  # the shape's own check names it
-            largest = float(np.abs(normalized(array.astype(np.float64))).max())
-            if largest > MAX_NORMALIZED:
-                raise ValueError(
-                    f"{where}['{name}'] reaches {largest:.3g} in the encoder's normalised units "
-                    f"((x - mean)/std, y/std of its training data; at most {MAX_NORMALIZED:g} accepted, the "
-                    "shipped families' tasks stay within 14): it is not data of the kind the encoder was "
-                    "trained on; rescale it, or train an encoder on data of this size"
-                )
+            raise ValueError(
+                f"{where}['{name}'] reaches {largest:.3g} in the encoder's normalised units "
+                f"((x - mean)/std, y/std of its training data; at most {MAX_NORMALIZED:g} accepted, the "
+                "shipped families' tasks stay within 14): it is not data of the kind the encoder was "
+                "trained on; rescale it, or train an encoder on data of this size"
+            )
         return x, y
