@@ -5,8 +5,10 @@ Usage:
     python -m benchmarks.nonstationary [--quick] [--envs pendulum cheetah] [--out PATH]
 
 Each episode runs ``before`` steps of one task, then the environment's ``task_change_every`` option draws a
-new one, and ``after`` more steps follow; the actions are uniform random, the same for every estimator. The
-estimators, all on the shipped pretrained encoder:
+new one, and ``after`` more steps follow; the actions are uniform random, the same for every estimator. Its
+stationary twin has the new task from the reset (same seed, same actions, no change): the level the
+estimator would be at, at that step, had the task never changed. The estimators, all on the shipped
+pretrained encoder:
 
 - ``FunctionEncodingWrapper(source="online", forgetting=β, uncertainty=True)``, re-solving after every step
   (``update_every=1, sample_every=1``): β = 1 is today's full stream, β < 1 recursive least squares with
@@ -16,13 +18,14 @@ estimators, all on the shipped pretrained encoder:
 
 Reported against the steps since the change (s new-task transitions seen), as means over episodes:
 
-- held-out MSE of the dynamics: the coefficients' prediction of Δobs on 500 example transitions of the task
-  in force (the env's own example distribution), and its ratio to the estimator's stationary level (its
-  mean over the 20 steps before the change); recovery is the first s from which the ratio stays ≤ 1.2;
-- one-step MSE: the error predicting each next transition before it is seen (what an agent meets);
+- held-out MSE of the dynamics: the coefficients' prediction of Δobs on 500 example transitions of the new
+  task (the env's own example distribution), and its ratio to the stationary twin's at the same step;
+  recovery is the first s from which the ratio stays ≤ 1.2;
+- one-step MSE: the error predicting each next transition before it is seen (what an agent meets), in
+  5-step means, against the twin's likewise;
 - coefficient error ‖c − c*‖/‖c*‖ against the batch least-squares solve c* of 2,000 example transitions
-  of the task in force, and the coverage of the 90 % intervals c ± 1.645·``standard_errors`` of c*'s
-  entries, with the factor the standard errors would need for 90 %;
+  of the new task, and the coverage of the 90 % intervals c ± 1.645·``standard_errors`` of c*'s entries
+  (in the twin: the stationary coverage), with the factor the standard errors would need for 90 %;
 
 and the online wrapper's speed (full episodes per second, side by side with the bare env). Writes
 ``benchmarks/results/nonstationary.json`` and ``nonstationary.png``.
@@ -63,14 +66,14 @@ STREAMS: dict[str, dict[str, Any]] = {
     "β=0.9, default cadence": {"forgetting": 0.9, **DEFAULT_ONLINE},
 }
 GRID = (0, 1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 35, 40, 45, 50, 60, 70, 80, 90, 100, 125, 150)
-GRID += (175, 200, 250, 300, 400, 500, 600, 700, 800, 900, 1000)
-STATIONARY_STEPS = 20  # the stationary level: the mean over this many steps before the change
+GRID += (175, 200, 250, 300)
 N_FIT, N_EVAL = 2000, 500
 
 
 @dataclass(frozen=True)
 class Setting:
-    """One environment's study: steps before and after the change, episodes, sliding windows."""
+    """One environment's study: steps before and after the change (after <= before: one change an
+    episode), episodes, sliding windows, and the episode length of the speed measurement."""
 
     env_id: str
     before: int
@@ -81,8 +84,8 @@ class Setting:
 
 
 SETTINGS = {
-    "pendulum": Setting("fe/PendulumHiP-v0", 150, 1000, 50, (25, 50), 200),
-    "cheetah": Setting("fe/HalfCheetahHiP-v0", 200, 300, 12, (25, 50), 1000),
+    "pendulum": Setting("fe/PendulumHiP-v0", 300, 300, 30, (25, 50), 200),
+    "cheetah": Setting("fe/HalfCheetahHiP-v0", 200, 200, 10, (25, 50), 1000),
 }
 QUICK = {
     "pendulum": Setting("fe/PendulumHiP-v0", 45, 30, 2, (10, 20), 50),
@@ -90,43 +93,34 @@ QUICK = {
 }
 
 
-def make_env(setting: Setting) -> gym.Env:
+def make_env(setting: Setting, changing: bool) -> gym.Env:
+    """The env of the changing episodes (one change: before step ``before`` + 1), or the stationary one."""
+    changes = {"task_change_every": setting.before} if changing else {}
     return gym.make(
-        setting.env_id,
-        n_example_points=0,
-        task_change_every=setting.before,
-        max_episode_steps=setting.before + setting.after,
+        setting.env_id, n_example_points=0, max_episode_steps=setting.before + setting.after, **changes
     )
 
 
-def run_episode(
-    setting: Setting, wrappers: dict[str, gym.Env], encoder: FunctionEncoder, seed: int
+def trace(
+    setting: Setting,
+    wrappers: dict[str, gym.Env],
+    encoder: FunctionEncoder,
+    actions: np.ndarray,
+    seed: int,
+    options: dict[str, Any] | None,
 ) -> dict[str, Any] | None:
-    """One episode through every wrapper: their coefficients and standard errors at every step, the
-    transitions, and the reference data of both tasks. None if the simulation diverged."""
-    n_steps = setting.before + setting.after
-    first = next(iter(wrappers.values()))
-    space = first.action_space
-    actions = np.random.default_rng(seed).uniform(space.low, space.high, (n_steps, *space.shape))
-    reference_rng = np.random.default_rng(10_000 + seed)
-    coefficients = {name: np.empty((n_steps + 1, *encoder.coefficient_shape)) for name in wrappers}
-    errors = {name: np.full((n_steps + 1, *encoder.coefficient_shape), np.nan) for name in wrappers}
-    references = []
+    """One episode through every wrapper (the same seeded env, the same actions: one trajectory): their
+    coefficients and standard errors after every step, the transitions, the windows' solves, and the task
+    after the change. None if the simulation diverged."""
+    n_steps = len(actions)
+    shape = (n_steps + 1, *encoder.coefficient_shape)
+    coefficients = {name: np.empty(shape) for name in wrappers}
+    errors = {name: np.full(shape, np.nan) for name in wrappers}
     for name, env in wrappers.items():
-        _, info = env.reset(seed=seed)
+        _, info = env.reset(seed=seed, options=options)
         coefficients[name][0] = info["coefficients"]
-    base = first.unwrapped
-
-    def reference() -> dict[str, Any]:  # the batch solve and the held-out points of the task in force
-        fit = base.example_transitions(N_FIT, reference_rng)
-        return {
-            "c": encoder.compute_coefficients(fit["x"], fit["y"]),
-            "eval": base.example_transitions(N_EVAL, reference_rng),
-        }
-
-    references.append(reference())
     xs, ys = [], []
-    for t, action in enumerate(actions.astype(np.float32), start=1):
+    for t, action in enumerate(actions, start=1):
         samples = []
         for name, env in wrappers.items():
             _, _, _, truncated, info = env.step(action)
@@ -136,11 +130,8 @@ def run_episode(
             if "coefficient_standard_errors" in info:
                 errors[name][t] = info["coefficient_standard_errors"]
             samples.append(info["function_sample"]["y"])
-        # Every wrapper wraps the same seeded env and gets the same actions: one trajectory.
         assert all(np.array_equal(samples[0], y) for y in samples[1:])
-        if t == setting.before + 1:
-            assert info["task_change"]["step"] == t
-            references.append(reference())
+        assert ("task_change" in info) is (options is None and t == setting.before + 1)
         xs.append(info["function_sample"]["x"])
         ys.append(info["function_sample"]["y"])
     xs, ys = np.array(xs), np.array(ys)
@@ -148,96 +139,111 @@ def run_episode(
         # The window's solve after step t uses transitions t - w + 1 .. t (t >= w; earlier steps unused).
         windows_x = np.lib.stride_tricks.sliding_window_view(xs, w, axis=0).transpose(0, 2, 1)
         windows_y = np.lib.stride_tricks.sliding_window_view(ys, w, axis=0).transpose(0, 2, 1)
-        solved = np.full((n_steps + 1, *encoder.coefficient_shape), np.nan)
+        solved = np.full(shape, np.nan)
         solved[w:] = encoder.compute_coefficients(
             np.ascontiguousarray(windows_x), np.ascontiguousarray(windows_y)
         )
         coefficients[f"window W={w}"] = solved
-    return {"coefficients": coefficients, "errors": errors, "xs": xs, "ys": ys, "references": references}
+    task = next(iter(wrappers.values())).unwrapped.hidden_params.copy()
+    return {"coefficients": coefficients, "errors": errors, "xs": xs, "ys": ys, "task": task}
+
+
+def run_episode(
+    setting: Setting, wrappers: dict[str, dict[str, gym.Env]], encoder: FunctionEncoder, seed: int
+) -> dict[str, Any] | None:
+    """An episode whose task changes, and the stationary one: the same seed and actions, the new task in
+    force from the reset. With the reference of the new task: its batch solve and held-out points."""
+    space = wrappers["changing"][next(iter(STREAMS))].action_space
+    n_steps = setting.before + setting.after
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(space.low, space.high, (n_steps, *space.shape)).astype(np.float32)
+    changing = trace(setting, wrappers["changing"], encoder, actions, seed, None)
+    if changing is None:
+        return None
+    stationary = trace(
+        setting, wrappers["stationary"], encoder, actions, seed, {"hidden_params": changing["task"]}
+    )
+    if stationary is None:
+        return None
+    base = wrappers["stationary"][next(iter(STREAMS))].unwrapped
+    fit = base.example_transitions(N_FIT, rng)
+    reference = {
+        "c": encoder.compute_coefficients(fit["x"], fit["y"]),
+        "eval": base.example_transitions(N_EVAL, rng),
+    }
+    return {"changing": changing, "stationary": stationary, "reference": reference}
 
 
 def episode_metrics(setting: Setting, encoder: FunctionEncoder, episode: dict[str, Any]) -> dict[str, Any]:
-    """Per estimator: held-out MSE, coefficient error and coverage at the grid steps and before the change,
-    and the one-step MSE at every step."""
-    before = setting.before
-    grid = [s for s in GRID if s <= setting.after]
-    stationary = list(range(before - STATIONARY_STEPS + 1, before + 1))
-    old, new = episode["references"]
-    out = {}
-    for name, c in episode["coefficients"].items():
-        rows = {}
-        for label, steps, ref in (
-            ("stationary", stationary, old),
-            ("after", [before + s for s in grid], new),
-        ):
+    """Per estimator and run (changing, stationary): held-out MSE, coefficient error and the z-scores of
+    the batch solve at the grid steps after the change, and the one-step MSE of every step after it."""
+    steps = [setting.before + s for s in GRID if s <= setting.after]
+    reference = episode["reference"]
+    evaluation = reference["eval"]
+    x = np.ascontiguousarray(np.broadcast_to(evaluation["x"], (len(steps), *evaluation["x"].shape)))
+    out: dict[str, Any] = {}
+    for run in ("changing", "stationary"):
+        result = episode[run]
+        for name, c in result["coefficients"].items():
             cs = c[steps]
-            evaluation = ref["eval"]
-            x = np.broadcast_to(evaluation["x"], (len(steps), *evaluation["x"].shape))
-            predicted = encoder.predict(np.ascontiguousarray(x), cs.astype(np.float32))
-            relative = np.linalg.norm((cs - ref["c"]).reshape(len(steps), -1), axis=1) / np.linalg.norm(
-                ref["c"]
-            )
-            se = episode["errors"].get(name, np.full_like(c, np.nan))[steps]
-            z = np.abs(cs - ref["c"]) / se
-            rows[label] = {
+            predicted = encoder.predict(x, cs.astype(np.float32))
+            difference = (cs - reference["c"]).reshape(len(steps), -1)
+            errors = result["errors"].get(name)
+            # One step ahead: transition t predicted by the coefficients after step t - 1.
+            after = slice(setting.before, None)
+            prediction = encoder.predict(result["xs"][after][:, None], c[:-1][after].astype(np.float32))
+            out.setdefault(name, {})[run] = {
                 "mse": np.mean((predicted - evaluation["y"]) ** 2, axis=(1, 2)),
-                "coefficient_error": relative,
-                "covered": (z <= Z90).reshape(len(steps), -1).mean(axis=1) if np.isfinite(se).all() else None,
-                "z": z.reshape(len(steps), -1),
+                "coefficient_error": np.linalg.norm(difference, axis=1) / np.linalg.norm(reference["c"]),
+                "z": None if errors is None else np.abs(difference) / errors[steps].reshape(len(steps), -1),
+                "one_step": np.mean((prediction[:, 0] - result["ys"][after]) ** 2, axis=1),
             }
-        # One step ahead: transition t predicted by the coefficients after step t - 1.
-        known = np.isfinite(c[:-1]).reshape(len(c) - 1, -1).all(axis=1)
-        one_step = np.full(len(c) - 1, np.nan)
-        prediction = encoder.predict(episode["xs"][known][:, None], c[:-1][known].astype(np.float32))
-        one_step[known] = np.mean((prediction[:, 0] - episode["ys"][known]) ** 2, axis=1)
-        rows["one_step"] = one_step
-        out[name] = rows
     return out
 
 
 def summarise(setting: Setting, per_episode: list[dict[str, Any]]) -> dict[str, Any]:
-    """Means over episodes, the ratios to the stationary levels, recovery steps and coverage."""
+    """Means over episodes, the ratios to the stationary run, recovery steps and coverage."""
     grid = [s for s in GRID if s <= setting.after]
     summary: dict[str, Any] = {}
     for name in per_episode[0]:
-        rows = [episode[name] for episode in per_episode]
-        stationary_mse = float(np.mean([r["stationary"]["mse"] for r in rows]))
-        curve = np.mean([r["after"]["mse"] for r in rows], axis=0)
-        ratio = curve / stationary_mse
-        one_step = np.mean([r["one_step"] for r in rows], axis=0)
-        one_step_stationary = float(np.mean(one_step[setting.before - STATIONARY_STEPS : setting.before]))
-        # 5-step means after the change (the one-step error of single transitions is noisy).
-        after = one_step[setting.before :]
-        binned = [float(np.mean(after[i : i + 5])) for i in range(0, len(after) - 4, 5)]
-        entry = {
+
+        def mean(run: str, key: str, rows: list = per_episode, name: str = name) -> np.ndarray:
+            return np.mean([episode[name][run][key] for episode in rows], axis=0)
+
+        mse, still = mean("changing", "mse"), mean("stationary", "mse")
+        # 5-step means of the one-step error (a single transition's error is noisy): steps s = 1-5, 6-10...
+        bins = setting.after // 5
+        one_step = mean("changing", "one_step")[: 5 * bins].reshape(bins, 5).mean(axis=1)
+        one_step_still = mean("stationary", "one_step")[: 5 * bins].reshape(bins, 5).mean(axis=1)
+        entry: dict[str, Any] = {
             "held_out_mse": {
-                "stationary": stationary_mse,
-                "after_change": curve.tolist(),
-                "ratio": ratio.tolist(),
-                "recovery_steps": recovery(grid, ratio),
+                "after_change": mse.tolist(),
+                "stationary": still.tolist(),
+                "ratio": (mse / still).tolist(),
+                "recovery_steps": recovery(grid, mse / still),
             },
             "one_step_mse": {
-                "stationary": one_step_stationary,
-                "after_change_5_step_means": binned,
-                "recovery_steps": recovery(
-                    list(range(5, 5 * len(binned) + 1, 5)), np.array(binned) / one_step_stationary
-                ),  # fmt: skip
+                "after_change_5_step_means": one_step.tolist(),
+                "stationary_5_step_means": one_step_still.tolist(),
+                "recovery_steps": recovery(list(range(5, 5 * bins + 1, 5)), one_step / one_step_still),
             },
             "coefficient_error": {
-                "stationary": float(np.mean([r["stationary"]["coefficient_error"] for r in rows])),
-                "after_change": np.mean([r["after"]["coefficient_error"] for r in rows], axis=0).tolist(),
+                "after_change": mean("changing", "coefficient_error").tolist(),
+                "stationary": mean("stationary", "coefficient_error").tolist(),
             },
         }
-        if rows[0]["after"]["covered"] is not None:
-            z_stationary = np.concatenate([r["stationary"]["z"].ravel() for r in rows])
-            late = [i for i, s in enumerate(grid) if s >= GOALS["recovery_steps"]]
-            z_late = np.concatenate([r["after"]["z"][late].ravel() for r in rows]) if late else z_stationary
+        if per_episode[0][name]["changing"]["z"] is not None:
+            z_changing = np.stack([episode[name]["changing"]["z"] for episode in per_episode])  # (e, s, k)
+            z_still = np.stack([episode[name]["stationary"]["z"] for episode in per_episode])
+            late = np.array(grid) >= GOALS["recovery_steps"]
             entry["coverage_90"] = {
-                "stationary": float(np.mean(z_stationary <= Z90)),
-                "after_change": np.mean([r["after"]["covered"] for r in rows], axis=0).tolist(),
-                f"from_{GOALS['recovery_steps']}_steps_after": float(np.mean(z_late <= Z90)),
-                # What the standard errors would need to be multiplied by for 90 % at stationarity.
-                "scale_for_90_stationary": float(np.quantile(z_stationary, 0.9) / Z90),
+                "stationary": float(np.mean(z_still <= Z90)),
+                "after_change": np.mean(z_changing <= Z90, axis=(0, 2)).tolist(),
+                f"from_{GOALS['recovery_steps']}_steps_after": (
+                    float(np.mean(z_changing[:, late] <= Z90)) if late.any() else None
+                ),
+                # What the standard errors would need to be multiplied by for 90 % in the stationary run.
+                "scale_for_90_stationary": float(np.quantile(z_still, 0.9) / Z90),
             }
         summary[name] = entry
     return {"steps_since_change": grid, "estimators": summary}
@@ -311,10 +317,13 @@ def speed(setting: Setting, encoder: FunctionEncoder, repeats: int) -> dict[str,
 def study(setting: Setting, repeats: int) -> dict[str, Any]:
     encoder = load_pretrained(setting.env_id).eval()
     wrappers = {
-        name: FunctionEncodingWrapper(
-            make_env(setting), encoder, source="online", uncertainty=True, **options
-        )
-        for name, options in STREAMS.items()
+        run: {
+            name: FunctionEncodingWrapper(
+                make_env(setting, run == "changing"), encoder, source="online", uncertainty=True, **options
+            )
+            for name, options in STREAMS.items()
+        }
+        for run in ("changing", "stationary")
     }
     per_episode, diverged = [], 0
     with torch.no_grad():
@@ -395,10 +404,12 @@ def report(env_id: str, result: dict[str, Any]) -> str:
     lines = [f"{env_id}: {result['episodes_used']} episodes ({result['episodes_diverged']} diverged)"]
     for name, entry in result["estimators"].items():
         mse, coverage = entry["held_out_mse"], entry.get("coverage_90", {})
+        late = coverage.get(f"from_{GOALS['recovery_steps']}_steps_after")
+        late = "n/a" if late is None else f"{late:.2f}"
         lines.append(
-            f"  {name:30s} stationary MSE {mse['stationary']:.3g}, back within {RECOVERY_RATIO}x after "
-            f"{mse['recovery_steps']} steps (one-step MSE: {entry['one_step_mse']['recovery_steps']})"
-            + (f"; 90 % coverage {coverage['stationary']:.2f} stationary" if coverage else "")
+            f"  {name:30s} stationary MSE {mse['stationary'][-1]:.3g}, back within {RECOVERY_RATIO}x of it "
+            f"after {mse['recovery_steps']} steps (one-step MSE: {entry['one_step_mse']['recovery_steps']})"
+            + (f"; 90 % coverage {coverage['stationary']:.2f}, {late} after" if coverage else "")
         )
     for name, ratio in result["speed"]["ratio_to_bare"].items():
         lines.append(f"  speed {name}: {ratio:.2f}x the bare env")

@@ -34,16 +34,16 @@ def test_a_tiny_run_measures_every_estimator_after_the_change(tmp_path):
         assert set(result["estimators"]) == names
         for name, entry in result["estimators"].items():
             mse = entry["held_out_mse"]
-            assert len(mse["after_change"]) == len(grid) and np.isfinite(mse["after_change"]).all()
-            assert mse["stationary"] > 0
-            np.testing.assert_allclose(np.array(mse["after_change"]) / mse["stationary"], mse["ratio"])
+            assert len(mse["after_change"]) == len(mse["stationary"]) == len(grid)
+            assert np.isfinite(mse["after_change"]).all() and min(mse["stationary"]) > 0
+            np.testing.assert_allclose(np.divide(mse["after_change"], mse["stationary"]), mse["ratio"])
             if name in STREAMS:  # the wrapper's estimators report standard errors, the windows do not
                 coverage = entry["coverage_90"]
                 assert 0 <= coverage["stationary"] <= 1 and len(coverage["after_change"]) == len(grid)
             else:
                 assert "coverage_90" not in entry
-        # A window of W transitions holds only new-task ones W steps after the change: its error has
-        # left the old task behind by then (the change itself lifts it well above the stationary level).
+        # W steps after the change a window of W transitions holds only the new task's; at the change it
+        # held none, and its error is well above the stationary twin's.
         for w in setting.windows:
             ratio = dict(
                 zip(grid, result["estimators"][f"window W={w}"]["held_out_mse"]["ratio"], strict=True)
