@@ -99,7 +99,9 @@ def task_intervals(
     }
     out: dict = {"min_seeds": min_seeds, "iqm": {}, "paired": []}
     for name, by_split in scores.items():
-        out["iqm"][name] = {s: iqm(a) for s, a in by_split.items() if a is not None}
+        found = {s: iqm(a) for s, a in by_split.items() if a is not None}
+        if found:  # summaries written before the per-task keys existed have none
+            out["iqm"][name] = found
     for x, y in comparisons:
         for split in splits:
             a, b = scores.get(x, {}).get(split), scores.get(y, {}).get(split)

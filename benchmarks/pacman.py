@@ -71,7 +71,7 @@ from benchmarks._agent_runs import (
     work_folder,
 )
 from benchmarks._output import command, machine, write_json, write_text
-from benchmarks._report import plot_curves, results_table
+from benchmarks._report import intervals_markdown, plot_curves, results_table, task_intervals
 
 ENV_ID = "fe/MsPacmanGoal-v1"
 # The paper's DQN, squared TD loss included: on RAM its Q-values diverge (docs/results.md).
@@ -175,6 +175,9 @@ PACMAN_PAPER = {
     "note": "pixels, every sample relabelled with 40 random goals (read from the paper's figure)",
 }
 
+# The comparisons the README and docs/results.md state, each with a paired interval over goals (from
+# summaries that record each goal's success: those written before that have none, and get no intervals).
+PACMAN_COMPARISONS = [("fe", "oracle"), ("fe", "her"), ("fe", "fe_plain"), ("fe", "none"), ("oracle", "none")]
 METRICS = {"success_rate": ("success", 2), "final_distance": ("distance (px)", 1), "return": ("return", 1)}
 
 
@@ -288,6 +291,12 @@ def main() -> None:
         "missing": missing,
         "agent_command": shell_line(DQN + budget_flags(scale, dqn=True)),
         "variants": variants,
+        "intervals": task_intervals(
+            {name: summaries[name] for name in variants},
+            ["train", "test"],
+            "success/goal_",
+            PACMAN_COMPARISONS,
+        ),
         "paper": PACMAN_PAPER,
     }
     write_json(str(out_dir / f"pacman{suffix}.json"), payload)
@@ -324,6 +333,19 @@ def markdown(payload: dict, suffix: str) -> str:
         if scale["obs_type"] == "ram"
         else "stacked frames, as in the paper"
     )
+    intervals = ""
+    if payload.get("intervals", {}).get("iqm"):
+        labels = {name: variant["label"] for name, variant in variants.items()}
+        table = intervals_markdown(payload["intervals"], labels, ["train", "test"], tasks="goals")
+        intervals = f"""
+## Success: IQM and paired intervals over seeds x goals
+
+Through `fe_envs.evaluation`: each variant's IQM of the (seed, goal) successes with a stratified
+bootstrap 95 % interval, and each comparison's paired difference (one draw of goals for both). Variants
+with at least {payload["intervals"]["min_seeds"]} seeds whose summaries record each goal's success.
+
+{table}
+"""
     return f"""# Zero-shot goal-reaching Ms. Pac-Man: DQN + FE and its baselines
 
 {ENV_ID} ({scale["obs_type"]} observations; a goal position per episode, success = Chebyshev distance
@@ -335,7 +357,7 @@ variant. Cells: median [min, max] over seeds.
 {results_table(variants, ["train", "test"], METRICS)}
 
 ![success rate and final distance against steps](pacman{suffix}.png)
-
+{intervals}
 Every run (`python -m benchmarks.pacman` adds `--torch-threads 1 --save-model` and its own paths):
 
 ```bash
