@@ -100,9 +100,19 @@ def train(
     return card
 
 
+# The stock Gymnasium env a family perturbs, where its transition function is the family's at the
+# nominal parameters: the family's encoder applies to it through FunctionSpec.transition(obs, action).
+STOCK_IDS: dict[str, tuple[str, ...]] = {
+    "half_cheetah_hip": ("HalfCheetah-v5",),
+    "pendulum_hip": ("Pendulum-v1",),
+}
+
+
 def encoded_function(family: Family) -> EncodedFunction:
-    """What the encoder of ``family`` encodes (recorded in its file and card)."""
-    return EncodedFunction(family.name, family.ids, FUNCTION, family.n, family.m)
+    """What the encoder of ``family`` encodes (recorded in its file and card): its ids and stock ones."""
+    return EncodedFunction(
+        family.name, (*family.ids, *STOCK_IDS.get(family.name, ())), FUNCTION, family.n, family.m
+    )
 
 
 def _write_pair(

@@ -108,9 +108,9 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``info["coefficient_standard_errors"]`` (shape ``encoder.coefficient_shape``, unnormalised)
             and ``info["fit_residual"]``, the fit's RMS error on the recent samples, large when they lie
             outside the basis's span (``StreamingCoefficients``).
-        allow_other_env: use the encoder on an env other than those its file names (``encoder.encodes``),
-            e.g. the shipped fe/HalfCheetahHiP encoder on a stock HalfCheetah-v5 through
-            ``FunctionSpec.transition(17, 6)``; only the dims are then checked.
+        allow_other_env: use the encoder on an env other than those its file names (``encoder.encodes``;
+            the shipped cheetah and pendulum encoders name the stock HalfCheetah-v5 and Pendulum-v1 too),
+            e.g. a modified cheetah registered under its own id; only the dims are then checked.
 
     Raises:
         ValueError: at construction, on an unknown source or observation mode, an observation space that

@@ -133,7 +133,9 @@ def test_shipped_encoders_and_cards_record_what_they_encode(path):
     assert (encodes.family, encodes.function) == (name, train_encoder.FUNCTION)
     assert (encodes.input_dim, encodes.output_dim) == (family.n, family.m)
     # A family may gain ids after its encoder was saved; the wrapper checks an fe_envs id by family.
-    assert set(encodes.env_ids) <= set(family.ids) and card["env_id"] in encodes.env_ids
+    stock = train_encoder.STOCK_IDS.get(name, ())
+    assert set(encodes.env_ids) <= {*family.ids, *stock} and card["env_id"] in encodes.env_ids
+    assert set(stock) <= set(encodes.env_ids)
     assert card["encodes"] == encoder.encodes.to_dict()
     assert card["encoder_sha256"] == sha256(path)
     assert card["weights_sha256"] == persistence.weights_sha256(encoder)

@@ -52,12 +52,14 @@ def test_the_cheetah_encoder_on_walker2d_through_a_transition_spec_is_refused():
     spec = FunctionSpec.transition(17, 6)  # Walker2d's dims are the cheetah's: only the family tells
     with pytest.raises(ValueError, match=r"family 'half_cheetah_hip' for fe/HalfCheetahHiP-v0.*Walker2d-v5"):
         FunctionEncodingWrapper(gym.make("Walker2d-v5"), encoder, source="online", function_spec=spec)
-    # Said to be the same function (a stock cheetah, say), only the dims are checked.
+    # Said to be the same function, only the dims are checked.
     env = FunctionEncodingWrapper(
         gym.make("Walker2d-v5"), encoder, source="online", function_spec=spec, allow_other_env=True
     )
     env.reset(seed=0)
     assert env.step(env.action_space.sample())[0].shape == (17 + 64,)
+    # The stock cheetah the family perturbs is named by the shipped encoder (the README's example).
+    FunctionEncodingWrapper(gym.make("HalfCheetah-v5"), encoder, source="online", function_spec=spec)
 
 
 def test_the_cheetah_encoder_on_tag_online_is_refused_at_construction_not_in_a_reshape():
