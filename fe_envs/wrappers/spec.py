@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 # The largest |x'| and |y'| accepted in example data and online samples, in the encoder's normalised
 # units (x' = (x − μ_x)/σ_x, y' = y/σ_y). The data of every shipped family, training, held-out and OOD
-# tasks alike, stays within 14 of them (the cheetah's OOD outputs; 1.7 to 7.7 elsewhere), so 10⁴ refuses
+# tasks alike, stays within 14 of them (the cheetah's OOD outputs; at most 9.6 elsewhere), so 10⁴ refuses
 # no task of the kind an encoder was trained on. Values beyond it (a unit error, y × 10³⁰) are no sample
 # of a function the basis can represent: the coefficients would grow with them (y × 10³⁰ gave
 # coefficients of 10³⁰), and the agent would read numbers of that size in its observation.

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import fe_envs  # noqa: F401  (registers the ids)
+from fe_envs.catalog import FAMILIES
 from fe_envs.encoder import FunctionEncoder, persistence
 from fe_envs.wrappers import FunctionEncodingWrapper, FunctionSpec
 from fe_envs.wrappers.pretrained import load_pretrained, pretrained_path
@@ -192,3 +193,25 @@ def test_the_vector_wrapper_makes_the_same_checks():
     )
     with pytest.raises(ValueError, match=r"info\['function_data'\]\['y'\] reaches"):
         envs.reset(seed=0)
+
+
+SPLITS = [
+    (family, env_id, kwargs)
+    for family in FAMILIES
+    for env_id in family.ids
+    if "Warp" not in env_id  # the batched MuJoCo Warp id: gym.make gives the same CPU env as v0
+    for kwargs in ({}, *(kw for split_id, kw in family.eval_splits.values() if split_id is None and kw))
+]
+
+
+@pytest.mark.parametrize(("family", "env_id", "kwargs"), SPLITS, ids=lambda v: getattr(v, "name", str(v)))
+def test_every_shipped_familys_data_lies_far_inside_the_bound(family, env_id, kwargs):
+    # The comment on MAX_NORMALIZED says the shipped families' data stays within 14 normalised units.
+    encoder = load_pretrained(env_id)
+    env = gym.make(env_id, **{**family.fast_kwargs, **kwargs, "n_example_points": 400})
+    largest = 0.0
+    for seed in range(5):
+        data = env.reset(seed=seed)[1]["function_data"]
+        x = (data["x"] - encoder.x_mean.numpy()) / encoder.x_std.numpy()
+        largest = max(largest, np.abs(x).max(), np.abs(data["y"] / encoder.y_scale.numpy()).max())
+    assert 0.5 < largest <= 14 < MAX_NORMALIZED / 100
