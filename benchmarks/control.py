@@ -4,13 +4,16 @@
     python -m benchmarks.control --study pendulum_sac --seeds 1 2 3 --contexts none fe
     python -m benchmarks.control --report                       # tables and figures of finished runs
 
-Each study trains one SB3 algorithm, unchanged, on the train split of a hidden-parameter family with four
+Each study trains one SB3 algorithm, unchanged, on the train split of a hidden-parameter family with its
 contexts appended to its observation — ``none``; ``fe``: the shipped encoder's coefficients from the
 reset's example data; ``fe_online``: the same encoder, coefficients from the agent's own transitions
 within the episode; ``oracle``: the true task, standardised by the training distribution's mean and std as
-the coefficients are by theirs (so the comparison measures information, not input scaling) — and
-evaluates every final model through ``fe_envs.evaluation`` on the same 50 tasks of each split (train,
-held-out test, OOD), deterministic actions. Learning curves evaluate on 10 train-split tasks.
+the coefficients are by theirs (so the comparison measures information, not input scaling) — and, in a
+study whose task changes within an episode (``pendulum_changing_ppo``), ``fe_online_rls``: the online
+coefficients by recursive least squares with forgetting (``RLS``), with the oracle following the task in
+force. Every final model is evaluated through ``fe_envs.evaluation`` on the same 50 tasks of each split
+(train, held-out test, OOD; with the study's task changes), deterministic actions. Learning curves
+evaluate on 10 train-split tasks.
 
 A run is (study, context, seed); its result and final model go to benchmarks/results/control/ and a
 finished run is skipped, so a study spans sessions. During a run a checkpoint is written at every curve
@@ -34,7 +37,12 @@ import numpy as np
 from benchmarks._output import RESULTS, command, machine, pyplot, save_figure, write_json, write_text
 
 OUT = RESULTS / "control"
-CONTEXTS = ("none", "fe", "fe_online", "oracle")
+CONTEXTS = ("none", "fe", "fe_online", "fe_online_rls", "oracle")
+STATIONARY_CONTEXTS = ("none", "fe", "fe_online", "oracle")
+# fe_online_rls: recursive least squares with forgetting, every step a sample, a re-solve every 5. β = 0.9
+# from benchmarks.nonstationary (training-distribution tasks, seeds 0-29): on the pendulum its held-out
+# error was back within 1.2x of the stationary level soonest (30 steps; the default cadence: 175).
+RLS = {"forgetting": 0.9, "update_every": 5, "sample_every": 1, "dense_steps": 0}
 SPLITS = ("train", "test", "ood")
 CURVE_TASKS = 10
 
@@ -52,6 +60,7 @@ class Study:
     n_envs: int = 1
     normalize: bool = False
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    contexts: tuple[str, ...] = STATIONARY_CONTEXTS
 
 
 STUDIES: dict[str, Study] = {
@@ -78,6 +87,29 @@ STUDIES: dict[str, Study] = {
         },
         "rl-zoo3 Pendulum-v1",
         n_envs=4,
+    ),
+    # The pendulum whose task changes every 50 steps (issue 32): rl-zoo3's PPO at its own 1e5 budget, the
+    # oracle following the task in force, today's online context against recursive least squares.
+    "pendulum_changing_ppo": Study(
+        "fe/PendulumHiP-v0",
+        "PPO",
+        100_000,
+        20_480,
+        {
+            "n_steps": 1024,
+            "gae_lambda": 0.95,
+            "gamma": 0.9,
+            "n_epochs": 10,
+            "ent_coef": 0.0,
+            "learning_rate": 1e-3,
+            "clip_range": 0.2,
+            "use_sde": True,
+            "sde_sample_freq": 4,
+        },
+        "rl-zoo3 Pendulum-v1",
+        n_envs=4,
+        env_kwargs={"task_change_every": 50},
+        contexts=("none", "fe_online", "fe_online_rls", "oracle"),
     ),
     # rl-zoo3's tuned HalfCheetah PPO (observation and reward normalisation), 1e6 steps.
     "cheetah_ppo": Study(
@@ -121,20 +153,45 @@ def make_wrap(study: Study, context: str) -> Any:
     from fe_envs.wrappers import FunctionEncodingWrapper, TaskContextWrapper
     from fe_envs.wrappers.pretrained import load_pretrained
 
+    FollowingTaskContext = _following_task_context()
+
     scale = task_scale(study.env_id) if context == "oracle" else None
     # One shipped encoder for every env of the stack, not one load per env.
-    encoder = load_pretrained(study.env_id) if context in ("fe", "fe_online") else None
+    encoder = load_pretrained(study.env_id) if context.startswith("fe") else None
+
+    # Where the task changes within an episode the oracle is told the task in force, not the reset's.
+    oracle = FollowingTaskContext if "task_change_every" in study.env_kwargs else TaskContextWrapper
 
     def wrap(env: Any) -> Any:
         if context == "fe":
             return FunctionEncodingWrapper(env, encoder)
         if context == "fe_online":
             return FunctionEncodingWrapper(env, encoder, source="online")
+        if context == "fe_online_rls":
+            return FunctionEncodingWrapper(env, encoder, source="online", **RLS)
         if context == "oracle":
-            return TaskContextWrapper(env, task_scale=scale)
+            return oracle(env, task_scale=scale)
         return env
 
     return wrap
+
+
+@functools.cache
+def _following_task_context() -> type:
+    from fe_envs.wrappers import TaskContextWrapper
+
+    class FollowingTaskContext(TaskContextWrapper):
+        """The oracle of an env whose task changes within an episode: the task of every step's info.
+
+        (``TaskContextWrapper`` holds the reset's task for the episode.)
+        """
+
+        def step(self, action: Any) -> tuple:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self._task = ((np.asarray(info["task"], np.float32) - self._mean) / self._std).astype(np.float32)
+            return self.observation(obs), reward, terminated, truncated, info
+
+    return FollowingTaskContext
 
 
 def env_kwargs(study: Study, context: str) -> dict[str, Any]:
@@ -343,6 +400,9 @@ def report(runs: list[dict], out: Path) -> dict:
             ("oracle", "none"),
             ("fe", "oracle"),
             ("fe_online", "fe"),
+            ("fe_online_rls", "fe_online"),
+            ("fe_online_rls", "none"),
+            ("oracle", "fe_online_rls"),
         ):
             if x in scores and y in scores:
                 entry["comparisons"][f"{x} - {y}"] = {
@@ -441,7 +501,7 @@ def markdown(studies: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--study", choices=sorted(STUDIES), action="append", help="studies to run")
-    parser.add_argument("--contexts", nargs="+", choices=CONTEXTS, default=list(CONTEXTS))
+    parser.add_argument("--contexts", nargs="+", choices=CONTEXTS, help="default: the study's contexts")
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--no-resume", dest="resume", action="store_false", help="restart unfinished runs")
     parser.add_argument("--report", action="store_true", help="only write the report of finished runs")
@@ -454,13 +514,13 @@ def main() -> None:
     if not args.report:
         for name in args.study or []:
             for seed in args.seeds:
-                for context in args.contexts:
+                for context in args.contexts or STUDIES[name].contexts:
                     if (out / "runs" / f"{run_name(name, context, seed)}.json").exists():
                         print(f"{run_name(name, context, seed)}: finished, skipped")
                         continue
                     train(name, context, seed, args.resume, out, args.steps)
     studies = report(load_runs(out), out)
-    expected = {name: len(CONTEXTS) * 3 for name in studies}
+    expected = {name: len(STUDIES[name].contexts) * 3 for name in studies}
     payload = {
         "complete": {
             name: sum(len(v) for v in e["seeds"].values()) >= expected[name] for name, e in studies.items()
