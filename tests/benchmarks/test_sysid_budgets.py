@@ -236,3 +236,31 @@ def test_paper_data_budget_end_to_end_at_tiny_size(tmp_path):
     assert study["models"]["transformer"].keys() == {"label", "20"}
     assert (tmp_path / "sysid_tiny_paper_data.md").exists()
     assert not list((tmp_path / "cache").glob("*.ckpt"))  # removed once every model is cached
+
+
+@pytest.mark.slow
+def test_the_paper_scale_command_runs_end_to_end_at_a_tiny_size(tmp_path, monkeypatch):
+    """``--scale paper`` with the paper's networks, on a few functions and points (the GPU run's path)."""
+    from benchmarks.sysid import config
+    from benchmarks.sysid.__main__ import main
+
+    paper = config.SCALES["paper"]
+    tiny = config.SCALES["tiny"]
+    small = dataclasses.replace(
+        tiny,
+        n_basis=paper.n_basis,
+        fe_hidden=paper.fe_hidden,
+        n_layers=paper.n_layers,
+        mlp_hidden=paper.mlp_hidden,
+        tf_d_model=paper.tf_d_model,
+        tf_heads=paper.tf_heads,
+        tf_layers=paper.tf_layers,
+        n_steps=2,
+        eval_every=1,
+    )
+    monkeypatch.setitem(config.SCALES, "paper", small)
+    payload = main(["--scale", "paper", "--seeds", "1", "--out-dir", str(tmp_path), "--cache-dir", ""])
+    assert payload["meta"]["scale"] == "paper" and (tmp_path / "sysid_paper.json").exists()
+    fe = payload["models"]["fe_least_squares"]
+    assert fe["config"]["hidden_size"] == 700 and fe["config"]["n_basis"] == 100
+    assert all(np.isfinite(m["test_mse"]).all() for m in payload["models"].values())
