@@ -114,8 +114,9 @@ def markdown(payload: dict[str, Any]) -> str:
         f"System identification on {ENV_ID}, `--scale {meta['scale']}`: {payload['data']['train_functions']} "
         f"training functions, {payload['data']['test_functions']} held-out and "
         f"{payload['data']['ood_functions']} OOD functions, {payload['data']['points_per_function']} shared "
-        f"points each; {meta['n_steps']} steps of {scale['functions_per_step']} functions × "
-        f"({scale['n_examples']} examples + {scale['n_queries']} queries); FE k = {scale['n_basis']} per "
+        f"points each; {steps_label(payload)} of {scale['functions_per_step']} functions × "
+        f"({scale['n_examples']} examples + {scale['n_queries']} queries; transformer {scale['tf_examples']} + "
+        f"{scale['tf_queries']}); FE k = {scale['n_basis']} per "
         f"output, {scale['fe_hidden']}×{scale['n_layers']}; evaluation with {scale['eval_examples']} "
         f"examples (transformer {scale['tf_examples']}) and {scale['eval_queries']} queries per function; "
         f"seeds {payload['seeds']}. MSE in Δobs / std units, median [min, max] over seeds.",
@@ -174,10 +175,22 @@ def markdown(payload: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def steps_label(payload: dict[str, Any]) -> str:
+    """'1000 steps', or for a run that stopped early or is partial '1000 steps (of at most 3000, partial)'."""
+    n_steps = payload["meta"]["n_steps"]
+    trained = max(
+        (max(m.get("steps_trained", [n_steps])) for m in payload.get("models", {}).values()), default=n_steps
+    )
+    notes = [f"of at most {n_steps}"] if trained != n_steps else []
+    notes += ["partial"] if payload["meta"].get("partial") else []
+    return f"{trained} steps" + (f" ({', '.join(notes)})" if notes else "")
+
+
 def write_figures(payload: dict[str, Any], stem: str) -> None:
     """``stem``.png, and for the comparison ``stem``.md, from a result payload."""
     meta = payload["meta"]
-    title = f"{ENV_ID}, --scale {meta['scale']}, {meta['n_steps']} steps, {len(payload['seeds'])} seeds"
+    steps = steps_label(payload) if "axis" not in payload else f"{meta['n_steps']} steps"
+    title = f"{ENV_ID}, --scale {meta['scale']}, {steps}, {len(payload['seeds'])} seeds"
     if "axis" in payload:
         plot_ablation(payload, stem + ".png", title)
         return
