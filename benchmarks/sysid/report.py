@@ -115,8 +115,8 @@ def markdown(payload: dict[str, Any]) -> str:
         f"training functions, {payload['data']['test_functions']} held-out and "
         f"{payload['data']['ood_functions']} OOD functions, {payload['data']['points_per_function']} shared "
         f"points each; {steps_label(payload)} of {scale['functions_per_step']} functions × "
-        f"({scale['n_examples']} examples + {scale['n_queries']} queries; transformer {scale['tf_examples']} + "
-        f"{scale['tf_queries']}); FE k = {scale['n_basis']} per "
+        f"({scale['n_examples']} examples + {scale['n_queries']} queries; transformer "
+        f"{scale['tf_examples']} + {scale['tf_queries']}); FE k = {scale['n_basis']} per "
         f"output, {scale['fe_hidden']}×{scale['n_layers']}; evaluation with {scale['eval_examples']} "
         f"examples (transformer {scale['tf_examples']}) and {scale['eval_queries']} queries per function; "
         f"seeds {payload['seeds']}. MSE in Δobs / std units, median [min, max] over seeds.",
