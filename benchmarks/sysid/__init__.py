@@ -1,8 +1,9 @@
 """Hidden-parameter system identification on fe/HalfCheetahHiP-v0: the paper's Figure 4 and its ablations.
 
 Usage:
-    python -m benchmarks.sysid [--scale cpu|paper|tiny] [--device cpu|cuda] [--seeds 3] [--steps N]
-                                 [--points D] [--ablation basis|examples] [--models mlp,transformer,...]
+    python -m benchmarks.sysid [--scale cpu|paper|tiny] [--budget equal_data|paper_data] [--device cpu|cuda]
+                                 [--seeds 3] [--steps N] [--points D] [--ablation basis|examples]
+                                 [--models mlp,transformer,...] [--eval-examples 1000,5000,max] [--partial]
                                  [--out-dir benchmarks/results] [--threads 1] [--replot RESULT.json]
                                  [--cache-dir runs/sysid_cache] [--train-seeds 0,1]
 
@@ -40,11 +41,19 @@ Learning curves (held-out MSE on ``curve_functions`` functions at steps 1, 2, 5,
 steps with its end (under 5% gain: converged). The rollout (``benchmarks.sysid.rollout``) steps every
 trained model forward ``rollout_horizon`` steps from held-out states with the true actions.
 
+``--budget paper_data`` (docs/sysid.md) gives the FE the paper's 5,000 examples per function (training
+and evaluation) and the transformer the paper's 200, with equal-data controls (``fe_inner_product_equal``,
+``fe_least_squares_equal``: FEs trained on the transformer's examples and queries) in the same lockstep
+run, for up to 3,000 steps or until every curve has flattened, checkpointing every 50 steps; ``--partial``
+writes the result of an unfinished run from its checkpoint. ``--eval-examples`` scores every FE again with
+each number of evaluation examples (the same functions and queries). ``python -m benchmarks.sysid.budgets``
+puts both budgets side by side.
+
 ``--points D`` collects D shared inputs per function instead of the scale's (the paper had 200,000, the
 cpu scale has 20,000): the test of whether a model's error at new states comes from having seen too few.
 
-Trained models are cached per (scale, points, model, seed, steps) in ``--cache-dir`` and loaded instead of
-retrained, so an interrupted run resumes and the seeds can train in parallel processes:
+Trained models are cached per (scale, points, budget, model, seed, steps) in ``--cache-dir`` and loaded
+instead of retrained, so an interrupted run resumes and the seeds can train in parallel processes:
 ``--train-seeds 0``, ``--train-seeds 1``, ... fill the cache, then one run without it collects them.
 
 ``--ablation basis`` trains FE variants for several numbers of basis functions, ``--ablation examples``
@@ -69,7 +78,9 @@ JSON keys (sysid.json):
         ood_mse_summary ({median, min, max}), seconds_per_step, cpu_seconds_per_step (median over
         steps, per seed), time_ratio_to_mlp, cpu_time_ratio_to_mlp ({median, min, max} over seeds),
         curve: {steps, test_mse, ood_mse (seeds × steps, on the curve subset)},
-        converged: {last_fifth_gain, converged}, steps_to_mse_0.5 (first curve step of the median at or
+        converged: {last_fifth_gain, converged}, steps_trained (per seed), partial,
+        at_1000_steps (runs longer than the paper's 1,000 steps: {examples: {test, new_states, ood and
+        their _summary}}), steps_to_mse_0.5 (first curve step of the median at or
         below 0.5, None if never), orthonormality_gap (FE only, per seed: the Gram matrix's mean squared
         distance from I on the training inputs)}}
     ratios: {<fe model>_to_transformer for every FE model (median test MSE over median test MSE, and the
@@ -79,6 +90,9 @@ JSON keys (sysid.json):
         error_at_horizon_summary}}, error_at_horizon_to_mlp,
         error_to_mlp_at {"1", "10", "<horizon>": {model: ratio}}}
     paper: the paper's figures at 1000 steps, for comparison
+    evaluation_examples (with --eval-examples): counts, models: {name: {label, <examples>: {test,
+        new_states, ood (per seed) and their _summary}}}
+    budgets (written by benchmarks.sysid.budgets, sysid.json only): see that module
 ablation_<axis>.json: meta, scale, data, seeds, ablation_steps, axis, values, models: {name: {label,
     configs (per value), test_mse (values × seeds), summary (per value: {median, min, max})}},
     transformer: {test_mse (per seed), summary, examples, config}
