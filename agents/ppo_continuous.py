@@ -101,14 +101,6 @@ class Args(rl.TransformerArgs, rl.RunArgs):
     """activation of the hidden layers"""
     context_skip: bool = False
     """feed the context again at the last hidden layer (the paper's tag network), not only at the input"""
-    context_noise: float = 0.0
-    """--context fe|oracle: shift each training episode's context (as the policy sees it: FE coefficients
-    are standardised) by Gaussian noise of this std, fixed for the episode (fe_envs.rl.ContextNoise;
-    evaluations see the true context)"""
-    context_bottleneck: int = 0
-    """--context fe|oracle: map the context through one learned linear layer to this many features, shared
-    by actor and critic, before the networks see it (0: the context as it is). Against a policy that
-    memorises each training task's long context vector (tag: 256 coefficients of 121 runners)"""
 
     eval_every: int = 25
     """evaluate on the held-out splits every this many updates (0: only at the end)"""
@@ -191,26 +183,12 @@ class Agent(nn.Module):
         self.obs_rms = RunningMeanStd((obs_dim,))
         self.context_net = context_net  # its weights are the agent's: the PPO loss trains it
         net_in = obs_dim + (ctx_dim if context_net is not None else 0)
-        self.raw_ctx_dim, self.context_proj = ctx_dim, None  # --context-bottleneck: the tail, projected
-        if args.context_bottleneck:
-            if context_net is not None or not 0 < ctx_dim < obs_dim or args.context_bottleneck < 0:
-                raise ValueError(
-                    "--context-bottleneck needs a context at the observation's tail (--context fe or "
-                    f"oracle) and a size >= 1; received --context {args.context}, --context-bottleneck "
-                    f"{args.context_bottleneck} with a context of {ctx_dim} of {obs_dim} observation entries"
-                )
-            self.context_proj = nn.Linear(ctx_dim, args.context_bottleneck)
-            net_in, ctx_dim = obs_dim - ctx_dim + args.context_bottleneck, args.context_bottleneck
         self.critic = MLP(net_in, ctx_dim, 1, args, out_std=1.0)
         self.actor_mean = MLP(net_in, ctx_dim, action_dim, args, out_std=0.01)
         self.actor_logstd = nn.Parameter(torch.zeros(1, action_dim))
 
     def inputs(self, obs: torch.Tensor, context: torch.Tensor | None) -> torch.Tensor:
-        """The networks' input: the (normalised) observation, its context tail projected with
-        --context-bottleneck, then the learned context if there is one."""
-        if self.context_proj is not None:
-            tail = obs[..., -self.raw_ctx_dim :]
-            obs = torch.cat([obs[..., : -self.raw_ctx_dim], self.context_proj(tail)], -1)
+        """The networks' input: the (normalised) observation, then the learned context if there is one."""
         return obs if context is None else torch.cat([obs, context], -1)
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
@@ -299,9 +277,6 @@ if __name__ == "__main__":
         stateful["actions"] = rl.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
     history = stateful.setdefault("actions", rl.ActionHistory(envs.action_space, env_seed))
-    noise = rl.ContextNoise(
-        args.num_envs, obs_dim, 0 if learned else ctx_dim, args.context_noise, args.seed, device
-    )
 
     def observe(raw: np.ndarray) -> torch.Tensor:
         """Updates the normalisation statistics with `raw`, then returns it normalised."""
@@ -335,7 +310,6 @@ if __name__ == "__main__":
             discounted_return[:] = discounted_return * args.gamma + reward
             discounted_return[episode_over] = 0.0
         over = np.flatnonzero(episode_over)
-        noise.start(over)
         if learned and len(over):
             for i, info in zip(over, rl.vector_reset_infos(infos, over), strict=True):
                 starts[i] = info
@@ -344,11 +318,11 @@ if __name__ == "__main__":
     if exact:
         print(f"resuming: replaying {len(history):,} vector steps to restore the envs")
         last_raw = history.replay(envs, replayed_step, note_reset)
-        next_obs = noise(agent.normalize(torch.as_tensor(last_raw, dtype=torch.float32, device=device)))
+        next_obs = agent.normalize(torch.as_tensor(last_raw, dtype=torch.float32, device=device))
     else:
         next_obs_raw, reset_infos = envs.reset(seed=env_seed)
         envs.action_space.seed(env_seed)
-        next_obs = noise(observe(next_obs_raw))
+        next_obs = observe(next_obs_raw)
         note_reset(next_obs_raw, reset_infos)
     if learned:
         for i, info in enumerate(starts):
@@ -403,8 +377,9 @@ if __name__ == "__main__":
                     np.asarray(infos["final_obs"][i], np.float32)[None], device=device
                 )
                 with torch.no_grad():
-                    final_x = noise(agent.normalize(final_obs), [i])  # the ended episode's shift
-                    x = agent.inputs(final_x, None if context is None else context[i : i + 1])
+                    x = agent.inputs(
+                        agent.normalize(final_obs), None if context is None else context[i : i + 1]
+                    )
                     reward[i] += args.gamma * agent.get_value(x).item()
             rewards[step] = reward
             if (
@@ -417,8 +392,7 @@ if __name__ == "__main__":
                 ):
                     episodes.start(int(i), info)
                 context = current_contexts()
-            noise.start(np.flatnonzero(episode_over))
-            next_obs = noise(observe(next_obs_raw))
+            next_obs = observe(next_obs_raw)
             next_done = torch.as_tensor(episode_over, dtype=torch.float32, device=device)
 
         # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)

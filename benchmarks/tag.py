@@ -82,13 +82,13 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
         ["--context", "transformer", "--n-example-points", "200", "--episode-minibatches"],
     ),
     # Ours: each training episode's coefficients shifted by N(0, 0.5²) per (standardised) dimension, against
-    # the policy memorising the 121 training runners' coefficient vectors (fe_envs.rl.ContextNoise).
+    # the policy memorising the 121 training runners' coefficient vectors. Retired (below).
     "fe_noise": (
         "PPO + FE, context noise 0.5 (ours, one seed)",
         ["--context", "fe", "--n-example-points", "200", "--context-noise", "0.5"],
     ),
     # Ours: the 256 coefficients through one learned linear layer to 8 features before the networks (the
-    # transformer's context is 20 wide), against the same memorising (--context-bottleneck).
+    # transformer's context is 20 wide), against the same memorising. Retired (below).
     "fe_bottleneck": (
         "PPO + FE, context bottleneck 8 (ours, one seed)",
         ["--context", "fe", "--n-example-points", "200", "--context-bottleneck", "8"],
@@ -109,6 +109,9 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
 # Records: variants run at the cpu scale only, at this many seeds whatever --seeds says (levers tried and
 # reported, and controls; fe_noise's first seed did not help on held-out runners, docs/results.md).
 TAG_RECORD_SEEDS = {"fe_noise": 1, "fe_bottleneck": 1, "fe_episode_minibatches": 1}
+# Retired records: their flags left agents/ppo_continuous.py after the git tag `one-seed-records`, which
+# reproduces them. Their finished summaries are still read and reported; they are never started.
+TAG_RETIRED = frozenset({"fe_noise", "fe_bottleneck"})
 
 
 # The comparisons the README and docs/results.md state, each with a paired interval over runners.
@@ -193,6 +196,7 @@ def main() -> None:
     ]
     finished = out_dir / "finished" / f"tag{suffix}"
     only = only_variants(parser, args.only, variants_run)
+    only = (set(variants_run) if only is None else only) - TAG_RETIRED
     summaries = run_agents(
         spec, work_dir, args.jobs, finished_dir=finished, max_new=args.max_new_runs, only=only
     )

@@ -122,7 +122,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # SIGTERM raises like Ctrl-C, so interrupted runs release their locks and remove temporary files.
         with sigterm_raises():
             _run(args)
-    except (ValueError, PermissionError, IsADirectoryError, OutputLockedError, CollectWorkerError) as error:
+    # OSError: a file the command cannot read or write (a full disk, a file-size limit, a permission);
+    # its message names the path.
+    except (ValueError, OSError, OutputLockedError, CollectWorkerError) as error:
         print(f"fe-envs {args.command}: error: {error}", file=sys.stderr)
         return 1
     return 0

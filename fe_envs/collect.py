@@ -54,11 +54,10 @@ class CollectWorkerError(RuntimeError):
     """A worker of a ``use_ray`` collection failed; the message names the functions and the worker's error."""
 
 
-class CollectWriteError(CollectWorkerError, OSError):
+class CollectWriteError(OSError):
     """Writing the dataset failed (a full disk, a file-size limit, an I/O error); the target is unchanged.
 
-    An ``OSError`` with the system's ``errno``. It is also a ``CollectWorkerError`` so that ``fe-envs
-    collect``, which reports a worker's failure on one error line, reports this one so too.
+    An ``OSError`` with the system's ``errno``; ``fe-envs collect`` reports it on its one error line.
     """
 
 

@@ -10,7 +10,7 @@
 ``summary``         the trained model's file and the JSON summary
 ``goals``           goal families (Ms. Pac-Man): relabelling stored transitions, every-goal evaluation
 ``tag_evaluation``  tag: every runner of a split played equally often, and the reference taggers' returns
-``learned_context`` the transformer context trained by the RL loss, and context noise
+``learned_context`` the transformer context trained by the RL loss
 =================== ==========================================================================================
 
 The agents import this package as ``from fe_envs import rl`` and call ``rl.<name>``; the names below are
@@ -52,7 +52,6 @@ from fe_envs.rl.goals import (
 )
 from fe_envs.rl.learned_context import (
     TRANSFORMER_EXAMPLES,
-    ContextNoise,
     EpisodeContexts,
     ExampleSetTransformer,
     TransformerArgs,
@@ -73,7 +72,6 @@ __all__ = [
     "EVAL_SEED_OFFSET",
     "TRANSFORMER_EXAMPLES",
     "ActionHistory",
-    "ContextNoise",
     "EpisodeContexts",
     "ExampleSetTransformer",
     "GoalEvaluation",

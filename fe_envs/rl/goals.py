@@ -173,8 +173,10 @@ class GoalEvaluation:
 
         Returns:
             The mean and std of the returns, the mean length, the success rate, the mean final
-            distance (Chebyshev, pixels) and the share of episodes that ended caught, over the goals.
-            ``episodes`` then holds each goal's episode.
+            distance (Chebyshev, pixels) and the share of episodes that ended caught, over the goals;
+            and each goal's success and return (``success/goal_<i>``, ``return/goal_<i>``, ``i`` its
+            index in the split), so that a study's intervals can resample goals as tag's resample
+            runners. ``episodes`` then holds each goal's episode.
         """
         queue = iter(range(len(self.goals)))
         slots: list[list | None] = [None] * len(self.envs)
@@ -214,6 +216,8 @@ class GoalEvaluation:
             "success_rate": float(np.mean([e["success"] for e in self.episodes])),
             "final_distance": float(np.mean([e["distance"] for e in self.episodes])),
             "caught_rate": float(np.mean([e["caught"] for e in self.episodes])),
+            **{f"success/goal_{i}": float(e["success"]) for i, e in enumerate(self.episodes)},
+            **{f"return/goal_{i}": float(e["return"]) for i, e in enumerate(self.episodes)},
         }
 
     def close(self) -> None:

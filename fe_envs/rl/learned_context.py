@@ -9,9 +9,6 @@ the agent's, so the policy's loss trains it end to end.
 
 Shape letters as in ``fe_envs.encoder``: f example sets (episodes), e examples, n input dim, m output dim,
 c context dim.
-
-``ContextNoise`` is the other thing here: a regulariser for the contexts the wrappers append
-(``--context-noise``).
 """
 
 from __future__ import annotations
@@ -213,56 +210,3 @@ def contexts_of_infos(net: ExampleSetTransformer, infos: Sequence[Mapping[str, A
     ex_x = torch.as_tensor(np.stack([x for x, _ in pairs]), device=device)
     ex_y = torch.as_tensor(np.stack([y for _, y in pairs]), device=device)
     return net(ex_x, ex_y)
-
-
-class ContextNoise:
-    """A Gaussian shift of each training episode's context, fixed for the episode (``--context-noise``).
-
-    A policy trained on a few hundred tasks can memorise each task's exact context vector and then act
-    badly on the vectors of tasks it never saw. Shifting every training episode's context by its own draw
-    leaves the policy only what survives the shift: with isotropic noise of std ``sigma``, the directions
-    along which training tasks differ by much more than ``sigma`` (the leading principal components).
-    The shift is in the units the policy sees: FunctionEncodingWrapper standardises the coefficients
-    (``normalize=True``, per dimension over the encoder's training functions), and the agents' running
-    statistics, where on, standardise every input. Evaluations see the true contexts.
-
-    The draw of slot ``i``'s ``k``-th episode depends only on ``(seed, i, k)``, so a resumed run that
-    replays its steps gets the same shifts, and no global generator is used.
-
-    Args:
-        n_envs: slots of the vector env.
-        obs_dim: length of the (flat) observation, whose last ``ctx_dim`` entries are the context.
-        ctx_dim: length of the context.
-        sigma: std of the shift (0: none).
-        seed: the run's seed.
-        device: where the shifts live.
-    """
-
-    def __init__(
-        self, n_envs: int, obs_dim: int, ctx_dim: int, sigma: float, seed: int, device: torch.device
-    ) -> None:
-        if not (np.isfinite(sigma) and sigma >= 0):
-            raise ValueError(f"the context noise must be a finite std >= 0, received {sigma!r}")
-        if sigma > 0 and not 0 < ctx_dim <= obs_dim:
-            raise ValueError(
-                f"context noise needs a context at the observation's tail, received ctx_dim={ctx_dim} "
-                f"of obs_dim={obs_dim} (use --context fe or oracle)"
-            )
-        self.sigma, self.seed, self.ctx_dim = float(sigma), int(seed), int(ctx_dim)
-        self.episodes = np.full(n_envs, -1, dtype=np.int64)  # each slot's current episode, from 0
-        self.shift = torch.zeros((n_envs, obs_dim), device=device)
-        self.start(range(n_envs))
-
-    def start(self, slots: Sequence[int]) -> None:
-        """New episodes in ``slots``: new shifts."""
-        for i in slots:
-            self.episodes[i] += 1
-            if self.sigma:
-                draw = np.random.default_rng([self.seed, int(i), int(self.episodes[i])]).standard_normal(
-                    self.ctx_dim
-                )
-                self.shift[i, -self.ctx_dim :] = torch.as_tensor(self.sigma * draw, dtype=torch.float32)
-
-    def __call__(self, obs: torch.Tensor, slots: slice | Sequence[int] = slice(None)) -> torch.Tensor:
-        """``obs`` (normalised, one row per slot in ``slots``) with the slots' current shifts."""
-        return obs + self.shift[slots] if self.sigma else obs

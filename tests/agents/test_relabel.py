@@ -158,6 +158,10 @@ def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
             np.mean([e["distance"] for e in evaluation.episodes])
         )
         assert result["caught_rate"] == np.mean([e["caught"] for e in evaluation.episodes])
+        per_goal = [result[f"success/goal_{i}"] for i in range(len(evaluation.episodes))]
+        assert per_goal == [float(e["success"]) for e in evaluation.episodes]
+        assert result["success_rate"] == pytest.approx(np.mean(per_goal))
+        assert f"success/goal_{len(evaluation.episodes)}" not in result
         # The context each episode saw was its own goal's.
         assert max(calls) == 4
         assert evaluation.run(act, seed=0) == result  # deterministic given the goals

@@ -143,3 +143,15 @@ def test_the_tag_records_run_at_the_cpu_scale_only():
     for scale in ("tiny", "paper"):
         assert set(scale_variants(scale)) == set(TAG_VARIANTS) - set(TAG_RECORD_SEEDS)
     assert {"none", "oracle", "fe", "transformer"} <= set(scale_variants("paper"))
+
+
+def test_the_retired_tag_records_keep_their_results_and_lose_their_flags():
+    import benchmarks.tag as tag
+    from benchmarks._output import ROOT
+
+    agent = (ROOT / "agents" / "ppo_continuous.py").read_text()
+    # The flags left the agent after git tag one-seed-records (which reproduces the runs).
+    for name in tag.TAG_RETIRED:
+        flag = next(a for a in tag.TAG_VARIANTS[name][1] if a.startswith("--context-"))
+        assert flag.removeprefix("--").replace("-", "_") not in agent
+        assert (ROOT / "benchmarks" / "results" / "finished" / "tag" / f"{name}__1.json").exists()
