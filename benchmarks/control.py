@@ -387,6 +387,8 @@ def report(runs: list[dict], out: Path) -> dict:
         entry: dict[str, Any] = {
             "study": STUDIES[name].__dict__ | {"hyperparameters": dict(STUDIES[name].hyperparameters)},
             "splits": splits,
+            # What the runs took: the study's budget, or a smaller --steps override.
+            "steps_run": sorted({r["steps"] for r in mine}),
             "seeds": {c: [r["seed"] for r in rs] for c, rs in by_context.items()},
             "iqm": {c: {s: iqm(v) for s, v in per.items()} for c, per in scores.items()},
             "comparisons": {},
@@ -463,11 +465,10 @@ def markdown(studies: dict) -> str:
     lines = ["# Off-the-shelf SB3 agents, wrapped (benchmarks/control.py)", ""]
     for name, entry in studies.items():
         study = STUDIES[name]
-        lines += [
-            f"## {name}: {study.algo} on {study.env_id}, {study.steps:,} steps "
-            f"({study.source} hyperparameters)",
-            "",
-        ]
+        budget = f"{study.steps:,} steps"
+        if entry.get("steps_run", [study.steps]) != [study.steps]:
+            budget = f"{', '.join(f'{s:,}' for s in entry['steps_run'])} steps (the study's: {study.steps:,})"
+        lines += [f"## {name}: {study.algo} on {study.env_id}, {budget} ({study.source} hyperparameters)", ""]
         lines += ["| context | seeds | " + " | ".join(f"{s} IQM [95 % CI]" for s in entry["splits"]) + " |"]
         lines += ["|---|---|" + "---|" * len(entry["splits"])]
         for context, per in entry["iqm"].items():
@@ -522,8 +523,11 @@ def main() -> None:
     studies = report(load_runs(out), out)
     expected = {name: len(STUDIES[name].contexts) * 3 for name in studies}
     payload = {
+        # Every context's 3 seeds, at the study's own budget.
         "complete": {
-            name: sum(len(v) for v in e["seeds"].values()) >= expected[name] for name, e in studies.items()
+            name: sum(len(v) for v in e["seeds"].values()) >= expected[name]
+            and e["steps_run"] == [STUDIES[name].steps]
+            for name, e in studies.items()
         },
         "studies": studies,
         "machine": machine(),
