@@ -466,7 +466,7 @@ def markdown(studies: dict) -> str:
     for name, entry in studies.items():
         study = STUDIES[name]
         budget = f"{study.steps:,} steps"
-        if entry.get("steps_run", [study.steps]) != [study.steps]:
+        if min(entry.get("steps_run", [study.steps])) < study.steps:  # PPO rounds up to whole rollouts
             budget = f"{', '.join(f'{s:,}' for s in entry['steps_run'])} steps (the study's: {study.steps:,})"
         lines += [f"## {name}: {study.algo} on {study.env_id}, {budget} ({study.source} hyperparameters)", ""]
         lines += ["| context | seeds | " + " | ".join(f"{s} IQM [95 % CI]" for s in entry["splits"]) + " |"]
@@ -526,7 +526,7 @@ def main() -> None:
         # Every context's 3 seeds, at the study's own budget.
         "complete": {
             name: sum(len(v) for v in e["seeds"].values()) >= expected[name]
-            and e["steps_run"] == [STUDIES[name].steps]
+            and min(e["steps_run"]) >= STUDIES[name].steps
             for name, e in studies.items()
         },
         "studies": studies,
