@@ -264,3 +264,64 @@ def test_the_paper_scale_command_runs_end_to_end_at_a_tiny_size(tmp_path, monkey
     fe = payload["models"]["fe_least_squares"]
     assert fe["config"]["hidden_size"] == 700 and fe["config"]["n_basis"] == 100
     assert all(np.isfinite(m["test_mse"]).all() for m in payload["models"].values())
+
+
+def payload_with(
+    mse: dict[str, tuple[float, float]], rollout: dict[str, float], partial: bool = False
+) -> dict:
+    """A result payload with the given (held-out, new-state) medians and 100-step rollout ratios."""
+
+    def summary(value: float) -> dict:
+        return {"median": value, "min": value, "max": value}
+
+    models = {
+        name: {
+            "label": name,
+            "test_mse": [test],
+            "test_mse_summary": summary(test),
+            "test_mse_new_states_summary": summary(new),
+            "ood_mse_summary": summary(2 * test),
+            "converged": {"converged": False, "last_fifth_gain": 0.1},
+            "steps_trained": [700],
+            "curve": {"steps": [700]},
+        }
+        for name, (test, new) in mse.items()
+    }
+    scale = {"functions_per_step": 10, "n_examples": 5000, "n_queries": 1000, "tf_examples": 200}
+    scale |= {"tf_queries": 200, "eval_examples": 5000}
+    return {
+        "meta": {"partial": partial},
+        "seeds": [0],
+        "scale": scale,
+        "models": models,
+        "rollout": {"error_at_horizon_to_mlp": rollout},
+    }
+
+
+def test_budget_summary_judges_each_goal_against_its_target():
+    from benchmarks.sysid.budgets import budget_summary, markdown
+
+    mse = {
+        "mlp": (0.25, 0.26),
+        "transformer": (0.1, 0.1),
+        "fe_inner_product": (0.08, 0.09),  # 0.8x: met at the target exactly; 0.9x at new states: missed
+        "fe_least_squares": (0.04, 0.06),  # 0.4x met, 0.6x missed
+        "fe_least_squares_equal": (0.01, 0.01),  # a control: never the best FE of its budget
+    }
+    rollout = {"mlp": 1.0, "transformer": 0.4, "fe_inner_product": 0.7, "fe_least_squares": 0.55}
+    rollout["fe_least_squares_equal"] = 0.1
+    summary = budget_summary(payload_with(mse, rollout, partial=True), "x.json")
+    goals = summary["goals"]
+    assert goals["inner_product_to_transformer"]["met"] is True
+    assert goals["inner_product_to_transformer_new_states"]["value"] == pytest.approx(0.9)
+    assert goals["inner_product_to_transformer_new_states"]["met"] is False
+    assert (
+        goals["least_squares_to_transformer"]["met"]
+        and not goals["least_squares_to_transformer_new_states"]["met"]
+    )
+    best = goals["best_fe_rollout_100_to_mlp"]
+    assert (best["model"], best["value"], best["met"]) == ("fe_least_squares", 0.55, False)
+    assert summary["partial"] is True and summary["steps_trained"] == 700
+    assert summary["per_step"]["points_per_step"]["fe"] == 60_000
+    table = markdown({"paper_data": summary})
+    assert "0.900 (missed)" in table and "| 700 | 1 | yes |" in table
