@@ -109,8 +109,22 @@ def tag_test_return(variant: str) -> float:
     return tag_return(variant, "test")
 
 
+def tag_held_out_difference(x: str, y: str) -> float:
+    """The paired IQM difference x − y on held-out runners, from tag.json's intervals."""
+    rows = result("tag.json")["intervals"]["paired"]
+    return next(r["difference"] for r in rows if (r["x"], r["y"], r["split"]) == (x, y, "test"))
+
+
 # (document, the text as written with {} for the figure, the figure from the JSON, its format)
 FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
+    ("README.md", "intervals): FE − none\n{} [", lambda: tag_held_out_difference("fe", "none"), "+.2f"),
+    ("README.md", "λ-0.1 FE − none {} [", lambda: tag_held_out_difference("fe_lambda", "none"), "+.2f"),
+    (
+        "README.md",
+        "transformer − λ-0.1 FE {} [",
+        lambda: tag_held_out_difference("transformer", "fe_lambda"),
+        "+.2f",
+    ),
     (
         "README.md",
         "the paper's function encoder (inner product) has {}×",
@@ -135,7 +149,12 @@ FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
     ("README.md", "lifts it to {} on held-out runners", lambda: tag_test_return("fe_lambda"), ".2f"),
     ("README.md", "({} on training ones)", lambda: tag_return("fe_lambda", "train"), ".2f"),
     ("README.md", "is the best on both ({} /", lambda: tag_return("transformer", "train"), ".2f"),
-    ("README.md", " / {}).\nOn Ms. Pac-Man", lambda: tag_test_return("transformer"), ".2f"),
+    (
+        "README.md",
+        " / {}).\nPaired over the 24 held-out runners",
+        lambda: tag_test_return("transformer"),
+        ".2f",
+    ),
     (
         "README.md",
         "DQN + FE reaches {} success on training goals",
@@ -159,8 +178,14 @@ FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
     ),
     (
         "docs/results.md",
-        "| {}× (0.988× with sampled dynamics)",
+        "| {}× (",
         lambda: result("env_speed.json")["fe/HalfCheetahHiP-v0"]["steps_ratio"],
+        ".3f",
+    ),
+    (
+        "docs/results.md",
+        " ({}× with sampled dynamics",
+        lambda: result("env_speed.json")["fe/HalfCheetahHiP-v0"]["steps_ratio_sampled_dynamics"],
         ".3f",
     ),
     (
