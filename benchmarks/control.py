@@ -153,14 +153,12 @@ def make_wrap(study: Study, context: str) -> Any:
     from fe_envs.wrappers import FunctionEncodingWrapper, TaskContextWrapper
     from fe_envs.wrappers.pretrained import load_pretrained
 
-    FollowingTaskContext = _following_task_context()
-
     scale = task_scale(study.env_id) if context == "oracle" else None
     # One shipped encoder for every env of the stack, not one load per env.
     encoder = load_pretrained(study.env_id) if context.startswith("fe") else None
 
     # Where the task changes within an episode the oracle is told the task in force, not the reset's.
-    oracle = FollowingTaskContext if "task_change_every" in study.env_kwargs else TaskContextWrapper
+    follow = "task_change_every" in study.env_kwargs
 
     def wrap(env: Any) -> Any:
         if context == "fe":
@@ -170,28 +168,10 @@ def make_wrap(study: Study, context: str) -> Any:
         if context == "fe_online_rls":
             return FunctionEncodingWrapper(env, encoder, source="online", **RLS)
         if context == "oracle":
-            return oracle(env, task_scale=scale)
+            return TaskContextWrapper(env, task_scale=scale, follow=follow)
         return env
 
     return wrap
-
-
-@functools.cache
-def _following_task_context() -> type:
-    from fe_envs.wrappers import TaskContextWrapper
-
-    class FollowingTaskContext(TaskContextWrapper):
-        """The oracle of an env whose task changes within an episode: the task of every step's info.
-
-        (``TaskContextWrapper`` holds the reset's task for the episode.)
-        """
-
-        def step(self, action: Any) -> tuple:
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            self._task = ((np.asarray(info["task"], np.float32) - self._mean) / self._std).astype(np.float32)
-            return self.observation(obs), reward, terminated, truncated, info
-
-    return FollowingTaskContext
 
 
 def env_kwargs(study: Study, context: str) -> dict[str, Any]:

@@ -19,7 +19,8 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
     For fe/HalfCheetahHiP the true hidden-parameter ratios, for fe/TagPO the one-hot adversary id (the
     paper's "OHE" baseline), for fe/MsPacmanGoal the scaled goal. The task is read from reset's info and
-    held for the episode.
+    held for the episode, or, with ``follow=True``, read again from every step's info (for envs whose
+    task changes within an episode: ``task_change_every`` / ``task_change_rate``).
 
     Args:
         env: an environment that reports ``info["task"]`` at reset and declares its space as
@@ -31,6 +32,8 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
             observation as ``(task - mean) / std``, standardised like the FE wrapper's coefficients, so
             that a comparison of the two measures information, not input scaling. None: the raw task
             (``info["task"]`` is always raw).
+        follow: after each step, take the task from that step's ``info["task"]`` (the task the step ran
+            under) instead of holding the reset's.
 
     Example:
         >>> import gymnasium as gym
@@ -43,9 +46,19 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
     """
 
     def __init__(
-        self, env: gym.Env, *, observation: str = "auto", task_scale: tuple[Any, Any] | None = None
+        self,
+        env: gym.Env,
+        *,
+        observation: str = "auto",
+        task_scale: tuple[Any, Any] | None = None,
+        follow: bool = False,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, observation=observation, task_scale=task_scale)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, observation=observation, task_scale=task_scale, follow=follow
+        )
+        if not isinstance(follow, bool):
+            raise TypeError(f"follow must be True or False; received {follow!r}")
+        self.follow = follow
         gym.ObservationWrapper.__init__(self, env)
         task_space = getattr(env.unwrapped, "task_space", None)
         if not isinstance(task_space, spaces.Box) or len(task_space.shape) != 1:
@@ -68,11 +81,24 @@ class TaskContextWrapper(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
             raise ValueError(
                 f"the oracle needs info['task'] at reset; {self.env.unwrapped} gave {sorted(info)}"
             )
-        task = np.asarray(info["task"], np.float32).reshape(-1)
+        self._set_task(info["task"])
+        return self.observation(obs), info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.follow:
+            if "task" not in info:
+                raise ValueError(
+                    f"follow=True needs info['task'] at every step; {self.env.unwrapped} gave none"
+                )
+            self._set_task(info["task"])
+        return self.observation(obs), reward, terminated, truncated, info
+
+    def _set_task(self, raw: Any) -> None:
+        task = np.asarray(raw, np.float32).reshape(-1)
         if task.shape != self._task.shape:
             raise ValueError(f"info['task'] has shape {task.shape}, expected {self._task.shape}")
         self._task = ((task - self._mean) / self._std).astype(np.float32)
-        return self.observation(obs), info
 
     def observation(self, observation: Any) -> Any:
         return self._layout.combine(observation, self._task)
