@@ -155,7 +155,10 @@ class StreamingCoefficients:
             per_point = 1 if self.encoder.layout == "per_output" else self.encoder.output_dim
             dof = max(self._weight * per_point - self.encoder.n_basis, 1e-12)
             precision = system * self._weight  # G_β + n_β λ I
-            diagonal = np.diagonal(np.linalg.pinv(precision, hermitian=True), axis1=-2, axis2=-1)
+            try:  # symmetric positive definite whenever λ > 0: an inverse, not an eigendecomposition
+                diagonal = np.diagonal(np.linalg.inv(precision), axis1=-2, axis2=-1)
+            except np.linalg.LinAlgError:  # singular: possible only with regularization = 0
+                diagonal = np.diagonal(np.linalg.pinv(precision, hermitian=True), axis1=-2, axis2=-1)
             return np.sqrt(np.maximum(rss / dof, 0.0)[..., None] * diagonal).astype(np.float32)
 
     @property
