@@ -6,6 +6,11 @@ Public beside the environments: each family's parameter table or assets (``cheet
 Modules with a leading underscore are this package's own.
 """
 
-from fe_envs.envs._contract import MAX_EXAMPLE_POINTS, MAX_FRAME_SKIP, MAX_THREADS
+from fe_envs.envs._contract import (
+    MAX_EXAMPLE_POINTS,
+    MAX_FRAME_SKIP,
+    MAX_STEPS_BETWEEN_TASK_CHANGES,
+    MAX_THREADS,
+)
 
-__all__ = ["MAX_EXAMPLE_POINTS", "MAX_FRAME_SKIP", "MAX_THREADS"]
+__all__ = ["MAX_EXAMPLE_POINTS", "MAX_FRAME_SKIP", "MAX_STEPS_BETWEEN_TASK_CHANGES", "MAX_THREADS"]
