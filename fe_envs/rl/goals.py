@@ -24,7 +24,9 @@ def split_goals(env_id: str, kwargs: Mapping[str, Any]) -> np.ndarray | None:
         return None
     from fe_envs.envs.pacman_goals import load_goal_set
 
-    return load_goal_set().select(kwargs.get("goal_set", "train"))
+    # Each step length has its own goal set (v2's 12-frame steps reach farther in 50 steps than v1's).
+    sub_steps = kwargs.get("sub_steps", gym.spec(env_id).kwargs.get("sub_steps", 1))
+    return load_goal_set(sub_steps).select(kwargs.get("goal_set", "train"))
 
 
 def evaluation_goals(env_id: str) -> dict[str, np.ndarray] | None:

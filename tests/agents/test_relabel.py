@@ -169,6 +169,13 @@ def test_the_evaluation_plays_every_goal_of_every_split_once() -> None:
     assert rl.evaluation_goals("fe/TagPO-v0") is None
 
 
+def test_each_step_length_evaluates_and_relabels_its_own_goal_set():
+    v1, v2 = rl.evaluation_goals("fe/MsPacmanGoal-v1"), rl.evaluation_goals("fe/MsPacmanGoal-v2")
+    assert {name: len(g) for name, g in v1.items()} == {"train": 108, "test": 36}
+    assert {name: len(g) for name, g in v2.items()} == {"train": 112, "test": 38}
+    np.testing.assert_array_equal(rl.split_goals("fe/MsPacmanGoal-v2", {}), load_goal_set(3).select("train"))
+
+
 @pytest.mark.parametrize("late_layers", [1, 3])
 def test_the_late_context_q_network_gives_the_papers_psi_head_for_shared_and_own_contexts(
     late_layers,
