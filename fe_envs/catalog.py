@@ -220,7 +220,8 @@ FAMILIES: tuple[Family, ...] = (
         registrations=(
             Registration("fe/MsPacmanGoal-v1", 50),
             Registration("fe/MsPacmanGoal-v0", 50, {"capture_steps": 0}),
-            # v2: the paper's 12-frame agent step (three 4-frame sub-steps), its own goal set and capture cost.
+            # v2: the paper's 12-frame agent step (three 4-frame sub-steps), its own goal set and capture
+            # cost.
             Registration("fe/MsPacmanGoal-v2", 50, {"sub_steps": 3}),
         ),
         n=2,
