@@ -31,7 +31,9 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from fe_envs.envs._contract import (
+    NO_TASK_CHANGE,
     STEP_BEFORE_RESET,
+    TaskChanges,
     check_n_example_points,
     check_reset_options,
     spawn_generators,
@@ -123,6 +125,20 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
       when it acted and its action.
     - on reset and step, `info["task"]`: one-hot of the runner's league index, shape `(L,)`
       (`(16,)` for v0, `(145,)` for v1), and `info["adversary_id"]`: that index as an `int`.
+    - with `task_change_every` or `task_change_rate`, on the step whose runner is the first new
+      one, `info["task_change"] = {"step": int, "task": float32 (L,)}`: the step's number in the
+      episode (1 for the first step after reset) and the new runner's one-hot (the key is absent
+      on every other step). That step's `function_sample`, `task` and `adversary_id` are the new
+      runner's; the reset's `function_data` describe the runner of the steps before the first
+      switch (`self.league.actions(i, x)` gives any runner's actions).
+
+    Within an episode the runner is fixed unless `task_change_every` (a schedule: the runner is
+    switched before steps N + 1, 2N + 1, ...) or `task_change_rate` (before each step after the
+    first with that probability) is given. The new runner is drawn uniformly from the other
+    runners of `adversary_set` (never the one it replaces), from a stream spawned from the
+    reset's seed apart from those of the reset's runner and examples: the episodes' first
+    runners and examples are those of the same seed without the option, and the switches replay
+    from `reset(seed=...)`. Both players keep their positions and velocities over a switch.
 
     ## Arguments
     | Parameter | Type | Default | Description |
@@ -131,6 +147,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     | `n_example_points` | `int` | `10_000` | `N` of `info["function_data"]`, at most 1 000 000 (16 MB); `0` turns it off. |
     | `render_mode` | `str` or `None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture of the arena (walls grey, tagger red, runner blue with its last 20 positions as a line); `"human"`: the same picture in a pygame window, at 10 frames per second. |
     | `league_version` | `str` | `"v0"` | The league played: `"v0"` or `"v1"` (see the table above). |
+    | `task_change_every` | `int` or `None` | `None` | switch the runner within an episode every N steps, 1 to 10⁹ (None: never) |
+    | `task_change_rate` | `float` | `0.0` | switch the runner before each step after the first with this probability, in [0, 1] (0: never; exclusive with `task_change_every`) |
 
     ## Registered Configurations
     - `fe/TagPO-v0`: `TagPOEnv()` with `max_episode_steps=50`. Other sets through keyword
@@ -144,22 +162,29 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
       `n_example_points` above 1 000 000 is refused.
       Since v1 exists, v0 keeps its league file, runners, split and shipped encoder (`tag_po.pt`):
       every v0 rollout is what it was; only `gym.make("fe/TagPO-v0")` now logs Gymnasium's
-      deprecation warning that a newer version exists.
+      deprecation warning that a newer version exists. The `task_change_every` and
+      `task_change_rate` options (the runner switched within an episode, off by default) and
+      `info["task_change"]` added.
     - v1: league v1 (145 runners: 121 training, 24 held out, chosen so that no held-out runner is
       a near-copy of a training runner or of its mirror image), large enough to test runners
       never trained against, with its own encoder (`tag_po_v1.pt`). Same game, physics, spaces
-      and rewards as v0; `info["task"]` has shape `(145,)`.
+      and rewards as v0; `info["task"]` has shape `(145,)`. Later, without changing any rollout
+      of valid inputs: the `task_change_every` and `task_change_rate` options (off by default).
 
     Args:
         adversary_set: Which runners `reset` draws from.
         n_example_points: Number of (position, action) examples in `info["function_data"]`.
         render_mode: `None`, `"rgb_array"` or `"human"`.
         league_version: Which shipped league the runners come from.
+        task_change_every: Steps between switches of the runner within an episode (None: never).
+        task_change_rate: Probability of a switch before each step after the first (0: never).
 
     Raises:
         ValueError: If `adversary_set` is not one of `ADVERSARY_SETS`, `league_version` not one
-            of `LEAGUE_VERSIONS`, `n_example_points` is not a non-negative integer or
-            `render_mode` is not in `metadata["render_modes"]`.
+            of `LEAGUE_VERSIONS`, `n_example_points` is not a non-negative integer,
+            `render_mode` is not in `metadata["render_modes"]`, `task_change_every` is not a
+            whole number from 1 to 10⁹, `task_change_rate` not a number in [0, 1], or both are
+            given.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
@@ -170,6 +195,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         n_example_points: int = 10_000,
         render_mode: str | None = None,
         league_version: str = "v0",
+        task_change_every: int | None = None,
+        task_change_rate: float = 0.0,
     ) -> None:
         if adversary_set not in ADVERSARY_SETS:
             raise ValueError(f"expected adversary_set in {ADVERSARY_SETS}, received {adversary_set!r}")
@@ -177,12 +204,15 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise ValueError(f"expected league_version in {LEAGUE_VERSIONS}, received {league_version!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"expected render_mode in {(None, *RENDER_MODES)}, received {render_mode!r}")
+        self.task_changes = TaskChanges(task_change_every, task_change_rate)
         EzPickle.__init__(
             self,
             adversary_set=adversary_set,
             n_example_points=n_example_points,
             render_mode=render_mode,
             league_version=league_version,
+            task_change_every=task_change_every,
+            task_change_rate=task_change_rate,
         )
         self.adversary_set = adversary_set
         self.league_version = league_version
@@ -201,6 +231,9 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._game = TagGame()
         self._adversary: int | None = None
         self._example_rng: np.random.Generator | None = None
+        self._change_rng: np.random.Generator | None = None
+        self._steps = 0
+        self._next_change = NO_TASK_CHANGE
         # The runner's latest positions, kept only when rendering.
         self._runner_path: deque[np.ndarray] = deque(maxlen=PATH_LENGTH)
         self._window = HumanWindow(_ENV_IDS[league_version], RENDER_FPS, scale=2)  # opens on the first frame
@@ -211,7 +244,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """Starts an episode against a runner from `adversary_set`.
 
         Args:
-            seed: Seeds both the runner draws and the example positions.
+            seed: Seeds the runner draws, the example positions and the switches.
             options: `{"adversary": i}` plays league runner `i` (`None` draws one).
 
         Returns:
@@ -223,12 +256,15 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         requested = self._requested_adversary(options)
         super().reset(seed=seed)
         if seed is not None or self._example_rng is None:
-            (self._example_rng,) = spawn_generators(seed, 1)
+            # Child 0 is the examples' stream with or without the second, the switches' (spawn keys).
+            self._example_rng, self._change_rng = spawn_generators(seed, 2)
         if requested is None:
             requested = self.adversary_ids[int(self.np_random.integers(len(self.adversary_ids)))]
         self._adversary = requested
         self._game.reset()
         self._runner_path.clear()
+        self._steps = 0
+        self._next_change = self.task_changes.next_change(1, self._change_rng)
         info = self._task_info()
         if self.n_example_points:
             x = self._example_rng.uniform(-1.0, 1.0, (self.n_example_points, 2)).astype(np.float32)
@@ -253,6 +289,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         if self._adversary is None:
             raise RuntimeError(STEP_BEFORE_RESET)
         tagger_action = validate_action(action)
+        self._steps += 1
+        change = self._switch_runner() if self._steps == self._next_change else None
         runner_pos = self._game.pos[1].astype(np.float32)
         runner_action = self.league.actions(self._adversary, runner_pos[None])[0]
         if self.render_mode is not None:
@@ -260,6 +298,8 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         gap = self._game.step(tagger_action, runner_action.astype(np.float64))
         info = self._task_info()
         info["function_sample"] = {"x": runner_pos, "y": runner_action}
+        if change is not None:
+            info["task_change"] = change
         if self.render_mode == "human":
             self.render()
         return self._observation(), -REWARD_SCALE * gap, False, False, info
@@ -298,6 +338,14 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
                 f"{index}; use adversary_set='all' to play any runner"
             )
         return int(index)
+
+    def _switch_runner(self) -> dict[str, Any]:
+        """Draws another runner of `adversary_set` (the switches' stream), schedules the next switch."""
+        assert self._adversary is not None and self._change_rng is not None
+        others = [i for i in self.adversary_ids if i != self._adversary] or [self._adversary]
+        self._adversary = others[int(self._change_rng.integers(len(others)))]
+        self._next_change = self.task_changes.next_change(self._steps, self._change_rng)
+        return {"step": self._steps, "task": self._task_info()["task"]}
 
     def _task_info(self) -> dict[str, Any]:
         assert self._adversary is not None
