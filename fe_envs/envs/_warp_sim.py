@@ -66,9 +66,14 @@ class WarpWorlds:
         self._graph = None
         self._stock = model
         self._scratch: mjw.Data | None = None
+        # Set when DeviceTasks wrote the batched fields on the device: _host must be read back before use.
+        self.host_copy_stale = False
 
     def set_worlds(self, worlds: Sequence[int], models: Sequence[mujoco.MjModel]) -> None:
         """Copies each compiled model's per-world constants into its world's slot."""
+        if self.host_copy_stale:
+            self._host = {name: getattr(self.model, name).numpy() for name in PER_WORLD_FIELDS}
+            self.host_copy_stale = False
         for name, host in self._host.items():
             for world, model in zip(worlds, models, strict=True):
                 host[world] = np.asarray(getattr(model, name)).reshape(host.shape[1:])
@@ -135,3 +140,372 @@ class WarpWorlds:
             next_qpos[rows] = scratch.qpos.numpy().reshape(chunk, self.nworld, -1)[:k]
             next_qvel[rows] = scratch.qvel.numpy().reshape(chunk, self.nworld, -1)[:k]
         return next_qpos, next_qvel
+
+
+# ---------------------------------------------------------------------------------------------------------
+# New tasks on the device: the compiler's geometry and inertia rules as one Warp kernel, then set_const.
+
+CAPSULE = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+# The derived fields the kernel below writes; set_const derives the rest of PER_WORLD_FIELDS from them.
+TASK_FIELDS = (
+    "geom_size",
+    "geom_pos",
+    "body_pos",
+    "body_mass",
+    "body_ipos",
+    "body_iquat",
+    "body_inertia",
+    "geom_friction",
+    "actuator_gear",
+)
+
+
+class AffineGeometry:
+    """geom_size, geom_pos and body_pos as affine functions of the parameter ratios, fitted to compiles.
+
+    The model builder moves and stretches geoms and bodies linearly in each length ratio (the cheetah's
+    rule: a capsule's half-length, its offset and its child's position scale with its ratio; the torso's
+    ends and the thighs' x with the torso's). The table ``const + lin @ ratios`` is fitted from one compile
+    per parameter (ratio 2, the others 1) and checked against a compile at other ratios, so a builder
+    whose rule is not affine is refused at construction instead of giving wrong bodies.
+
+    Args:
+        build: ratios (p,) -> compiled ``MjModel`` of that task.
+        n_params: p, the number of ratios.
+        check_ratios: a ratio vector to check the fit at.
+
+    Raises:
+        ValueError: if the geometry is not affine in the ratios, or geom or body orientations change.
+    """
+
+    FIELDS = ("geom_size", "geom_pos", "body_pos")
+    FIXED = ("geom_quat", "body_quat", "geom_type", "geom_bodyid", "body_parentid")
+
+    def __init__(self, build, n_params: int, check_ratios: np.ndarray) -> None:
+        ones = np.ones(n_params)
+        base = build(ones)
+        self.model = base
+        f1 = self._flat(base)
+        lin = np.zeros((f1.size, n_params))
+        for j in range(n_params):
+            ratios = ones.copy()
+            ratios[j] = 2.0
+            lin[:, j] = self._flat(build(ratios)) - f1
+        self.const = f1 - lin.sum(axis=1)
+        self.lin = lin
+        check = build(np.asarray(check_ratios, dtype=np.float64))
+        error = np.abs(self.const + lin @ check_ratios - self._flat(check)).max()
+        if error > 1e-9:
+            raise ValueError(
+                f"the model's geom sizes and positions are not affine in its ratios (fit error {error:.3g} m "
+                "at a check task, expected <= 1e-9): tasks cannot be derived on the device"
+            )
+        for name in self.FIXED:
+            if not np.array_equal(getattr(check, name), getattr(base, name)):
+                raise ValueError(f"{name} changes with the ratios: tasks cannot be derived on the device")
+
+    def _flat(self, model: mujoco.MjModel) -> np.ndarray:
+        return np.concatenate(
+            [np.asarray(getattr(model, name), dtype=np.float64).ravel() for name in self.FIELDS]
+        )
+
+
+@wp.func
+def _quat_mul(a: wp.vec4d, b: wp.vec4d) -> wp.vec4d:
+    # MuJoCo's quaternion layout (w, x, y, z), Hamilton product a * b.
+    return wp.vec4d(
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    )
+
+
+@wp.func
+def _quat_mat(q: wp.vec4d) -> wp.mat33d:
+    # Rotation matrix of a unit quaternion (w, x, y, z); its columns are the rotated axes.
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    one, two = wp.float64(1.0), wp.float64(2.0)
+    return wp.mat33d(
+        one - two * (y * y + z * z), two * (x * y - w * z), two * (x * z + w * y),
+        two * (x * y + w * z), one - two * (x * x + z * z), two * (y * z - w * x),
+        two * (x * z - w * y), two * (y * z + w * x), one - two * (x * x + y * y),
+    )  # fmt: skip
+
+
+@wp.func
+def _eig3(full: wp.mat33d):
+    """Eigenvalues (decreasing) and eigenframe quaternion of a symmetric 3x3 matrix, as the compiler finds them.
+
+    Jacobi rotations accumulated in a quaternion, each zeroing the largest off-diagonal element (built from
+    the half-angle tangent, accurate for small angles), until it is within 4e-15 of the largest element;
+    then the eigenvalues sorted by quarter turns about the third axis. The same procedure as MuJoCo's
+    compiler (``mjuu_eig3``), so the same frame: an eigenframe is unique only up to its axes' signs.
+    """
+    scale = wp.float64(0.0)
+    for i in range(3):
+        for j in range(3):
+            scale = wp.max(scale, wp.abs(full[i, j]))
+    tol = scale * wp.float64(4e-15)
+    q = wp.vec4d(wp.float64(1.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+    eig = wp.vec3d()
+    for _it in range(500):
+        v = _quat_mat(q)
+        d = wp.transpose(v) * full * v
+        eig = wp.vec3d(d[0, 0], d[1, 1], d[2, 2])
+        # Warp mutates a variable in a loop only if it was declared with its type: int(...), not a literal.
+        rk, ck, rotk = int(1), int(2), int(0)  # noqa: UP018
+        if wp.abs(d[0, 1]) > wp.abs(d[0, 2]) and wp.abs(d[0, 1]) > wp.abs(d[1, 2]):
+            rk, ck, rotk = 0, 1, 2
+        elif wp.abs(d[0, 2]) > wp.abs(d[1, 2]):
+            rk, ck, rotk = 0, 2, 1
+        off = d[rk, ck]
+        if wp.abs(off) <= tol:
+            break
+        tau = (d[ck, ck] - d[rk, rk]) / (wp.float64(2.0) * off)
+        t = wp.float64(0.0)
+        if tau >= wp.float64(0.0):
+            t = wp.float64(1.0) / (tau + wp.sqrt(wp.float64(1.0) + tau * tau))
+        else:
+            t = wp.float64(-1.0) / (-tau + wp.sqrt(wp.float64(1.0) + tau * tau))
+        h = t / (wp.float64(1.0) + wp.sqrt(wp.float64(1.0) + t * t))  # tan(angle / 2)
+        c = wp.float64(1.0) / wp.sqrt(wp.float64(1.0) + h * h)
+        turn = wp.vec4d(c, wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+        if rotk == 1:
+            turn[2] = h * c
+        elif rotk == 0:
+            turn[1] = -h * c
+        else:
+            turn[3] = -h * c
+        q = wp.normalize(_quat_mul(q, turn))
+    eps = scale * wp.float64(1e-12)
+    half = wp.float64(0.707106781186548)
+    for j in range(3):
+        j1 = j % 2
+        if eig[j1] + eps < eig[j1 + 1]:
+            swap = eig[j1]
+            eig[j1] = eig[j1 + 1]
+            eig[j1 + 1] = swap
+            turn = wp.vec4d(half, wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+            turn[(j1 + 2) % 3 + 1] = half
+            q = wp.normalize(_quat_mul(q, turn))
+    return eig, q
+
+
+@wp.func
+def _affine(
+    offset: wp.array(dtype=wp.float64),
+    lin: wp.array2d(dtype=wp.float64),
+    r: wp.array2d(dtype=wp.float64),
+    k: int,
+    row: int,
+) -> wp.float64:
+    # Row `row` of the affine table at task k: offset + lin @ ratios.
+    value = offset[row]
+    for j in range(lin.shape[1]):
+        value += lin[row, j] * r[k, j]
+    return value
+
+
+@wp.func
+def _capsule(radius: wp.float64, half: wp.float64, density: wp.float64):
+    # The compiler's capsule: a cylinder of height 2 * half and two hemispheres; mass and the diagonal
+    # inertia about its centre in its own frame (axis z).
+    two, three, five = wp.float64(2.0), wp.float64(3.0), wp.float64(5.0)
+    r2, height = radius * radius, two * half
+    cylinder = density * wp.float64(wp.pi) * r2 * height
+    sphere = density * wp.float64(4.0) * wp.float64(wp.pi) * r2 * radius / three
+    across = cylinder * (three * r2 + height * height) / wp.float64(12.0) + sphere * (
+        two * r2 / five + height * height / wp.float64(4.0) + three * height * radius / wp.float64(8.0)
+    )
+    along = cylinder * r2 / two + sphere * two * r2 / five
+    return cylinder + sphere, wp.vec3d(across, across, along)
+
+
+@wp.func
+def _affine3(
+    offset: wp.array(dtype=wp.float64),
+    lin: wp.array2d(dtype=wp.float64),
+    r: wp.array2d(dtype=wp.float64),
+    k: int,
+    element: int,
+) -> wp.vec3d:
+    # Element `element` (3 rows) of the table: geom g's size is element g, its pos ngeom + g, body b's pos
+    # 2 ngeom + b.
+    return wp.vec3d(
+        _affine(offset, lin, r, k, 3 * element),
+        _affine(offset, lin, r, k, 3 * element + 1),
+        _affine(offset, lin, r, k, 3 * element + 2),
+    )
+
+
+@wp.kernel
+def _derive_tasks(
+    worlds: wp.array(dtype=int),
+    ratios: wp.array2d(dtype=wp.float64),
+    offset: wp.array(dtype=wp.float64),
+    lin: wp.array2d(dtype=wp.float64),
+    geom_density: wp.array(dtype=wp.float64),
+    geom_quat0: wp.array(dtype=wp.vec4d),
+    body_geomadr: wp.array(dtype=int),
+    body_geomnum: wp.array(dtype=int),
+    friction0: wp.array(dtype=wp.vec3d),
+    friction_column: int,
+    gear0: wp.array2d(dtype=wp.float64),
+    gear_column: wp.array(dtype=int),
+    total_mass: wp.float64,
+    # outputs: the world's slots of the batched model fields
+    geom_size: wp.array2d(dtype=wp.vec3),
+    geom_pos: wp.array2d(dtype=wp.vec3),
+    body_pos: wp.array2d(dtype=wp.vec3),
+    body_mass: wp.array2d(dtype=float),
+    body_ipos: wp.array2d(dtype=wp.vec3),
+    body_iquat: wp.array2d(dtype=wp.quat),
+    body_inertia: wp.array2d(dtype=wp.vec3),
+    geom_friction: wp.array2d(dtype=wp.vec3),
+    actuator_gear: wp.array2d(dtype=wp.spatial_vector),
+):
+    k = wp.tid()
+    w = worlds[k]
+    ngeom, nbody = geom_quat0.shape[0], body_geomadr.shape[0]
+    # Rows of the affine table: geom_size, then geom_pos, then body_pos, 3 per element.
+    for g in range(ngeom):
+        geom_size[w, g] = wp.vec3(_affine3(offset, lin, ratios, k, g))
+        geom_pos[w, g] = wp.vec3(_affine3(offset, lin, ratios, k, ngeom + g))
+        f = friction0[g]
+        geom_friction[w, g] = wp.vec3(wp.vec3d(f[0] * ratios[k, friction_column], f[1], f[2]))
+    for b in range(nbody):
+        body_pos[w, b] = wp.vec3(_affine3(offset, lin, ratios, k, 2 * ngeom + b))
+    # mj_setTotalmass: every body's mass and inertia scaled by total_mass / (the compiled total).
+    compiled = wp.float64(0.0)
+    for b in range(1, nbody):
+        for g in range(body_geomadr[b], body_geomadr[b] + body_geomnum[b]):
+            size = _affine3(offset, lin, ratios, k, g)
+            mass, inertia = _capsule(size[0], size[1], geom_density[g])
+            compiled += mass
+    scale = total_mass / compiled
+    for b in range(1, nbody):
+        adr, num = body_geomadr[b], body_geomnum[b]
+        if num == 1:
+            # One geom: the body's inertial frame is the geom's frame.
+            size = _affine3(offset, lin, ratios, k, adr)
+            mass, inertia = _capsule(size[0], size[1], geom_density[adr])
+            body_mass[w, b] = float(mass * scale)
+            body_ipos[w, b] = wp.vec3(_affine3(offset, lin, ratios, k, ngeom + adr))
+            q = geom_quat0[adr]
+            body_iquat[w, b] = wp.quat(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+            body_inertia[w, b] = wp.vec3(inertia * scale)
+        else:
+            # Several: their centre of mass, the summed inertia about it (each geom's rotated into the body
+            # frame plus m (|d|² I - d dᵀ)), then its principal axes.
+            mass = wp.float64(0.0)
+            com = wp.vec3d()
+            for g in range(adr, adr + num):
+                size = _affine3(offset, lin, ratios, k, g)
+                m, inertia = _capsule(size[0], size[1], geom_density[g])
+                mass += m
+                com += m * _affine3(offset, lin, ratios, k, ngeom + g)
+            com = com / mass
+            full = wp.mat33d()
+            for g in range(adr, adr + num):
+                size = _affine3(offset, lin, ratios, k, g)
+                m, inertia = _capsule(size[0], size[1], geom_density[g])
+                rot = _quat_mat(geom_quat0[g])
+                d = _affine3(offset, lin, ratios, k, ngeom + g) - com
+                full += rot * wp.diag(inertia) * wp.transpose(rot)
+                full += m * (wp.dot(d, d) * wp.identity(3, dtype=wp.float64) - wp.outer(d, d))
+            eig, q = _eig3(full)
+            body_mass[w, b] = float(mass * scale)
+            body_ipos[w, b] = wp.vec3(com)
+            body_iquat[w, b] = wp.quat(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+            body_inertia[w, b] = wp.vec3(eig * scale)
+    for a in range(gear0.shape[0]):
+        ratio = wp.float64(1.0)
+        if gear_column[a] >= 0:
+            ratio = ratios[k, gear_column[a]]
+        actuator_gear[w, a] = wp.spatial_vector(
+            float(gear0[a, 0] * ratio), float(gear0[a, 1]), float(gear0[a, 2]),
+            float(gear0[a, 3]), float(gear0[a, 4]), float(gear0[a, 5]),
+        )  # fmt: skip
+
+
+class DeviceTasks:
+    """Gives worlds new tasks on the device: the compiler's rules as one kernel, then ``set_const``.
+
+    For a model whose geoms (of its moving bodies) are capsules sized and placed affinely in the ratios
+    (:class:`AffineGeometry`), with masses from density scaled to ``total_mass`` (``mj_setTotalmass``),
+    sliding friction scaled by ratio ``friction_column`` and each actuator's gear by ratio
+    ``gear_columns[a]`` (-1: fixed). The kernel writes ``TASK_FIELDS``; MjWarp's ``set_const`` then
+    recomputes subtree masses, bounds, ``*_invweight0``, ``actuator_acc0`` and the camera and light
+    references of every world, as ``mj_setConst`` does after a compile. No host MuJoCo call per world.
+
+    Args:
+        worlds: the batch to write into.
+        geometry: the affine geometry (its ``model`` is the ratio-1 compile).
+        geom_density: (ngeom,) density of each geom.
+        friction_column, gear_columns: which ratio scales friction and each gear.
+        total_mass: the mass every task's bodies are scaled to.
+
+    Raises:
+        ValueError: if a moving body has a geom that is not a capsule, or no geom.
+    """
+
+    def __init__(
+        self,
+        worlds: WarpWorlds,
+        geometry: AffineGeometry,
+        geom_density: np.ndarray,
+        friction_column: int,
+        gear_columns: Sequence[int],
+        total_mass: float,
+    ) -> None:
+        model = geometry.model
+        moving = model.geom_bodyid > 0
+        if (model.geom_type[moving] != CAPSULE).any() or (model.body_geomnum[1:] == 0).any():
+            raise ValueError("device tasks need every moving body to have geoms, all capsules")
+        self.worlds = worlds
+        self.n_params = geometry.lin.shape[1]
+        self.total_mass = float(total_mass)
+        self.friction_column = int(friction_column)
+        with wp.ScopedDevice(worlds.device):
+            self._tables = dict(
+                offset=wp.array(geometry.const, dtype=wp.float64),
+                lin=wp.array(geometry.lin, dtype=wp.float64),
+                geom_density=wp.array(np.asarray(geom_density, dtype=np.float64), dtype=wp.float64),
+                geom_quat0=wp.array(model.geom_quat, dtype=wp.vec4d),
+                body_geomadr=wp.array(model.body_geomadr, dtype=int),
+                body_geomnum=wp.array(model.body_geomnum, dtype=int),
+                friction0=wp.array(model.geom_friction, dtype=wp.vec3d),
+                gear0=wp.array(model.actuator_gear, dtype=wp.float64),
+                gear_column=wp.array(np.asarray(gear_columns, dtype=np.int32), dtype=int),
+            )
+
+    def set_tasks(self, worlds: np.ndarray, ratios: np.ndarray) -> None:
+        """Gives ``worlds`` (k,) the tasks ``ratios`` (k, p): their constants, then every derived one.
+
+        ``ratios`` may be a host array or a Warp float64 array on the device.
+        """
+        w = self.worlds
+        if len(worlds) == 0:
+            return
+        t = self._tables
+        with wp.ScopedDevice(w.device):
+            if not isinstance(ratios, wp.array):
+                ratios = wp.array(np.asarray(ratios, dtype=np.float64), dtype=wp.float64)
+            index = wp.array(np.asarray(worlds, dtype=np.int32), dtype=int)
+            m = w.model
+            wp.launch(
+                _derive_tasks,
+                dim=len(worlds),
+                inputs=[
+                    index, ratios, t["offset"], t["lin"], t["geom_density"], t["geom_quat0"],
+                    t["body_geomadr"], t["body_geomnum"], t["friction0"], self.friction_column,
+                    t["gear0"], t["gear_column"], wp.float64(self.total_mass),
+                ],
+                outputs=[
+                    m.geom_size, m.geom_pos, m.body_pos, m.body_mass, m.body_ipos, m.body_iquat,
+                    m.body_inertia, m.geom_friction, m.actuator_gear,
+                ],
+            )  # fmt: skip
+            mjw.set_const(m, w.data)
+        w.host_copy_stale = True

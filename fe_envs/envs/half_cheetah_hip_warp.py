@@ -25,7 +25,7 @@ from fe_envs.envs._contract import (
     check_size,
     spawn_generators,
 )
-from fe_envs.envs.cheetah_model import CheetahModelBuilder, TransitionSimulator
+from fe_envs.envs.cheetah_model import TOTAL_MASS, CheetahModelBuilder, TransitionSimulator
 from fe_envs.envs.half_cheetah_hip import RESET_OPTIONS, load_state_pool
 
 # A world whose velocities pass this is treated as diverged, as MuJoCo C treats |qacc| > mjMAXVAL.
@@ -90,8 +90,20 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     ``max_episode_steps`` (int >= 1 or None: 1000 when made through ``gym.make_vec``), and the CPU env's
     ``ranges``, ``n_example_points``, ``n_threads``, ``frame_skip`` (with the same limits),
     ``forward_reward_weight``,
-    ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults, and ``examples_on_device``
-    (bool, default False; see above). Rendering is not supported.
+    ``ctrl_cost_weight`` and ``reset_noise_scale`` with the same defaults, ``examples_on_device``
+    (bool or None, default None: the value of ``tasks_on_device``; see above) and ``tasks_on_device``
+    (bool, default False; see New Tasks on the Device). Rendering is not supported.
+
+    ## New Tasks on the Device
+    By default a world's new task is compiled on the host with MjSpec (≈ 3 ms a world) and copied into
+    its slots. With ``tasks_on_device=True`` the tasks are still drawn from the same seeded streams (so
+    ``info["task"]``, start states and example inputs are unchanged), but the reset worlds' model fields are
+    derived on the device by one Warp kernel applying the compiler's rules in float64 (geometry affine in
+    the ratios, fitted to compiles and checked at construction; capsule masses and inertias from density,
+    the torso's principal axes, ``mj_setTotalmass``; friction and gears), then MjWarp's ``set_const``
+    (subtree masses, bounds, ``*_invweight0``, ``actuator_acc0``): no host MuJoCo call per world. Tested
+    field by field against MjSpec compiles: the kernel's fields equal them rounded to float32, the
+    ``set_const`` ones agree to 2e-6 of each field's scale. Examples are then simulated on the device.
 
     ## Registered Configurations
     ``gym.make_vec("fe/HalfCheetahHiP-Warp-v0", num_envs=N, device="cuda")`` (``device="auto"``, the
@@ -103,6 +115,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     ## Version History
     - v0: initial release. Later: sizes out of range are refused (``num_envs`` above 1 000 000, the
       CPU env's limits), and ``n_threads`` 0 or negative is no longer read as the default.
+      ``tasks_on_device`` (default False, today's behaviour) makes new tasks on the device.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -119,7 +132,8 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         forward_reward_weight: float = 1.0,
         ctrl_cost_weight: float = 0.1,
         reset_noise_scale: float = 0.1,
-        examples_on_device: bool = False,
+        examples_on_device: bool | None = None,
+        tasks_on_device: bool = False,
         **kwargs: Any,
     ) -> None:
         check_keywords("HalfCheetahHiPWarpVectorEnv", kwargs, ())
@@ -142,6 +156,15 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
         self.n_example_points = n_example_points
+        self.tasks_on_device = bool(tasks_on_device)
+        if examples_on_device is None:
+            examples_on_device = self.tasks_on_device
+        if self.tasks_on_device and not examples_on_device and n_example_points > 0:
+            # The host simulator needs each world's compiled MjModel, which the device path never builds.
+            raise ValueError(
+                "tasks_on_device=True simulates the examples on the device: expected examples_on_device "
+                f"True or None (or n_example_points=0), received examples_on_device={examples_on_device!r}"
+            )
         self.examples_on_device = bool(examples_on_device)
         self._ranges = params.make_ranges(ranges)
         self._forward_reward_weight = forward_reward_weight
@@ -153,6 +176,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         self.dt = stock.opt.timestep * frame_skip
         self._simulator = TransitionSimulator(frame_skip, n_threads or 1)
         self.worlds = WarpWorlds(stock, num_envs, device, frame_skip)
+        self._device_tasks = _device_tasks(self._builder, self.worlds) if self.tasks_on_device else None
         self.device = device
         self.hidden_param_names: tuple[str, ...] = params.NAMES
         big = np.finfo(np.float64).max
@@ -292,21 +316,26 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     def _reset_worlds(self, mask: np.ndarray, exact: np.ndarray | None) -> dict[str, Any]:
         """Draws the masked worlds' tasks and start states exactly as the CPU env's ``reset`` does."""
         worlds = np.flatnonzero(mask)
-        models, qpos, qvel = [], [], []
+        models, tasks, qpos, qvel = [], [], [], []
         n = self.n_example_points
         data_x = np.zeros((self.num_envs, n, 23))
         scale = self._reset_noise_scale
         for i in worlds:
             sampled = self._ranges.sample(self._task_rngs[i])  # advances on every reset, as on the CPU
             ratios = sampled if exact is None else exact[i]
-            models.append(self._builder.build(ratios))
+            if self._device_tasks is None:
+                models.append(self._builder.build(ratios))
+            tasks.append(ratios)
             self._tasks[i] = ratios.astype(np.float32)
             rng = self._rngs[i]
             qpos.append(self._init_qpos + rng.uniform(low=-scale, high=scale, size=len(self._init_qpos)))
             qvel.append(self._init_qvel + scale * rng.standard_normal(len(self._init_qvel)))
             if n > 0:
                 data_x[i] = _example_inputs(n, self._data_rngs[i])
-        self.worlds.set_worlds(worlds, models)
+        if self._device_tasks is None:
+            self.worlds.set_worlds(worlds, models)
+        else:
+            self._device_tasks.set_tasks(worlds, np.array(tasks).reshape(len(worlds), len(params.NAMES)))
         self.worlds.reset_worlds(mask, np.array(qpos), np.array(qvel))
         all_qpos, all_qvel = self.worlds.state()
         self._obs = self._obs.copy()
@@ -338,6 +367,25 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         next_qpos, next_qvel = self.worlds.one_step_from(qpos, x[..., 8:17], x[..., 17:])
         y = np.concatenate([next_qpos[..., 1:], next_qvel], axis=2) - x[..., :17]
         return y.transpose(1, 0, 2)
+
+
+def _device_tasks(builder: CheetahModelBuilder, worlds: Any) -> Any:
+    """The cheetah's compile rules on the device (``_warp_sim.DeviceTasks``), checked against MjSpec."""
+    from fe_envs.envs._warp_sim import AffineGeometry, DeviceTasks
+
+    # The fit is checked at a task away from the fitting points (every ratio moved, lengths included).
+    geometry = AffineGeometry(builder.build, len(params.NAMES), np.linspace(0.6, 1.4, len(params.NAMES)))
+    model = geometry.model
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(model.ngeom)]
+    density = {geom.name: geom.density for geom in builder.spec.geoms}
+    return DeviceTasks(
+        worlds,
+        geometry,
+        np.array([density[name] for name in names]),
+        params.INDEX["friction"],
+        range(params.GEARS.start, params.GEARS.stop),
+        TOTAL_MASS,
+    )
 
 
 def _example_inputs(n: int, rng: np.random.Generator) -> np.ndarray:
