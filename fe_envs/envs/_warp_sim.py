@@ -64,6 +64,8 @@ class WarpWorlds:
             self.data = mjw.put_data(model, mujoco.MjData(model), nworld=nworld)
         self._host = {name: getattr(self.model, name).numpy() for name in PER_WORLD_FIELDS}
         self._graph = None
+        self._reset_graph = None
+        self._reset_mask: wp.array | None = None
         self._stock = model
         self._scratch: mjw.Data | None = None
         # Set when DeviceTasks wrote the batched fields on the device: _host must be read back before use.
@@ -82,7 +84,15 @@ class WarpWorlds:
     def reset_worlds(self, mask: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Resets the masked worlds as ``mj_resetData`` does, then sets their qpos (k, nq), qvel (k, nv)."""
         with wp.ScopedDevice(self.device):
-            mjw.reset_data(self.model, self.data, reset=wp.array(mask, dtype=bool))
+            if self._reset_graph is None:
+                # mjw.reset_data builds its kernels anew on every call (≈ 70 ms of Python on this CPU):
+                # captured once, with the mask in a persistent array, a reset is one graph launch.
+                self._reset_mask = wp.zeros(self.nworld, dtype=bool)
+                with wp.ScopedCapture() as capture:
+                    mjw.reset_data(self.model, self.data, reset=self._reset_mask)
+                self._reset_graph = capture.graph
+            self._reset_mask.assign(np.asarray(mask, dtype=bool))
+            wp.capture_launch(self._reset_graph)
         all_qpos, all_qvel = self.data.qpos.numpy(), self.data.qvel.numpy()
         all_qpos[mask], all_qvel[mask] = qpos, qvel
         self.data.qpos.assign(all_qpos)
@@ -341,6 +351,7 @@ def _affine3(
 
 @wp.kernel
 def _derive_tasks(
+    count: wp.array(dtype=int),
     worlds: wp.array(dtype=int),
     ratios: wp.array2d(dtype=wp.float64),
     offset: wp.array(dtype=wp.float64),
@@ -366,6 +377,8 @@ def _derive_tasks(
     actuator_gear: wp.array2d(dtype=wp.spatial_vector),
 ):
     k = wp.tid()
+    if k >= count[0]:  # launched over every world, captured once: only the first count[0] are reset
+        return
     w = worlds[k]
     ngeom, nbody = geom_quat0.shape[0], body_geomadr.shape[0]
     # Rows of the affine table: geom_size, then geom_pos, then body_pos, 3 per element.
@@ -479,33 +492,54 @@ class DeviceTasks:
                 gear0=wp.array(model.actuator_gear, dtype=wp.float64),
                 gear_column=wp.array(np.asarray(gear_columns, dtype=np.int32), dtype=int),
             )
+        self._graph = None
 
     def set_tasks(self, worlds: np.ndarray, ratios: np.ndarray) -> None:
         """Gives ``worlds`` (k,) the tasks ``ratios`` (k, p): their constants, then every derived one.
 
-        ``ratios`` may be a host array or a Warp float64 array on the device.
+        The kernel and ``set_const`` run as one graph captured at the first call (their Python launch
+        overhead is most of their cost on a CPU); the worlds and ratios go in through persistent arrays.
         """
         w = self.worlds
-        if len(worlds) == 0:
+        k = len(worlds)
+        if k == 0:
             return
-        t = self._tables
+        ratios = np.asarray(ratios, dtype=np.float64)
+        if ratios.shape != (k, self.n_params):
+            raise ValueError(f"expected ratios of shape {(k, self.n_params)}, received {ratios.shape}")
         with wp.ScopedDevice(w.device):
-            if not isinstance(ratios, wp.array):
-                ratios = wp.array(np.asarray(ratios, dtype=np.float64), dtype=wp.float64)
-            index = wp.array(np.asarray(worlds, dtype=np.int32), dtype=int)
-            m = w.model
-            wp.launch(
-                _derive_tasks,
-                dim=len(worlds),
-                inputs=[
-                    index, ratios, t["offset"], t["lin"], t["geom_density"], t["geom_quat0"],
-                    t["body_geomadr"], t["body_geomnum"], t["friction0"], self.friction_column,
-                    t["gear0"], t["gear_column"], wp.float64(self.total_mass),
-                ],
-                outputs=[
-                    m.geom_size, m.geom_pos, m.body_pos, m.body_mass, m.body_ipos, m.body_iquat,
-                    m.body_inertia, m.geom_friction, m.actuator_gear,
-                ],
-            )  # fmt: skip
-            mjw.set_const(m, w.data)
+            if self._graph is None:
+                self._count = wp.zeros(1, dtype=int)
+                self._worlds = wp.zeros(w.nworld, dtype=int)
+                self._ratios = wp.ones((w.nworld, self.n_params), dtype=wp.float64)
+                with wp.ScopedCapture() as capture:
+                    self._launch()
+                self._graph = capture.graph
+            index = np.zeros(w.nworld, dtype=np.int32)
+            index[:k] = worlds
+            padded = np.ones((w.nworld, self.n_params))
+            padded[:k] = ratios
+            self._count.assign(np.array([k], dtype=np.int32))
+            self._worlds.assign(index)
+            self._ratios.assign(padded)
+            wp.capture_launch(self._graph)
         w.host_copy_stale = True
+
+    def _launch(self) -> None:
+        t, m = self._tables, self.worlds.model
+        wp.launch(
+            _derive_tasks,
+            dim=self.worlds.nworld,
+            inputs=[
+                self._count, self._worlds, self._ratios, t["offset"], t["lin"], t["geom_density"],
+                t["geom_quat0"], t["body_geomadr"], t["body_geomnum"], t["friction0"], self.friction_column,
+                t["gear0"], t["gear_column"], wp.float64(self.total_mass),
+            ],
+            outputs=[
+                m.geom_size, m.geom_pos, m.body_pos, m.body_mass, m.body_ipos, m.body_iquat,
+                m.body_inertia, m.geom_friction, m.actuator_gear,
+            ],
+        )  # fmt: skip
+        # restore=False: the worlds' next step recomputes every kinematic quantity from qpos anyway
+        # (set_const puts qpos back itself).
+        mjw.set_const(m, self.worlds.data, restore=False)

@@ -85,13 +85,21 @@ def test_exact_ood_tasks_far_from_the_fit_points_equal_the_host_compile(env):
 
 def test_a_subset_reset_changes_only_its_worlds(env):
     env.reset(seed=7)
+    env.step(gait(0))
     before = device_fields(env)
+    data = env.worlds.data
+    state = [array.numpy().copy() for array in (data.qpos, data.qvel, data.qacc_warmstart)]
     ratios = np.linspace(0.6, 1.4, 14)
-    env._device_tasks.set_tasks(np.array([2]), ratios[None])
+    env._device_tasks.set_tasks(np.array([2]), ratios[None])  # one world of four, after a reset of four
     after = device_fields(env)
     assert_world_equals_compile(after, 2, ratios)
     for name in PER_WORLD_FIELDS:
         np.testing.assert_array_equal(after[name][[0, 1, 3]], before[name][[0, 1, 3]], err_msg=name)
+    # set_const runs on the simulation's Data: every world's state is left as it was.
+    for array, saved in zip((data.qpos, data.qvel, data.qacc_warmstart), state, strict=True):
+        np.testing.assert_array_equal(array.numpy(), saved)
+    with pytest.raises(ValueError, match="expected ratios of shape"):
+        env._device_tasks.set_tasks(np.array([0, 1]), ratios[None])
 
 
 def test_autoreset_makes_new_tasks_on_the_device(env):
