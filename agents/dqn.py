@@ -12,10 +12,13 @@ gradient steps and one soft target update; each sampled transition is relabelled
 batch), its reward, termination and context recomputed for every (transition, goal) pair; the TD
 target is the Boltzmann expectation of the target network's values. The state is embedded once per
 transition and the context enters at the last hidden layer, so K pairs cost little more than one.
-Every training and held-out goal is evaluated once, greedily, every `--eval-every` steps and at the
-end; a JSON summary is written beside the logs.
+`--relabel future` is HER instead (with `--context oracle`): each transition's own goal and K - 1
+positions reached later in its episode. Every training and held-out goal is evaluated every
+`--eval-every` steps and at the end, greedily once (`train`, `test`) and with the Boltzmann policy
+`--eval-boltzmann-episodes` times (`train_boltzmann`, `test_boltzmann`, the paper's); a JSON summary,
+naming where the run departs from the paper's DQN (`paper_deviations`), is written beside the logs.
 
-    python agents/dqn.py --env-id fe/MsPacmanGoal-v1 --obs-type ram --context fe --head psi
+    python agents/dqn.py --env-id fe/MsPacmanGoal-v2 --obs-type ram --context fe --head psi
 """
 
 import os
@@ -33,6 +36,9 @@ import tyro
 import fe_envs
 from fe_envs import rl
 from fe_envs.catalog import family_of
+from fe_envs.rl import goals
+from fe_envs.rl.goals import ReplayBuffer
+from fe_envs.rl.goals import q_policy as greedy  # greedy unless given a temperature (scripts/ read it)
 
 gym.register_envs(fe_envs)
 
@@ -74,9 +80,21 @@ class Args(rl.TransformerArgs, rl.RunArgs):
     target_update: Literal["cycle", "gradient-step"] = "cycle"
     """one soft target update per training cycle (the paper's), or one after every gradient step"""
     target: Literal["boltzmann", "max"] = "boltzmann"
-    """TD target: sum_a softmax(Q(s', a) / temperature) Q_target(s', a) (the paper's), or max_a Q_target"""
+    """TD target: sum_a softmax(Q_w(s', a) / temperature) Q_target(s', a) (the paper's), or max_a Q_target"""
+    target_weights: Literal["online", "target"] | None = None
+    """the Boltzmann target's weights Q_w: the online network's, or the target network's own (the paper's);
+    unset: the paper's on fe/MsPacmanGoal-v2, else online (as before the flag)"""
     relabel_goals: int = 40
     """goal envs: relabel every sampled transition with this many training goals (0 or 1: off)"""
+    relabel: Literal["goals", "future"] = "goals"
+    """goals: K training goals per batch (the paper's); future: HER with --context oracle, each transition
+    with its own goal and K - 1 positions she reached on or after its step in its episode"""
+    relabel_replacement: bool | None = None
+    """draw the K goals with replacement, or without (the paper's); unset: without on
+    fe/MsPacmanGoal-v2, else with (as before the flag)"""
+    end_on_success: bool | None = None
+    """whether a training episode ends on reaching its goal (the paper's do not: a capture or the time limit
+    ends them); unset: not on fe/MsPacmanGoal-v2, else it does (as before the flag). Evaluation always does"""
     batch_size: int = 128
     """the batch size of sample from the replay memory"""
     max_grad_norm: float = 10.0
@@ -113,43 +131,9 @@ class Args(rl.TransformerArgs, rl.RunArgs):
     eval_every: int = 10_000
     """evaluate on the held-out splits every this many timesteps (0: only at the end); goal envs:
     every goal of every split once, `eval-episodes` envs stepped together"""
-
-
-class ReplayBuffer:
-    """Transitions in preallocated arrays; base observations keep their dtype (uint8 RAM and frames).
-
-    For relabelling, each transition also keeps Ms. Pac-Man's position after the step (pixels) and
-    whether she was caught on it: with a goal, they give the step's reward and termination.
-    """
-
-    NAMES = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated", "position", "caught")
-
-    def __init__(self, size: int, base_space: gym.spaces.Box, ctx_dim: int) -> None:
-        self.size, self.pos, self.full = size, 0, False
-        self.obs = np.zeros((size, *base_space.shape), base_space.dtype)
-        self.next_obs = np.zeros_like(self.obs)
-        self.ctx = np.zeros((size, ctx_dim), np.float32)
-        self.next_ctx = np.zeros_like(self.ctx)
-        self.actions = np.zeros(size, np.int64)
-        self.rewards = np.zeros(size, np.float32)
-        self.terminated = np.zeros(size, np.float32)
-        self.position = np.zeros((size, 2), np.float32)
-        self.caught = np.zeros(size, np.float32)
-
-    def add(self, *values) -> None:
-        """One row of each array in ``NAMES`` order, for every sub-env (position and caught: zeros
-        where the env has no goal)."""
-        for i in range(len(values[0])):
-            for name, value in zip(self.NAMES, values, strict=True):
-                getattr(self, name)[self.pos] = value[i]
-            self.pos = (self.pos + 1) % self.size
-            self.full = self.full or self.pos == 0
-
-    def sample(
-        self, batch_size: int, rng: np.random.Generator, device: torch.device
-    ) -> dict[str, torch.Tensor]:
-        idx = rng.integers(0, self.size if self.full else self.pos, size=batch_size)
-        return {name: torch.as_tensor(getattr(self, name)[idx], device=device) for name in self.NAMES}
+    eval_boltzmann_episodes: int = 3
+    """goal envs: also evaluate the Boltzmann policy at --temperature (the paper's evaluation), this many
+    episodes per goal (0: greedy only)"""
 
 
 def layer_init(layer: nn.Module, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Module:
@@ -251,12 +235,19 @@ def td_loss(
     it, each transition's stored reward, termination and context (K = 1). Returns the loss and the
     (B, K) Q-values of the taken actions.
     """
-    if relabel is not None:
-        goals = torch.as_tensor(rng.integers(0, len(relabel), args.relabel_goals), device=data["obs"].device)
-        rewards, terminated, ctx = relabel(data["position"], data["caught"], goals)
+    if "goals" in data:  # HER: each transition's own goals; the oracle's context is the goal's task
+        rewards, terminated = relabel.at_goals(data["position"], data["caught"], data["goals"])
+        ctx = next_ctx = target_ctx = goals.goal_tasks(data["goals"])
+    elif relabel is not None:
+        if args.relabel_replacement is False:  # the paper's; unset (None) is with, as before the flag
+            drawn = rng.choice(len(relabel), args.relabel_goals, replace=False)
+        else:
+            drawn = rng.integers(0, len(relabel), args.relabel_goals)
+        drawn = torch.as_tensor(drawn, device=data["obs"].device)
+        rewards, terminated, ctx = relabel(data["position"], data["caught"], drawn)
         ctx = next_ctx = target_ctx = ctx[None]  # (1, K, C): a goal's context is the same at s and s'
         if q_network.context_net is not None:  # each network's context of each goal's example set
-            ex_x, ex_y = (examples[goals] for examples in relabel.examples)
+            ex_x, ex_y = (examples[drawn] for examples in relabel.examples)
             ctx = next_ctx = q_network.context_net(ex_x, ex_y)[None]  # trained by this loss
             with torch.no_grad():
                 target_ctx = target_network.context_net(ex_x, ex_y)[None]
@@ -266,10 +257,11 @@ def td_loss(
         target_ctx = next_ctx
     with torch.no_grad():
         next_q = target_network.q(target_network.embed(data["next_obs"]), target_ctx)
-        if args.target == "boltzmann":  # the expected value under the online network's Boltzmann policy
-            online = q_network.q(q_network.embed(data["next_obs"]), next_ctx)
+        if args.target == "boltzmann":  # the expected value under a Boltzmann policy (--target-weights)
+            w = next_q if args.target_weights == "target" else q_network.q(q_network.embed(data["next_obs"]),
+                                                                           next_ctx)  # fmt: skip
             # softmax by hand: torch.softmax over a last dim of 5 is 3x slower on CPU
-            weights = torch.exp((online - online.amax(-1, keepdim=True)) / args.temperature)
+            weights = torch.exp((w - w.amax(-1, keepdim=True)) / args.temperature)
             next_value = (weights * next_q).sum(-1) / weights.sum(-1)
         else:
             next_value = next_q.max(-1).values
@@ -282,26 +274,11 @@ def td_loss(
     return loss(chosen, td_target), chosen
 
 
-def greedy(q_network: Agent, dims, device: torch.device):
-    """The greedy policy on a batch of observations (and, for a learned context, the episodes' reset
-    infos), for evaluation."""
-
-    def act(obs, reset_infos: list[dict] | None = None) -> np.ndarray:
-        base, ctx = rl.split_obs(obs, *dims)
-        with torch.no_grad():
-            ctx = torch.as_tensor(ctx, device=device)
-            if q_network.context_net is not None:
-                ctx = rl.contexts_of_infos(q_network.context_net, reset_infos, device)
-            q = q_network(torch.as_tensor(base, device=device), ctx)
-        return q.argmax(1).cpu().numpy()
-
-    return act
-
-
 if __name__ == "__main__":
     args = tyro.cli(Args)
     setup = rl.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
     device, resumed, start_iteration = rl.load_resumed(args)
+    choices = goals.resolve_choices(args)  # unset choices given the env's default; args keep them unset
     if args.obs_type == "pixels" and device.type == "cpu":
         # Measured here: about 8 steps/s on a 2-core CPU, so the paper's 250k steps take about 9 hours.
         print(
@@ -335,7 +312,7 @@ if __name__ == "__main__":
 
     # Goal envs: every goal of every split once per evaluation (None: seeded episodes, eval_envs).
     goal_evals = rl.goal_evaluations(args, run.encoder)
-    envs, eval_envs = rl.make_run_envs(args, run.encoder, with_eval=goal_evals is None, run_dir=run.run_dir)
+    envs, eval_envs = goals.make_training_envs(choices, run.encoder, goal_evals is None, run.run_dir)
     assert isinstance(envs.single_action_space, gym.spaces.Discrete), (
         "only discrete action space is supported"
     )
@@ -376,8 +353,10 @@ if __name__ == "__main__":
 
     def run_evaluation() -> dict:
         seed, act = args.seed + rl.EVAL_SEED_OFFSET, greedy(q_network, dims, device)
-        if goal_evals is not None:
-            result = {name: evaluation.run(act, seed) for name, evaluation in goal_evals.items()}
+        if goal_evals is not None:  # both modes: greedy, and the paper's Boltzmann policy
+            policy = lambda t, g: greedy(q_network, dims, device, t, g)  # noqa: E731
+            result = goals.evaluate_goal_policy(goal_evals, policy, seed, args.temperature,
+                                                args.eval_boltzmann_episodes, global_step)  # fmt: skip
         else:
             result = {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)
@@ -420,10 +399,11 @@ if __name__ == "__main__":
             last = {k: v[None] for k, v in last.items()} if isinstance(last, dict) else np.asarray(last)[None]
             next_base[i], next_ctx[i] = (a[0] for a in rl.split_obs(last, *dims))
         # Only termination is stored as the end of the return; truncations bootstrap (below).
-        # What relabelling needs: her position after the step and whether she was caught on it.
-        no_goal = (np.zeros((args.num_envs, 2)), np.zeros(args.num_envs))
-        position, caught = rl.step_goal_info(infos) if "caught" in infos else no_goal
-        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught)
+        # What relabelling needs: her position after the step, whether she was caught on it, the goal.
+        position, caught, goal = goals.transition_goal_info(infos, args.num_envs)
+        ended = np.logical_or(terminations, truncations) if choices.relabel == "future" else None
+        rb.add(base, ctx, next_base, next_ctx, actions, rewards, terminations, position, caught, goal=goal,
+               ended=ended)  # fmt: skip
 
     every_env = list(range(args.num_envs))
     if exact:
@@ -473,8 +453,9 @@ if __name__ == "__main__":
         # A training cycle: --gradient-steps gradient steps, then one soft target update (the paper's).
         if global_step > learning_starts and iteration % args.train_frequency == 0:
             for _ in range(args.gradient_steps):
-                loss, chosen = td_loss(q_network, target_network, rb.sample(args.batch_size, rng, device),
-                                       relabel, args, rng)  # fmt: skip
+                future = args.relabel_goals if choices.relabel == "future" else 0
+                data = rb.sample(args.batch_size, rng, device, future)
+                loss, chosen = td_loss(q_network, target_network, data, relabel, choices, rng)
                 optimizer.zero_grad()
                 loss.backward()
                 # Clipping goes between backward and step: after step it would change nothing.
@@ -501,3 +482,5 @@ if __name__ == "__main__":
             run.save(global_step, iteration, stateful)
 
     run.finish(q_network, global_step, final_eval, [envs, *eval_envs.values(), *(goal_evals or {}).values()])
+    summary = args.summary_path or os.path.join(run.run_dir, "summary.json")
+    goals.note_in_summary(summary, "paper_deviations", goal_evals and goals.paper_deviations(choices))

@@ -1,8 +1,9 @@
 """Zero-shot goal-reaching Ms. Pac-Man: DQN + FE against DQN + HER, the oracle, the ablation and no context.
 
 Usage:
-    python -m benchmarks.pacman [--scale tiny|cpu|paper] [--seeds N] [--jobs 2] [--max-new-runs N]
+    python -m benchmarks.pacman [--scale tiny|cpu|v2|paper] [--seeds N] [--jobs 2] [--max-new-runs N]
                                 [--out-dir benchmarks/results] [--work-dir DIR] [--replot RESULT.json]
+    python -m benchmarks.pacman --evaluate RUN_DIR --out CHECK.json   # a saved model, both modes
 
 Runs ``agents/dqn.py`` on fe/MsPacmanGoal-v1 with the paper's DQN protocol (its defaults for this env:
 lr 5e-4, γ 0.9, batch 128, cycles of 100 steps + 40 gradient steps + one soft target update τ 0.05,
@@ -32,11 +33,18 @@ and seed is a niced subprocess with one torch thread, at most ``--jobs`` at a ti
   ``paper`` (and ``tiny``) scale only: on this CPU a gradient step costs 26 times the FE's, about 5 h
   a seed on RAM (benchmarks/results/pacman_relabel_speed.json).
 
-Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``);
-``paper`` the same on 4 × 84 × 84 frames with the Nature CNN (a GPU's job); ``tiny`` a smoke test.
-Each run evaluates its greedy policy on every training goal (108, ``train``) and every held-out goal
-(36, ``test``) once, every ``eval_every`` steps: the env is deterministic given the goal, so one
-episode per goal and seed measures the policy on it, and every variant plays the same goals.
+Scales: ``cpu`` is the paper's budget on RAM observations (250,000 steps, 3 seeds, 5 for ``fe``) on
+fe/MsPacmanGoal-v1 (4-frame steps; the study in pacman.json); ``v2`` the same budget on
+fe/MsPacmanGoal-v2, the paper's 12-frame step, with the paper's DQN choices (``V2_FLAGS``: a 1e6-step
+replay, learning from the first cycle; unset, dqn.py gives v2 the paper's target-network weights, 40
+goals drawn without replacement, training episodes that go on past the goal) and ``her_ours``, HER's
+future goals in dqn.py itself; ``paper`` the v1 variants on 4 × 84 × 84 frames with the Nature CNN (a
+GPU's job); ``tiny`` a smoke test. Each run evaluates every training goal (``train``) and every
+held-out goal (``test``) every ``eval_every`` steps in two modes: greedy, one episode per goal (the
+env is deterministic given the goal), and the paper's, the Boltzmann policy at the training
+temperature, ``--eval-boltzmann-episodes`` (3) episodes per goal (``train_boltzmann``,
+``test_boltzmann``). Every variant plays the same goals. **The goals of issue #27 are read on the
+paper's mode**; both are reported (agents/her_dqn.py, SB3's, is evaluated greedily only).
 
 A study can be spread over several sittings: finished runs' summaries are kept in
 ``<out-dir>/finished/pacman<suffix>/`` (committed, so a later session skips them), runs checkpoint
@@ -74,6 +82,12 @@ from benchmarks._output import command, machine, write_json, write_text
 from benchmarks._report import intervals_markdown, plot_curves, results_table, task_intervals
 
 ENV_ID = "fe/MsPacmanGoal-v1"
+V2_ID = "fe/MsPacmanGoal-v2"
+# The paper's DQN at v2 where it is a flag with another default (the rest are v2's defaults in dqn.py);
+# the Huber loss and gradient clipping stay ours (docs/ms_pacman.md says why).
+V2_FLAGS = ["--buffer-size", "1000000"]  # and the scale's --learning-starts 0
+SPLITS = ["train", "test"]
+SAMPLED = ["train_boltzmann", "test_boltzmann"]
 # The paper's DQN, squared TD loss included: on RAM its Q-values diverge (docs/results.md).
 PAPER_DQN = ["agents/dqn.py", "--env-id", ENV_ID, "--exploration", "boltzmann"]
 # Ours: the same with the Huber TD loss (Nature DQN's), which stays stable.
@@ -120,6 +134,14 @@ VARIANTS: dict[str, Variant] = {
         seeds=1,
     ),  # fmt: skip
     "her_paper_lr": Variant("DQN + HER, the paper's lr 5e-4 (sees the goal)", HER, [], seeds=1),
+    # HER inside dqn.py: the oracle's network, loss and input, relabelled with the transition's own goal
+    # and 39 goals reached later in its episode instead of 40 training goals.
+    "her_ours": Variant(
+        "DQN + HER (ours: future goals), ψ head, Huber loss (sees the goal)",
+        DQN,
+        ["--context", "oracle", "--head", "psi", "--relabel", "future"],
+        scales=("tiny", "v2"),
+    ),
     # Ours, a lever: the misses are far goals out of time (pacman_outcomes.json); a longer horizon than γ
     # 0.9's ten steps. One seed, at the cpu scale.
     "fe_gamma97": Variant(
@@ -159,11 +181,18 @@ class Scale:
     """override of the 50-step limit (tiny only)"""
     buffer_size: int | None = None
     """override of the replay buffer size (tiny only)"""
+    env_id: str = ENV_ID
+    """the env the variants run on (v2: with ``V2_FLAGS``)"""
+    boltzmann_episodes: int | None = None
+    """override of dqn.py's Boltzmann-evaluation episodes per goal (tiny only)"""
 
 
 SCALES = {
-    "tiny": Scale("ram", 300, 100, 150, 16, 1, 1, max_episode_steps=10, buffer_size=1_000),
+    "tiny": Scale(
+        "ram", 300, 100, 150, 16, 1, 1, max_episode_steps=10, buffer_size=1_000, boltzmann_episodes=1
+    ),
     "cpu": Scale("ram", 250_000, 5_000, 25_000, 16, 3, 5),
+    "v2": Scale("ram", 250_000, 0, 25_000, 16, 3, 5, env_id=V2_ID),
     "paper": Scale("pixels", 250_000, 5_000, 25_000, 16, 5, 5),
 }
 
@@ -178,6 +207,12 @@ PACMAN_PAPER = {
 # The comparisons the README and docs/results.md state, each with a paired interval over goals (from
 # summaries that record each goal's success: those written before that have none, and get no intervals).
 PACMAN_COMPARISONS = [("fe", "oracle"), ("fe", "her"), ("fe", "fe_plain"), ("fe", "none"), ("oracle", "none")]
+EVALUATION = {
+    "goals_read_on": "boltzmann",
+    "boltzmann": "train_boltzmann / test_boltzmann: the Boltzmann policy at the training temperature (0.1), "
+    "--eval-boltzmann-episodes episodes per goal (the paper's evaluation)",
+    "greedy": "train / test: greedy actions, one episode per goal (the meaning these keys always had)",
+}
 METRICS = {"success_rate": ("success", 2), "final_distance": ("distance (px)", 1), "return": ("return", 1)}
 
 
@@ -202,7 +237,14 @@ def budget_flags(scale: Scale, dqn: bool) -> list[str]:
 
 
 def variant_command(variant: Variant, scale: Scale) -> list[str]:
-    return variant.agent + budget_flags(scale, variant.agent is not HER) + variant.flags
+    """The variant's command at the scale (v1's lines unchanged, so finished runs are recognised)."""
+    dqn = variant.agent is not HER
+    command = variant.agent + budget_flags(scale, dqn) + variant.flags
+    if dqn and scale.boltzmann_episodes is not None:
+        command += ["--eval-boltzmann-episodes", str(scale.boltzmann_episodes)]
+    if scale.env_id == ENV_ID:
+        return command
+    return [scale.env_id if a == ENV_ID else a for a in command] + (V2_FLAGS if dqn else [])
 
 
 def variant_seeds(variant: Variant, scale: Scale, seeds: int | None) -> list[int]:
@@ -233,8 +275,8 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
         payload["variants"],
         ["train", "test"],
         {"success_rate": "success rate", "final_distance": "final distance (px)"},
-        f"{ENV_ID} ({payload['scale']['obs_type']}), median over seeds, min–max shaded"
-        + ("" if payload["complete"] else " (PARTIAL)"),
+        f"{payload['scale'].get('env_id', ENV_ID)} ({payload['scale']['obs_type']}), median over seeds,"
+        " min–max shaded" + ("" if payload["complete"] else " (PARTIAL)"),
         out_dir / f"pacman{suffix}.png",
     )
     write_text(out_dir / f"pacman{suffix}.md", markdown(payload, suffix))
@@ -242,7 +284,17 @@ def write_figure_and_table(payload: dict, out_dir: Path, suffix: str) -> None:
 
 def main() -> None:
     parser = main_arguments(__doc__.splitlines()[0], list(SCALES))
+    parser.add_argument(
+        "--evaluate", metavar="RUN_DIR", help="evaluate a dqn.py run's saved model, both modes"
+    )
+    parser.add_argument("--out", help="--evaluate: the JSON file to write")
+    parser.add_argument("--boltzmann-episodes", type=int, default=3, help="--evaluate: episodes per goal")
     args = parser.parse_args()
+    if args.evaluate:
+        if not args.out:
+            parser.error("--evaluate needs --out FILE.json")
+        write_json(args.out, evaluate_saved(Path(args.evaluate), args.boltzmann_episodes))
+        return
     if args.replot:
         payload = json.loads(Path(args.replot).read_text())
         scale_name = payload["meta"]["scale"]
@@ -271,8 +323,10 @@ def main() -> None:
     variants = {}
     for name, variant in scale_variants(args.scale).items():
         if summaries.get(name):
-            variants[name] = collect_variant(summaries[name], ["train", "test"], list(METRICS), variant.label,
-                                             variant.flags)  # fmt: skip
+            # Both evaluation modes where every seed's summary has them (older summaries: greedy only).
+            sampled = all(SAMPLED[0] in (s["eval"] or {}) for s in summaries[name].values())
+            variants[name] = collect_variant(summaries[name], SPLITS + SAMPLED * sampled, list(METRICS),
+                                             variant.label, variant.flags)  # fmt: skip
             variants[name]["seeds"] = sorted(summaries[name])
             variants[name]["command"] = shell_line(variant_command(variant, scale))
     payload = {
@@ -291,9 +345,16 @@ def main() -> None:
         "missing": missing,
         "agent_command": shell_line(DQN + budget_flags(scale, dqn=True)),
         "variants": variants,
+        "evaluation": EVALUATION,
         "intervals": task_intervals(
             {name: summaries[name] for name in variants},
             ["train", "test"],
+            "success/goal_",
+            PACMAN_COMPARISONS,
+        ),
+        "intervals_boltzmann": task_intervals(
+            {name: summaries[name] for name, v in variants.items() if SAMPLED[0] in v["final"]},
+            SAMPLED,
             "success/goal_",
             PACMAN_COMPARISONS,
         ),
@@ -305,6 +366,63 @@ def main() -> None:
     finish(work_dir, temporary)
     state = "complete" if not missing else f"PARTIAL, {len(missing)} runs missing"
     print(f"wrote {out_dir / f'pacman{suffix}.json'} ({state}; {wall:.0f} s)")
+
+
+def evaluate_saved(run_dir: Path, episodes: int) -> dict:
+    """A finished dqn.py run's model (``run_dir``: its ``dqn.cleanrl_model`` and ``checkpoint.pt``, whose
+    arguments rebuild the network and the envs) evaluated on every goal of its env's splits in both modes,
+    at the run's evaluation seed and temperature."""
+    import dataclasses
+
+    import gymnasium as gym
+    import torch
+
+    from benchmarks.pacman_relabel_speed import load_dqn
+    from fe_envs import rl
+    from fe_envs.rl import goals
+
+    dqn = load_dqn()
+    saved = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    known = {f.name for f in dataclasses.fields(dqn.Args)}
+    agent_args = dqn.Args(**{k: v for k, v in saved["args"].items() if k in known})
+    encoder, _ = rl.load_run_encoder(agent_args)
+    probe = gym.vector.SyncVectorEnv([rl.make_env(agent_args.env_id, agent_args, encoder, {})])
+    base_space, dims = rl.observation_layout(probe)
+    q_network = dqn.Agent(base_space, dims[1], int(probe.single_action_space.n), agent_args)
+    q_network.load_state_dict(torch.load(run_dir / "dqn.cleanrl_model", weights_only=True))
+    q_network.eval()
+    start = time.time()
+    result = goals.evaluate_goal_policy(
+        rl.goal_evaluations(agent_args, encoder),
+        lambda t, g: goals.q_policy(q_network, dims, torch.device("cpu"), t, g),
+        agent_args.seed + rl.EVAL_SEED_OFFSET,
+        agent_args.temperature,
+        episodes,
+        int(saved["global_step"]),
+    )
+    headline = {split: {k: v for k, v in m.items() if "/" not in k} for split, m in result.items()}
+    return {
+        "meta": {**machine(), "command": command("benchmarks.pacman"), "wall_s": time.time() - start},
+        "run_dir": str(run_dir),
+        "global_step": int(saved["global_step"]),
+        "args": saved["args"],
+        "evaluation": EVALUATION,
+        "summary": headline,
+        "eval": result,
+    }
+
+
+def sampled_table(variants: dict) -> str:
+    """The paper's evaluation mode, for the variants whose summaries have it."""
+    sampled = {name: v for name, v in variants.items() if SAMPLED[0] in v["final"]}
+    if not sampled:
+        return "\nNo run of this study has the Boltzmann evaluation (written before it existed).\n"
+    return f"""
+The paper's evaluation (the one the goals are read on): the Boltzmann policy at the training temperature
+0.1, several episodes per goal (`train_boltzmann`, `test_boltzmann`):
+
+{results_table(sampled, SAMPLED, METRICS)}
+"""
 
 
 def markdown(payload: dict, suffix: str) -> str:
@@ -348,14 +466,15 @@ with at least {payload["intervals"]["min_seeds"]} seeds whose summaries record e
 """
     return f"""# Zero-shot goal-reaching Ms. Pac-Man: DQN + FE and its baselines
 
-{ENV_ID} ({scale["obs_type"]} observations; a goal position per episode, success = Chebyshev distance
-≤ 6 px at the episode's end, ≤ 50 steps; a capture ends the episode at a cost that never beats trying),
-{scale["total_timesteps"]:,} environment steps per run. Final evaluation: greedy actions, every one of the
-108 training goals (`train`) and the 36 held-out goals (`test`) once per seed, the same goals for every
-variant. Cells: median [min, max] over seeds.
+{scale.get("env_id", ENV_ID)} ({scale["obs_type"]} observations; a goal position per episode, success =
+Chebyshev distance ≤ 6 px at the episode's end, ≤ 50 steps; a capture ends the episode at a cost that
+never beats trying),
+{scale["total_timesteps"]:,} environment steps per run. Final evaluation, greedy: every training goal
+(`train`) and held-out goal (`test`) once per seed, the same goals for every variant. Cells: median
+[min, max] over seeds.
 {partial}
 {results_table(variants, ["train", "test"], METRICS)}
-
+{sampled_table(variants)}
 ![success rate and final distance against steps](pacman{suffix}.png)
 {intervals}
 Every run (`python -m benchmarks.pacman` adds `--torch-threads 1 --save-model` and its own paths):

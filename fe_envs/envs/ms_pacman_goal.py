@@ -119,7 +119,9 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
 
     ## Episode End
 
-    - Termination on success (Chebyshev distance <= 6 px from the goal).
+    - Termination on success (Chebyshev distance <= 6 px from the goal), unless `end_on_success=False`
+      (the paper's training episodes: they end only on a capture or the time limit, and every step
+      within 6 px of the goal pays the +1).
     - Termination when Ms. Pac-Man is caught: on the frame the death animation starts (RAM byte 39
       enters 73..83), 75-81 frames (about 20 steps of 4 frames, 6-7 of 12) before the game takes the
       life, or on a lost life, whichever comes first. The step ends at that frame (its remaining
@@ -168,6 +170,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
     | `repeat_action_probability` | `float` | `0.0` | sticky actions (ALE v5 rule), [0, 1) |
     | `render_mode` | `"rgb_array"`, `"human"`, `None` | `None` | `render()` gives the RGB screen with the goal drawn; `"human"` shows it in a pygame window |
     | `sub_steps` | `int` | `1` | 4-frame sub-steps per agent step: 1 (v1, v0) or 3 (v2, the paper's 12 frames), the step lengths a goal set ships for |
+    | `end_on_success` | `bool` | `True` | whether reaching the goal ends the episode; `False` is the paper's training episode (reward unchanged) |
     | `capture_steps` | `int`, `None` | `None` | how many more times a capture costs the capture point's dense reward, 0 to 10 000; `None`: the death animation's length in agent steps (20 at `sub_steps=1`, 7 at 3; v0: 0) |
 
     Sticky actions are off by default, as in the paper's code (a no-frameskip v4 base); 0.25 gives
@@ -191,7 +194,9 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
       each pushing its pooled frame onto the stack, with the position, success and reward read once
       per agent step: 50 steps are 600 frames instead of 200. A goal set derived for that step
       (`goals_v2.npz`), and a capture cost of the animation's 7 steps of 12 frames
-      (`capture_steps=7`). v1 and v0 are kept unchanged beside it.
+      (`capture_steps=7`). v1 and v0 are kept unchanged beside it. Later, for every version and
+      without changing any rollout of the defaults: `end_on_success` (default True, the behaviour until
+      then; False for the paper's training episodes).
     - v1: a capture costs `1 + 20 |p - g|_1` instead of 1 (`capture_steps=20`), so that being
       caught is never better than trying; v0 is kept unchanged beside it. Later, without changing
       any rollout: the `sub_steps` argument (default 1), and `capture_steps=None` as the default,
@@ -214,6 +219,7 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         render_mode: Literal["rgb_array"] | None = None,
         capture_steps: int | None = None,
         sub_steps: int = 1,
+        end_on_success: bool = True,
     ) -> None:
         """Creates the environment; see the class docstring for the arguments.
 
@@ -225,6 +231,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
         _check_choice("function_data", function_data, ("grid", "random"))
         _check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         n_example_points = check_n_example_points(n_example_points)
+        if not isinstance(end_on_success, bool):
+            raise TypeError(f"end_on_success must be True or False; received {end_on_success!r}")
         goal_file(sub_steps)  # refuses a step length without a shipped goal set
         sub_steps = int(sub_steps)
         if capture_steps is not None:
@@ -245,8 +253,10 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             render_mode=render_mode,
             capture_steps=capture_steps,
             sub_steps=sub_steps,
+            end_on_success=end_on_success,
         )
         self.sub_steps = sub_steps
+        self.end_on_success = end_on_success
         self.capture_steps = CAPTURE_STEPS_BY_SUB_STEPS[sub_steps] if capture_steps is None else capture_steps
         self.obs_type = obs_type
         self.goal_set = goal_set
@@ -365,7 +375,8 @@ class MsPacmanGoalEnv(gym.Env[np.ndarray, np.int64], EzPickle):
             reward += DEATH_PENALTY + self.capture_steps * float(info["function_sample"]["y"][0])
         if self.render_mode == "human":
             self.render()
-        return self._observation(), reward, bool(success or caught), False, info
+        terminated = caught or (success and self.end_on_success)
+        return self._observation(), reward, bool(terminated), False, info
 
     def relabelled_reward(self, achieved_goal: Any, desired_goal: Any, info: Any) -> np.ndarray:
         """The step reward for other goals, vectorised, as goal-relabelling (e.g. HER) needs it.

@@ -78,8 +78,6 @@ class GoalRelabeller:
         device: torch.device,
         examples: tuple[np.ndarray, np.ndarray] | None = None,
     ):
-        from fe_envs.envs.pacman_goals import POSITION_SCALE
-
         if goals.ndim != 2 or goals.shape[1] != 2 or len(contexts) != len(goals):
             raise ValueError(
                 f"expected goals (G, 2) and contexts (G, C); received {goals.shape} and {contexts.shape}"
@@ -94,8 +92,7 @@ class GoalRelabeller:
             else tuple(torch.as_tensor(e, dtype=torch.float32, device=device) for e in examples)
         )
         self.goals = torch.as_tensor(goals, dtype=torch.float64, device=device)
-        # The env's task: the goal scaled, in float32, as info["task"] holds it.
-        self.tasks = torch.as_tensor((goals * POSITION_SCALE).astype(np.float32), device=device).double()
+        self.tasks = goal_tasks(self.goals).double()
         self.contexts = torch.as_tensor(contexts, dtype=torch.float32, device=device)
         self.capture_steps = capture_steps
 
@@ -135,25 +132,48 @@ class GoalRelabeller:
         Returns:
             ``(reward (B, K), terminated (B, K), context (K, C))``, float32.
         """
+        rewards, terminated = self.at_goals(position, caught, self.goals[goal_index], self.tasks[goal_index])
+        return rewards, terminated, self.contexts[goal_index]
+
+    def at_goals(
+        self,
+        position: torch.Tensor,
+        caught: torch.Tensor,
+        goals: torch.Tensor,
+        tasks: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(reward (B, K), terminated (B, K))`` of each transition for goals (K, 2) shared by the batch
+        or (B, K, 2) of its own (HER's future goals), in pixels; ``tasks``: their scaled float32 form
+        where known (``goal_tasks``)."""
         from fe_envs.envs.ms_pacman_goal import DEATH_PENALTY, GOAL_BONUS
         from fe_envs.envs.pacman_goals import POSITION_SCALE, SUCCESS_RADIUS, goal_reward
 
-        p = position.double()[:, None, :]  # (B, 1, 2), against (K, 2) goals
+        goals = goals.double()
+        task = goal_tasks(goals).double() if tasks is None else tasks
+        p = position.double()[:, None, :]  # (B, 1, 2), against (K, 2) or (B, K, 2) goals
         scaled = p * POSITION_SCALE
-        task = self.tasks[goal_index]
         # The env stores the dense term as float32 (info["function_sample"]["y"]) and adds the rest.
-        dense = goal_reward(scaled[..., 0], scaled[..., 1], task[:, 0], task[:, 1]).float().double()
+        dense = goal_reward(scaled[..., 0], scaled[..., 1], task[..., 0], task[..., 1]).float().double()
         caught = caught.bool()[:, None]
-        success = ((p - self.goals[goal_index]).abs().amax(-1) <= SUCCESS_RADIUS) & ~caught
+        success = ((p - goals).abs().amax(-1) <= SUCCESS_RADIUS) & ~caught
         reward = dense + GOAL_BONUS * success + caught * (DEATH_PENALTY + self.capture_steps * dense)
-        return reward.float(), (success | caught).float(), self.contexts[goal_index]
+        return reward.float(), (success | caught).float()
+
+
+def goal_tasks(goals: torch.Tensor) -> torch.Tensor:
+    """The env's task of goals in pixels: scaled, in float32, as ``info["task"]`` holds it (and the
+    oracle's context)."""
+    from fe_envs.envs.pacman_goals import POSITION_SCALE
+
+    return (goals.double() * POSITION_SCALE).float()
 
 
 class GoalEvaluation:
-    """Every goal of one split, one episode each, in ``n_envs`` envs stepped together.
+    """Every goal of one split, ``episodes`` episodes each, in ``n_envs`` envs stepped together.
 
     The env is deterministic given the goal, so one episode per goal (per seed of the agent) measures
-    the policy on it; ``episodes`` keeps the last evaluation's per-goal results, in goal order.
+    a greedy policy on it; a sampled policy (the paper's Boltzmann evaluation) plays each goal several
+    times. ``episodes`` keeps the last evaluation's episodes, goal by goal (each goal's repeats together).
 
     Args:
         thunk: makes one env (``make_env``).
@@ -168,29 +188,33 @@ class GoalEvaluation:
         self.envs = [thunk() for _ in range(min(n_envs, len(goals)))]
         self.episodes: list[dict[str, Any]] = []
 
-    def run(self, act: Callable[[Any, list[dict]], np.ndarray], seed: int) -> dict[str, float]:
-        """One episode per goal, acting with ``act(batch of observations, the episodes' reset infos)``
-        (the infos hold the example data a learned context reads); each env is first reset with
+    def run(
+        self, act: Callable[[Any, list[dict]], np.ndarray], seed: int, episodes: int = 1
+    ) -> dict[str, float]:
+        """``episodes`` episodes per goal, acting with ``act(batch of observations, the episodes' reset
+        infos)`` (the infos hold the example data a learned context reads); each env is first reset with
         ``seed + i`` (sticky actions, if any, draw from it).
 
         Returns:
             The mean and std of the returns, the mean length, the success rate, the mean final
-            distance (Chebyshev, pixels) and the share of episodes that ended caught, over the goals;
-            and each goal's success and return (``success/goal_<i>``, ``return/goal_<i>``, ``i`` its
-            index in the split), so that a study's intervals can resample goals as tag's resample
-            runners. ``episodes`` then holds each goal's episode.
+            distance (Chebyshev, pixels) and the share of episodes that ended caught, over the
+            episodes; and each goal's success and return, averaged over its episodes
+            (``success/goal_<i>``, ``return/goal_<i>``, ``i`` its index in the split), so that a study's
+            intervals can resample goals as tag's resample runners. ``episodes`` then holds them.
         """
-        queue = iter(range(len(self.goals)))
+        if episodes < 1:
+            raise ValueError(f"expected episodes >= 1 per goal; received {episodes}")
+        queue = iter([(i, r) for i in range(len(self.goals)) for r in range(episodes)])
         slots: list[list | None] = [None] * len(self.envs)
         obs: list[Any] = [None] * len(self.envs)
         reset_infos: list[dict] = [{}] * len(self.envs)
-        done: dict[int, dict[str, Any]] = {}
+        done: dict[tuple[int, int], dict[str, Any]] = {}
 
         def start(j: int, reset_seed: int | None) -> None:
-            i = next(queue, None)
-            slots[j] = None if i is None else [i, 0.0, 0]
-            if i is not None:
-                goal = (float(self.goals[i, 0]), float(self.goals[i, 1]))
+            key = next(queue, None)
+            slots[j] = None if key is None else [key, 0.0, 0]
+            if key is not None:
+                goal = (float(self.goals[key[0], 0]), float(self.goals[key[0], 1]))
                 obs[j], reset_infos[j] = self.envs[j].reset(seed=reset_seed, options={"goal": goal})
 
         for j in range(len(self.envs)):
@@ -202,14 +226,15 @@ class GoalEvaluation:
                 slots[j][1] += float(reward)
                 slots[j][2] += 1
                 if terminated or truncated:
-                    i, ret, length = slots[j]
-                    done[i] = {
+                    (i, r), ret, length = slots[j]
+                    done[i, r] = {
                         "goal": self.goals[i].tolist(), "return": ret, "length": length,
                         "success": bool(info["is_success"]), "distance": float(info["distance"]),
                         "caught": bool(info.get("caught", False)),
                     }  # fmt: skip
                     start(j, None)
-        self.episodes = [done[i] for i in range(len(self.goals))]
+        self.episodes = [done[key] for key in sorted(done)]
+        per_goal = [self.episodes[i * episodes : (i + 1) * episodes] for i in range(len(self.goals))]
         returns = np.array([e["return"] for e in self.episodes])
         return {
             "return": float(returns.mean()),
@@ -218,13 +243,74 @@ class GoalEvaluation:
             "success_rate": float(np.mean([e["success"] for e in self.episodes])),
             "final_distance": float(np.mean([e["distance"] for e in self.episodes])),
             "caught_rate": float(np.mean([e["caught"] for e in self.episodes])),
-            **{f"success/goal_{i}": float(e["success"]) for i, e in enumerate(self.episodes)},
-            **{f"return/goal_{i}": float(e["return"]) for i, e in enumerate(self.episodes)},
+            **{
+                f"success/goal_{i}": float(np.mean([e["success"] for e in g])) for i, g in enumerate(per_goal)
+            },
+            **{f"return/goal_{i}": float(np.mean([e["return"] for e in g])) for i, g in enumerate(per_goal)},
         }
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+BOLTZMANN_SUFFIX = "_boltzmann"
+"""A split's Boltzmann-sampled evaluation is recorded as ``<split>_boltzmann`` beside the split's own key,
+which keeps its meaning from before the sampled mode existed: greedy actions, one episode per goal."""
+
+
+def q_policy(
+    q_network: torch.nn.Module,
+    dims: tuple[int, int],
+    device: torch.device,
+    temperature: float | None = None,
+    rng: np.random.Generator | None = None,
+) -> Callable[..., np.ndarray]:
+    """A Q-network's policy on a batch of observations (and, for a learned context, the episodes' reset
+    infos): greedy (``temperature`` None), or actions drawn from softmax(Q / temperature) with ``rng``
+    (the paper's Boltzmann policy, which it trains and evaluates with)."""
+    from fe_envs.rl.environments import split_obs
+    from fe_envs.rl.learned_context import contexts_of_infos
+
+    if temperature is not None and (temperature <= 0 or rng is None):
+        raise ValueError(f"expected a temperature > 0 and an rng; received {temperature!r} and {rng!r}")
+
+    def act(obs, reset_infos: list[dict] | None = None) -> np.ndarray:
+        base, ctx = split_obs(obs, *dims)
+        with torch.no_grad():
+            ctx = torch.as_tensor(ctx, device=device)
+            if q_network.context_net is not None:
+                ctx = contexts_of_infos(q_network.context_net, reset_infos, device)
+            q = q_network(torch.as_tensor(base, device=device), ctx)
+        if temperature is None:
+            return q.argmax(1).cpu().numpy()
+        logits = q.double().cpu().numpy() / temperature
+        p = np.exp(logits - logits.max(1, keepdims=True))
+        cumulative = np.cumsum(p / p.sum(1, keepdims=True), 1)
+        u = rng.random((len(p), 1))
+        return np.minimum((cumulative < u).sum(1), p.shape[1] - 1)
+
+    return act
+
+
+def evaluate_goal_policy(
+    evaluations: Mapping[str, GoalEvaluation],
+    policy: Callable[..., Callable[..., np.ndarray]],
+    seed: int,
+    temperature: float,
+    episodes: int,
+    step: int,
+) -> dict[str, dict[str, float]]:
+    """Both evaluation modes on every goal of every split: greedy, one episode per goal, under the split's
+    name; and, for ``episodes`` > 0, the Boltzmann policy at ``temperature``, ``episodes`` episodes per
+    goal, under ``<split>_boltzmann``. ``policy(temperature, rng)`` gives the acting function; the draws
+    come from a generator of (``seed``, ``step``), so a resumed run evaluates as the whole one did."""
+    result = {name: evaluation.run(policy(None, None), seed) for name, evaluation in evaluations.items()}
+    if episodes > 0:
+        rng = np.random.default_rng([seed, step])
+        for name, evaluation in evaluations.items():
+            result[name + BOLTZMANN_SUFFIX] = evaluation.run(policy(temperature, rng), seed, episodes)
+    return result
 
 
 def goal_evaluations(args: Any, encoder: Any) -> dict[str, GoalEvaluation] | None:
@@ -267,3 +353,176 @@ def make_relabeller(
         )
     env = make_env(args.env_id, args, encoder, family.train_kwargs)()
     return GoalRelabeller.from_env(env, goals, context_of, device)
+
+
+class ReplayBuffer:
+    """Transitions in preallocated arrays; base observations keep their dtype (uint8 RAM and frames).
+
+    For relabelling, each transition also keeps Ms. Pac-Man's position after the step (pixels), whether
+    she was caught on it and its episode's goal: with a goal, they give the step's reward and
+    termination. Given each step's episode ends (``add(..., ended=)``), it also counts the transitions
+    after each one in its episode, which HER's future goals are drawn from (``future_goals``).
+    """
+
+    NAMES = ("obs", "ctx", "next_obs", "next_ctx", "actions", "rewards", "terminated", "position", "caught")
+
+    def __init__(self, size: int, base_space: gym.spaces.Box, ctx_dim: int) -> None:
+        self.size, self.pos, self.full = size, 0, False
+        self.obs = np.zeros((size, *base_space.shape), base_space.dtype)
+        self.next_obs = np.zeros_like(self.obs)
+        self.ctx = np.zeros((size, ctx_dim), np.float32)
+        self.next_ctx = np.zeros_like(self.ctx)
+        self.actions = np.zeros(size, np.int64)
+        self.rewards = np.zeros(size, np.float32)
+        self.terminated = np.zeros(size, np.float32)
+        self.position = np.zeros((size, 2), np.float32)
+        self.caught = np.zeros(size, np.float32)
+        self.goal = np.zeros((size, 2), np.float32)
+        self.later = np.zeros(size, np.int64)  # transitions after this one in its episode, so far
+        self._open: list[list[int]] = []  # each env's rows of its running episode
+        self.stride = 1  # rows per vector step: an env's next step is this many rows on (mod size)
+
+    def add(self, *values, goal: np.ndarray | None = None, ended: np.ndarray | None = None) -> None:
+        """One row of each array in ``NAMES`` order, for every sub-env (position and caught: zeros
+        where the env has no goal); ``goal`` (n, 2) each episode's goal, ``ended`` (n,) whether the
+        step ended its episode (termination or truncation)."""
+        n = len(values[0])
+        if ended is not None and not self._open:
+            self._open, self.stride = [[] for _ in range(n)], n
+        for i in range(n):
+            for name, value in zip(self.NAMES, values, strict=True):
+                getattr(self, name)[self.pos] = value[i]
+            self.goal[self.pos] = 0.0 if goal is None else goal[i]
+            if ended is not None:
+                rows = self._open[i]
+                self.later[rows] += 1
+                self.later[self.pos] = 0
+                rows.append(self.pos)
+                if ended[i]:
+                    self._open[i] = []
+            self.pos = (self.pos + 1) % self.size
+            self.full = self.full or self.pos == 0
+
+    def sample(
+        self, batch_size: int, rng: np.random.Generator, device: torch.device, future: int = 0
+    ) -> dict[str, torch.Tensor]:
+        """A batch of ``NAMES`` (and ``goal``); with ``future`` k > 0 also ``goals`` (batch, k, 2): the
+        episode's own goal, then k - 1 of ``future_goals``."""
+        idx = rng.integers(0, self.size if self.full else self.pos, size=batch_size)
+        batch = {name: torch.as_tensor(getattr(self, name)[idx], device=device) for name in self.NAMES}
+        batch["goal"] = torch.as_tensor(self.goal[idx], device=device)
+        if future:
+            goals = np.concatenate([self.goal[idx, None], self.future_goals(idx, future - 1, rng)], 1)
+            batch["goals"] = torch.as_tensor(goals, device=device)
+        return batch
+
+    def future_goals(self, idx: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+        """HER's "future" strategy: for each row, k positions she reached on its own step or a later one
+        of its episode, each step equally likely: (len(idx), k, 2) pixels."""
+        ahead = (rng.random((len(idx), k)) * (self.later[idx, None] + 1)).astype(np.int64)
+        return self.position[(idx[:, None] + self.stride * ahead) % self.size]
+
+
+def transition_goal_info(infos: dict[str, Any], n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(position (n, 2), caught (n,), goal (n, 2))`` of a vector step's transitions: what relabelling
+    stores; zeros for a family without goals."""
+    if "caught" not in infos:
+        return np.zeros((n, 2), np.float32), np.zeros(n, bool), np.zeros((n, 2), np.float32)
+    position, caught = step_goal_info(infos)
+    goal = np.array(infos["goal"], np.float32)
+    final = infos.get("final_info", {})
+    for i in np.flatnonzero(infos.get("_final_info", [])):
+        goal[i] = final["goal"][i]
+    return position, caught, goal
+
+
+# The paper's DQN for Ms. Pac-Man (its code, ../shared/reference/upstream-facts.md), where agents/dqn.py
+# has a flag for it; the loop's shape (cycles, gradient steps, batch, γ, τ, lr) is dqn.py's default.
+PAPER_DQN = {
+    "exploration": "boltzmann",
+    "temperature": 0.1,
+    "target": "boltzmann",
+    "target_weights": "target",
+    "relabel": "goals",
+    "relabel_goals": 40,
+    "relabel_replacement": False,
+    "buffer_size": 1_000_000,
+    "learning_starts": 0,
+    "end_on_success": False,
+    "loss": "mse",
+    "max_grad_norm": None,
+    "eval_boltzmann_episodes": "> 0 (the paper's evaluation samples at the temperature)",
+}
+# What an unset (None) choice of dqn.py means: the paper's at its time scale (fe/MsPacmanGoal-v2), and
+# everywhere else what dqn.py did before the flag existed, so earlier runs and checkpoints stay as they were.
+CHOICES_BEFORE = {"target_weights": "online", "relabel_replacement": True, "end_on_success": True}
+
+
+def at_paper_time_scale(env_id: str) -> bool:
+    """Whether ``env_id`` is Ms. Pac-Man at the paper's 12-frame agent step (fe/MsPacmanGoal-v2)."""
+    return family_of(env_id).name == "ms_pacman_goal" and gym.spec(env_id).kwargs.get("sub_steps", 1) == 3
+
+
+def resolve_choices(args: Any) -> Any:
+    """A copy of dqn.py's ``args`` with each unset (None) choice of ``CHOICES_BEFORE`` given the env's
+    default: the paper's on fe/MsPacmanGoal-v2, the earlier behaviour elsewhere. The run's own ``args``
+    keep the None, so that its checkpoint resumes under either."""
+    import dataclasses
+
+    paper = at_paper_time_scale(args.env_id)
+    unset = {name: PAPER_DQN[name] if paper else before for name, before in CHOICES_BEFORE.items()}
+    resolved = dataclasses.replace(args, **{n: v for n, v in unset.items() if getattr(args, n) is None})
+    train_goals = split_goals(args.env_id, {})
+    if not resolved.end_on_success and train_goals is None:
+        raise ValueError(f"--no-end-on-success needs a goal env (fe/MsPacmanGoal-*); received {args.env_id}")
+    distinct = train_goals is not None and not resolved.relabel_replacement
+    if distinct and resolved.relabel_goals > len(train_goals):
+        raise ValueError(
+            f"--no-relabel-replacement draws --relabel-goals {resolved.relabel_goals} distinct training"
+            f" goals; {args.env_id} has {len(train_goals)}"
+        )
+    if resolved.relabel == "future" and (resolved.context != "oracle" or resolved.relabel_goals < 2):
+        raise ValueError(
+            "--relabel future (HER) gives the agent the goal itself and relabels with K - 1 future goals: it "
+            f"needs --context oracle and --relabel-goals >= 2; received --context {resolved.context}, "
+            f"--relabel-goals {resolved.relabel_goals}"
+        )
+    return resolved
+
+
+def paper_deviations(args: Any) -> dict[str, dict[str, Any]]:
+    """Each choice of the resolved ``args`` that differs from the paper's DQN: name -> ours, the paper's."""
+    ours = {name: getattr(args, name) for name in PAPER_DQN}
+    deviations = {n: {"ours": v, "paper": PAPER_DQN[n]} for n, v in ours.items() if v != PAPER_DQN[n]}
+    if args.eval_boltzmann_episodes > 0:
+        deviations.pop("eval_boltzmann_episodes")
+    if args.learning_starts < args.train_frequency * args.num_envs:  # learning from the first cycle
+        deviations.pop("learning_starts", None)
+    return deviations
+
+
+def make_training_envs(args: Any, encoder: Any, with_eval: bool, run_dir: str | None):
+    """``fe_envs.rl.make_run_envs``, with the training envs' episodes ending on success only where the
+    resolved ``args.end_on_success`` says (the paper's do not; evaluation episodes always do)."""
+    import os
+
+    from fe_envs.rl.environments import make_run_envs, make_vec
+
+    if args.end_on_success:
+        return make_run_envs(args, encoder, with_eval=with_eval, run_dir=run_dir)
+    video_dir = os.path.join(run_dir, "videos") if args.capture_video and run_dir else None
+    kwargs = {**family_of(args.env_id).train_kwargs, "end_on_success": False}
+    return make_vec(args.env_id, args.num_envs, args, encoder, kwargs, video_dir=video_dir), {}
+
+
+def note_in_summary(path: str, key: str, value: Any) -> None:
+    """Adds ``key`` to the run's JSON summary (written by ``Run.finish``), atomically."""
+    import json
+
+    from fe_envs.atomic import atomic_path
+
+    with open(path) as f:
+        summary = json.load(f)
+    summary[key] = value
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
+        json.dump(summary, f, indent=2)
