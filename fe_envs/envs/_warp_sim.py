@@ -68,6 +68,8 @@ class WarpWorlds:
         self._reset_mask: wp.array | None = None
         self._stock = model
         self._scratch: mjw.Data | None = None
+        self._scratch_inputs: tuple[wp.array, ...] = ()
+        self._examples_graph = None
         # Set when DeviceTasks wrote the batched fields on the device: _host must be read back before use.
         self.host_copy_stale = False
 
@@ -131,25 +133,34 @@ class WarpWorlds:
         n = qpos.shape[0]
         chunk = max(1, min(n, EXAMPLE_WORLDS // self.nworld))
         if self._scratch is None or self._scratch.nworld != chunk * self.nworld:
-            with wp.ScopedDevice(self.device):
-                self._scratch = mjw.put_data(
-                    self._stock, mujoco.MjData(self._stock), nworld=chunk * self.nworld
-                )
-        scratch = self._scratch
+            self._capture_examples(chunk * self.nworld)
+        scratch, inputs = self._scratch, self._scratch_inputs
         next_qpos, next_qvel = np.empty(qpos.shape), np.empty(qvel.shape)
         for start in range(0, n, chunk):
             rows = slice(start, min(n, start + chunk))
             k = rows.stop - rows.start
             pad = ((0, chunk - k), (0, 0), (0, 0))  # a short last chunk runs on zero states, discarded
+            for array, host in zip(inputs, (qpos, qvel, ctrl), strict=True):
+                array.assign(np.pad(host[rows], pad).reshape(chunk * self.nworld, -1).astype(np.float32))
             with wp.ScopedDevice(self.device):
-                mjw.reset_data(self.model, scratch)
-                for array, host in ((scratch.qpos, qpos), (scratch.qvel, qvel), (scratch.ctrl, ctrl)):
-                    array.assign(np.pad(host[rows], pad).reshape(chunk * self.nworld, -1).astype(np.float32))
-                for _ in range(self.frame_skip):
-                    mjw.step(self.model, scratch)
+                wp.capture_launch(self._examples_graph)
             next_qpos[rows] = scratch.qpos.numpy().reshape(chunk, self.nworld, -1)[:k]
             next_qvel[rows] = scratch.qvel.numpy().reshape(chunk, self.nworld, -1)[:k]
         return next_qpos, next_qvel
+
+    def _capture_examples(self, nworld: int) -> None:
+        # One graph: reset the scratch worlds, copy the start states and controls in, frame_skip steps.
+        with wp.ScopedDevice(self.device):
+            self._scratch = scratch = mjw.put_data(self._stock, mujoco.MjData(self._stock), nworld=nworld)
+            self._scratch_inputs = tuple(wp.zeros_like(a) for a in (scratch.qpos, scratch.qvel, scratch.ctrl))
+            with wp.ScopedCapture() as capture:
+                mjw.reset_data(self.model, scratch)
+                targets = (scratch.qpos, scratch.qvel, scratch.ctrl)
+                for array, source in zip(targets, self._scratch_inputs, strict=True):
+                    wp.copy(array, source)
+                for _ in range(self.frame_skip):
+                    mjw.step(self.model, scratch)
+            self._examples_graph = capture.graph
 
 
 # ---------------------------------------------------------------------------------------------------------
