@@ -3,6 +3,17 @@
 Usage:
     python -m benchmarks.env_speed_warp [--quick] [--device cpu]
         [--out benchmarks/results/env_speed_warp.json]
+    python -m benchmarks.env_speed_warp --resampling [--quick] [--device cpu]
+        [--out benchmarks/results/env_speed_warp_resampling.json]
+    python -m benchmarks.env_speed_warp --gpu-check     # one command, < 10 minutes on one GPU
+
+``--resampling`` measures only the new-task resets, side by side in one run, interleaved: today's host path
+(an MjSpec compile per world; examples by ``mujoco.rollout`` or on the device) against
+``tasks_on_device=True`` (one Warp kernel and ``set_const`` for the batch; examples on the device), per
+world, at 64 and 1,024 worlds on a CPU (1,024 … 32,768 on a GPU), with the goal ratio (host / device, no
+examples, 1,024 worlds: >= 20x) as the median of per-round ratios. ``--gpu-check`` is that on ``cuda``
+plus the 1000-step-episode rate with resampling and 100 examples at 8k–32k worlds (goal >= 0.5 M
+env-steps/s), written to ``benchmarks/results/env_speed_warp_gpu.json``.
 
 Measured, in env-steps/s (one env step = frame_skip = 5 physics steps of one world):
 - the Warp vector env's ``step`` at 1 … 4096 worlds (1 … 65,536 on a GPU), its physics alone (the captured
@@ -101,6 +112,72 @@ def resampling(device: str, n: int, repeats: int) -> dict:
     return out
 
 
+RESAMPLING_CONFIGS = {
+    # name: (n_example_points, keyword arguments); "host" is today's path, "device" tasks_on_device=True.
+    "host_n_example_points_0": (0, {}),
+    "device_n_example_points_0": (0, {"tasks_on_device": True}),
+    "host_n_example_points_100": (100, {}),
+    "host_n_example_points_100_examples_on_device": (100, {"examples_on_device": True}),
+    "device_n_example_points_100": (100, {"tasks_on_device": True}),
+}
+
+
+def resampling_side_by_side(device: str, sizes: list[int], repeats: int, configs: list[str]) -> list[dict]:
+    """A reset of every world with new tasks, per world, each configuration once per round, interleaved."""
+    rows = []
+    for n in sizes:
+        envs = {}
+        for name in configs:
+            points, kwargs = RESAMPLING_CONFIGS[name]
+            envs[name] = HalfCheetahHiPWarpVectorEnv(n, device=device, n_example_points=points, **kwargs)
+            envs[name].reset(seed=0)  # compiles and captures; not timed
+        load_before = _load()
+        seconds = _timing.interleaved(
+            {name: functools.partial(_seconds, env.reset) for name, env in envs.items()}, repeats
+        )
+        row: dict = {"num_worlds": n, "repeats": repeats, "load_1min_before": load_before}
+        for name, values in seconds.items():
+            row[f"per_world_ms_{name}"] = 1e3 * _timing.median(values) / n
+            row[f"reset_all_s_{name}"] = values
+        for points in (0, 100):
+            host, dev = f"host_n_example_points_{points}", f"device_n_example_points_{points}"
+            if host in seconds and dev in seconds:
+                # The median of per-round ratios, each pair measured back to back.
+                row[f"speedup_host_over_device_n_example_points_{points}"] = _timing.paired_ratios(
+                    {"host": seconds[host], "device": seconds[dev]}, "device"
+                )["host"]
+        row["load_1min_after"] = _load()
+        rows.append(row)
+        print({k: v for k, v in row.items() if not k.startswith("reset_all")}, flush=True)
+        for env in envs.values():
+            env.close()
+    return rows
+
+
+def episode_rate(device: str, n: int, steps: int, resets: int) -> dict:
+    """env-steps/s of 1000-step episodes with resampling and 100 examples: steps and resets timed apart.
+
+    One episode of n worlds costs 1000 steps plus one reset of every world (all reset together when
+    their episodes are synchronous, as here), so the rate is n * 1000 / (1000 t_step + t_reset).
+    """
+    env = HalfCheetahHiPWarpVectorEnv(n, device=device, n_example_points=100, tasks_on_device=True)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (n, 6)).astype(np.float32)
+    env.step(actions)  # captures the graph
+    step_s = 1.0 / _env_steps_per_s(functools.partial(env.step, actions), 1, steps)
+    reset_s = _timing.median([_seconds(env.reset) for _ in range(resets)])
+    env.close()
+    return {
+        "num_worlds": n,
+        "step_s": step_s,
+        "reset_all_s": reset_s,
+        "env_steps_per_s_without_resets": n / step_s,
+        "env_steps_per_s_1000_step_episodes_resampling_100_examples": n
+        * EPISODE_STEPS
+        / (EPISODE_STEPS * step_s + reset_s),
+    }
+
+
 def _env_steps_per_s(step: Callable[[], object], n: int, steps: int) -> float:
     """Calls ``step`` (one env step of n worlds) ``steps`` times; returns env-steps/s."""
     start = time.perf_counter()
@@ -159,10 +236,17 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="a few seconds per size, for a smoke run")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu, cuda, cuda:0, ...")
-    parser.add_argument("--out", default=str(_output.RESULTS / "env_speed_warp.json"))
+    parser.add_argument("--resampling", action="store_true", help="only the side-by-side new-task resets")
+    parser.add_argument("--gpu-check", action="store_true", help="the GPU goals on cuda, one command")
+    parser.add_argument("--out", default=None, help="the JSON to write (default: by mode, see above)")
     args = parser.parse_args()
     import mujoco_warp
     import warp as wp
+
+    if args.resampling or args.gpu_check:
+        resampling_main(args, wp, mujoco_warp)
+        return
+    args.out = args.out or str(_output.RESULTS / "env_speed_warp.json")
 
     repeats = 2 if args.quick else 3
     gpu = wp.get_cuda_device_count() > 0
@@ -206,6 +290,56 @@ def main() -> None:
     result["machine"]["load_1min_after"] = _load()
     _output.write_json(args.out, result)
     print(f"wrote {args.out}")
+
+
+def resampling_main(args: argparse.Namespace, wp, mujoco_warp) -> None:
+    device = "cuda" if args.gpu_check else args.device
+    gpu = device.startswith("cuda")
+    if gpu and not wp.is_cuda_available():
+        raise SystemExit(f"--device {device}: Warp sees no CUDA device here")
+    default = "env_speed_warp_gpu.json" if args.gpu_check else "env_speed_warp_resampling.json"
+    out = args.out or str(_output.RESULTS / default)
+    repeats = 2 if args.quick else 3
+    result: dict = {
+        "command": _output.command("benchmarks.env_speed_warp"),
+        "machine": {
+            **_output.machine(),
+            "warp": wp.__version__,
+            "mujoco_warp": mujoco_warp.__version__,
+            "warp_device": str(wp.get_device(device)),
+            "warp_device_name": wp.get_device(device).name,
+            "load_1min_before": _load(),
+        },
+        "quick": args.quick,
+        "device": device,
+        "episode_steps": EPISODE_STEPS,
+        "goal": "new tasks for 1,024 worlds (no examples) >= 20x faster per world than the host path",
+    }
+    if args.quick:
+        sizes = [64]
+    elif gpu:
+        sizes = [1_024, 8_192, 32_768]
+    else:
+        sizes = [64, 1_024]
+    configs = list(RESAMPLING_CONFIGS)
+    if gpu:  # the host path with host examples is the CPU's: 1,024 worlds of it is enough to compare
+        result["resampling"] = resampling_side_by_side(device, sizes[:1], repeats, configs)
+        result["resampling"] += resampling_side_by_side(
+            device, sizes[1:], repeats, ["device_n_example_points_0", "device_n_example_points_100"]
+        )
+        result["episodes"] = [episode_rate(device, n, 50 if args.quick else 200, 2) for n in (8_192, 32_768)]
+        result["gpu_goal"] = ">= 0.5 M env-steps/s at 8k-32k worlds, resampling and 100 examples per reset"
+        result["mjx"] = "not measured by this command (MJX is not a dependency of fe-envs)"
+    else:
+        result["resampling"] = resampling_side_by_side(device, sizes, repeats, configs)
+    at_goal = [row for row in result["resampling"] if row["num_worlds"] == 1_024]
+    if at_goal:
+        ratio = at_goal[0]["speedup_host_over_device_n_example_points_0"]
+        result["goal_speedup_1024_worlds_no_examples"] = ratio
+        result["goal_met"] = ratio >= 20.0
+    result["machine"]["load_1min_after"] = _load()
+    _output.write_json(out, result)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
