@@ -3,6 +3,7 @@ calibrated, and what following costs (issue 32, item 3).
 
 Usage:
     python -m benchmarks.nonstationary [--quick] [--envs pendulum cheetah] [--out PATH]
+    python -m benchmarks.nonstationary --speed-only [--repeats 9]   # the speed figure alone
 
 Each episode runs ``before`` steps of one task, then the environment's ``task_change_every`` option draws a
 new one, and ``after`` more steps follow; the actions are uniform random, the same for every estimator. Its
@@ -28,12 +29,14 @@ Reported against the steps since the change (s new-task transitions seen), as me
   (in the twin: the stationary coverage), with the factor the standard errors would need for 90 %;
 
 and the online wrapper's speed (full episodes per second, side by side with the bare env). Writes
-``benchmarks/results/nonstationary.json`` and ``nonstationary.png``.
+``benchmarks/results/nonstationary.json`` and ``nonstationary.png``; ``--speed-only`` measures the speed
+alone (minutes, not the study's quarter of an hour) into ``nonstationary_speed.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -258,8 +261,11 @@ def recovery(steps: list[int], ratio: np.ndarray) -> int | None:
     return later[0] if later else None
 
 
-def speed(setting: Setting, encoder: FunctionEncoder, repeats: int) -> dict[str, Any]:
-    """Full episodes per second: the bare env and the online wrapper at its default cadence, side by side."""
+def speed(
+    setting: Setting, encoder: FunctionEncoder, repeats: int, control_rls: bool = False
+) -> dict[str, Any]:
+    """Full episodes per second: the bare env and the online wrapper at its default cadence, side by side
+    (with ``control_rls``, also the wrapper as the control study's RLS context configures it)."""
 
     def bare() -> gym.Env:
         return gym.make(
@@ -273,6 +279,14 @@ def speed(setting: Setting, encoder: FunctionEncoder, repeats: int) -> dict[str,
             bare(), encoder, source="online", forgetting=0.95, uncertainty=True
         ),
     }
+    if (
+        control_rls
+    ):  # what benchmarks.control's fe_online_rls context costs: a sample every step, a solve every 5
+        from benchmarks.control import RLS
+
+        candidates["online, the control study's RLS (β=0.9, a solve every 5 steps)"] = (
+            FunctionEncodingWrapper(bare(), encoder, source="online", **RLS)
+        )
     actions = (
         np.random.default_rng(0)
         .uniform(
@@ -381,10 +395,17 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="seconds, for tests")
     parser.add_argument("--envs", nargs="+", choices=list(SETTINGS), default=list(SETTINGS))
-    parser.add_argument("--out", default=str(_output.RESULTS / "nonstationary.json"))
+    parser.add_argument("--out", help="default: benchmarks/results/nonstationary.json (or _speed.json)")
+    parser.add_argument("--speed-only", action="store_true", help="only the speed, side by side")
+    parser.add_argument("--repeats", type=int, help="speed rounds (default: 5, 2 with --quick)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     settings = QUICK if args.quick else SETTINGS
+    repeats = args.repeats or (2 if args.quick else 5)
+    if args.speed_only:
+        speed_only(args, settings, repeats)
+        return
+    args.out = args.out or str(_output.RESULTS / "nonstationary.json")
     results: dict[str, Any] = {
         "machine": _output.machine(),
         "command": _output.command("benchmarks.nonstationary"),
@@ -393,11 +414,32 @@ def main() -> None:
     }
     for name in args.envs:
         setting = settings[name]
-        results[setting.env_id] = study(setting, repeats=2 if args.quick else 5)
+        results[setting.env_id] = study(setting, repeats=repeats)
         print(report(setting.env_id, results[setting.env_id]), flush=True)
     _output.write_json(args.out, results)
     plot(results, Path(args.out).with_suffix(".png"))
     print(f"wrote {args.out} and {Path(args.out).with_suffix('.png')}")
+
+
+def speed_only(args: argparse.Namespace, settings: dict[str, Setting], repeats: int) -> None:
+    """The speed measurement of ``study`` alone, with the control study's RLS context beside it."""
+    out = args.out or str(_output.RESULTS / "nonstationary_speed.json")
+    results: dict[str, Any] = {
+        "machine": _output.machine(),
+        "command": _output.command("benchmarks.nonstationary"),
+        "quick": args.quick,
+        "goal": GOALS["online_speed_ratio"],
+        "load_average_before": list(os.getloadavg()),
+    }
+    for name in args.envs:
+        setting = settings[name]
+        encoder = load_pretrained(setting.env_id).eval()
+        results[setting.env_id] = speed(setting, encoder, repeats, control_rls=True)
+        for candidate, ratio in results[setting.env_id]["ratio_to_bare"].items():
+            print(f"{setting.env_id} {candidate}: {ratio:.2f}x the bare env", flush=True)
+    results["load_average_after"] = list(os.getloadavg())
+    _output.write_json(out, results)
+    print(f"wrote {out}")
 
 
 def report(env_id: str, result: dict[str, Any]) -> str:

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
-from collections.abc import Iterator
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -13,6 +12,8 @@ from threadpoolctl import ThreadpoolController
 
 if TYPE_CHECKING:
     from fe_envs.encoder.model import FunctionEncoder
+
+_add = np.add.reduce  # the ufunc itself: ndarray.sum's Python wrapper costs more than a few points' sum
 
 
 class StreamingCoefficients:
@@ -71,11 +72,12 @@ class StreamingCoefficients:
         self.encoder = encoder
         self.method = encoder._method(method)
         self.buffer_size = int(buffer_size)
-        n, m = encoder.input_dim, encoder.output_dim
+        n, m = self._dims = encoder.input_dim, encoder.output_dim
         self._buffer_x = np.empty((self.buffer_size, n), dtype=np.float32)
         self._buffer_y = np.empty((self.buffer_size, m), dtype=np.float32)
         self._diagonal = np.arange(encoder.n_basis)
         self._weights_version: tuple | None = None
+        self._weights_of: tuple[int, np.ndarray, float] | None = None  # (d, weights, their sum)
         self.reset()
 
     def reset(self) -> None:
@@ -97,6 +99,9 @@ class StreamingCoefficients:
         self._weight = 0.0  # n_β = Σ w, the points' total weight (the count when nothing is forgotten)
         self._n_buffered = 0
         self.count = 0
+        # The solve of the points so far, (c, system), and its residual sum, each made when first asked.
+        self._solved: tuple | None = None
+        self._rss: np.ndarray | None = None
 
     @property
     def _needs_gram(self) -> bool:
@@ -106,7 +111,7 @@ class StreamingCoefficients:
         """Adds points: xs (d, n) and ys (d, m), any d >= 1 (a single point is (1, n)/(1, m))."""
         xs_a = np.asarray(xs.detach().cpu() if isinstance(xs, torch.Tensor) else xs, np.float32)
         ys_a = np.asarray(ys.detach().cpu() if isinstance(ys, torch.Tensor) else ys, np.float32)
-        n, m = self.encoder.input_dim, self.encoder.output_dim
+        n, m = self._dims
         if xs_a.ndim != 2 or xs_a.shape[1] != n or ys_a.ndim != 2 or ys_a.shape[1] != m:
             raise ValueError(
                 f"update expects xs of shape (d, {n}) and ys of shape (d, {m}); "
@@ -114,8 +119,13 @@ class StreamingCoefficients:
             )
         if xs_a.shape[0] != ys_a.shape[0]:
             raise ValueError(f"xs has {xs_a.shape[0]} points but ys has {ys_a.shape[0]}")
-        if not (np.isfinite(xs_a).all() and np.isfinite(ys_a).all()):
+        # Summed in float64, finite float32 values cannot overflow: the sum is finite exactly when every
+        # value is (a NaN or inf makes it NaN or inf), at one reduction an array, not two.
+        if not math.isfinite(
+            float(_add(xs_a, axis=None, dtype=np.float64)) + float(_add(ys_a, axis=None, dtype=np.float64))
+        ):
             raise ValueError("update got NaN or inf in xs or ys; no points were added")
+        self._solved = self._rss = None
         if xs_a.shape[0] >= self.buffer_size:
             with _single_threaded_blas():
                 self._flush()
@@ -150,8 +160,8 @@ class StreamingCoefficients:
         if not self._needs_gram:
             raise ValueError("standard_errors needs method='least_squares' (the inner product has no fit)")
         with _single_threaded_blas():
-            c, system = self._solve()
-            rss = self._residual_sum(c)
+            _, system = self._solve()
+            rss = self._residual()
             per_point = 1 if self.encoder.layout == "per_output" else self.encoder.output_dim
             dof = max(self._weight * per_point - self.encoder.n_basis, 1e-12)
             precision = system * self._weight  # G_β + n_β λ I
@@ -167,11 +177,24 @@ class StreamingCoefficients:
         if not self._needs_gram:
             raise ValueError("residual needs method='least_squares'")
         with _single_threaded_blas():
-            rss = self._residual_sum(self._solve()[0])
+            rss = self._residual()
             return float(np.sqrt(max(float(np.sum(rss)), 0.0) / (self._weight * self.encoder.output_dim)))
 
     def _solve(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """(c, the normalised system G_β/n_β + λI; None for the inner product)."""
+        """(c, the normalised system G_β/n_β + λI; None for the inner product), solved once for the points
+        so far: coefficients, standard_errors and residual after the same updates share one solve.
+        Callers must not modify the arrays."""
+        if self._solved is None:
+            self._solved = self._solve_now()
+        return self._solved
+
+    def _residual(self) -> np.ndarray:
+        """The current fit's residual sum (``_residual_sum`` of ``_solve``'s c), computed once for it."""
+        if self._rss is None:
+            self._rss = self._residual_sum(self._solve()[0])
+        return self._rss
+
+    def _solve_now(self) -> tuple[np.ndarray, np.ndarray | None]:
         self._flush()
         if self.count == 0:
             raise ValueError("no points seen yet: call update first (or use a prior)")
@@ -203,13 +226,13 @@ class StreamingCoefficients:
         weights = None
         if self.forgetting < 1.0:
             # The batch's points in order: the last weighs 1, the one before β, ...; older sums decay by β^d.
-            weights = self.forgetting ** np.arange(d - 1, -1, -1, dtype=np.float64)
+            weights, total = self._batch_weights(d)
             decay = self.forgetting**d
             self._b_sum *= decay
             self._yy_sum *= decay
             if self._g_sum is not None:
                 self._g_sum *= decay
-            self._weight = self._weight * decay + float(weights.sum())
+            self._weight = self._weight * decay + total
         else:
             self._weight += d
         if self._numpy_nets is None:
@@ -220,6 +243,14 @@ class StreamingCoefficients:
         self._yy_sum += yy
         if gram is not None:
             self._g_sum += gram
+
+    def _batch_weights(self, d: int) -> tuple[np.ndarray, float]:
+        """(β^(d-1), ..., β, 1) as float32 and their float64 sum, kept for the last batch size (an online
+        wrapper flushes batches of one size, so they are computed once, not at every flush)."""
+        if self._weights_of is None or self._weights_of[0] != d:
+            weights = self.forgetting ** np.arange(d - 1, -1, -1, dtype=np.float64)
+            self._weights_of = (d, weights.astype(np.float32), float(weights.sum()))
+        return self._weights_of[1], self._weights_of[2]
 
     def _sums_numpy(self, xs: np.ndarray, ys: np.ndarray, weights: np.ndarray | None) -> tuple:
         # The torch path's maths in numpy: for the tens of points an online wrapper pushes at a time,
@@ -253,7 +284,7 @@ class StreamingCoefficients:
         Sums, not means (so batches of any size add up exactly), as plain matrix products: a batch's
         sums are formed in float32 and accumulated in float64.
         """
-        w = None if weights is None else weights.astype(np.float32)
+        w = weights  # float32 (the batch's sums are formed in float32)
         need_fit = self._g_sum is not None  # the Gram matrix and Σ w |y|² serve least squares only
         if self.encoder.layout == "shared":
             flat = g.reshape(-1, g.shape[-1])  # (d·m, k)
@@ -279,24 +310,39 @@ def _blas_libraries() -> tuple[Any, ...]:
     return tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
 
 
-@contextlib.contextmanager
-def _single_threaded_blas() -> Iterator[None]:
+class _SingleThreadedBlas:
     """BLAS (and LAPACK) on one thread for a block, then as it was.
 
     Products and solves this small gain nothing from threads, and where cores are shared (several env
     workers, a training process) threaded BLAS was 60x slower here (25 points through the shipped
     cheetah basis: 30 ms against 0.5 ms on one thread). Set directly rather than with
-    ``threadpoolctl.threadpool_limits``, which costs 40 µs a call.
+    ``threadpoolctl.threadpool_limits``, which costs 40 µs a call; nothing is set where every library
+    is on one thread already (``OMP_NUM_THREADS=1``, or inside another such block). A class rather than
+    ``contextlib.contextmanager``: its generator cost more than the block it guards, several times
+    per re-solve. Not reentrant per instance: use one per block (``_single_threaded_blas()``).
     """
-    libraries = _blas_libraries()
-    before = [library.num_threads for library in libraries]
-    for library in libraries:
-        library.set_num_threads(1)
-    try:
-        yield
-    finally:
-        for library, threads in zip(libraries, before, strict=True):
-            library.set_num_threads(threads)
+
+    __slots__ = ("_before",)
+
+    def __enter__(self) -> None:
+        libraries = _blas_libraries()
+        before = [library.num_threads for library in libraries]
+        if any(threads != 1 for threads in before):
+            for library in libraries:
+                library.set_num_threads(1)
+            self._before = before
+        else:
+            self._before = None
+
+    def __exit__(self, *exc: object) -> None:
+        if self._before is not None:
+            for library, threads in zip(_blas_libraries(), self._before, strict=True):
+                library.set_num_threads(threads)
+
+
+def _single_threaded_blas() -> _SingleThreadedBlas:
+    """A block with BLAS on one thread (see ``_SingleThreadedBlas``)."""
+    return _SingleThreadedBlas()
 
 
 def _numpy_networks(encoder: FunctionEncoder) -> tuple | None:

@@ -52,3 +52,28 @@ def test_a_tiny_run_measures_every_estimator_after_the_change(tmp_path):
         speed = result["speed"]["ratio_to_bare"]
         assert set(speed) == {"online, full stream (today)", "online, β=0.95 + uncertainty"}
         assert all(0 < v < 1.5 for v in speed.values())
+
+
+@pytest.mark.slow
+def test_speed_only_measures_the_wrappers_side_by_side_with_the_bare_env(tmp_path):
+    out = tmp_path / "speed.json"
+    command = [
+        sys.executable,
+        "-m",
+        "benchmarks.nonstationary",
+        "--speed-only",
+        "--quick",
+        "--envs",
+        "pendulum",
+    ]
+    done = subprocess.run(
+        command + ["--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, (done.stdout + done.stderr)[-3000:]
+    results = json.loads(out.read_text())
+    assert results["goal"] == 0.7 and "--speed-only" in results["command"]
+    speed = results["fe/PendulumHiP-v0"]
+    assert set(speed["episodes_per_second"]) == {"bare", *speed["ratio_to_bare"]}
+    assert len(speed["ratio_to_bare"]) == 3  # today's, RLS with uncertainty, the control study's RLS
+    for name, ratios in speed["ratio_to_bare_all_repeats"].items():
+        assert len(ratios) == 2 and all(0 < r < 1.5 for r in ratios), name
