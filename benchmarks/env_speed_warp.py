@@ -46,6 +46,7 @@ from fe_envs.envs.cheetah_model import CheetahModelBuilder
 from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv
 
 EPISODE_STEPS = 1000
+EPISODE_WORLDS = (8_192, 32_768)  # --gpu-check's episode rates (the goal's 8k-32k worlds)
 FRAME_SKIP = 5
 
 
@@ -235,7 +236,11 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--quick", action="store_true", help="a few seconds per size, for a smoke run")
-    parser.add_argument("--device", default="cpu", help="Warp device: cpu, cuda, cuda:0, ...")
+    parser.add_argument(
+        "--device",
+        default=None,
+        help="Warp device: cpu, cuda, cuda:0, ... (default cpu; cuda with --gpu-check)",
+    )
     parser.add_argument("--resampling", action="store_true", help="only the side-by-side new-task resets")
     parser.add_argument("--gpu-check", action="store_true", help="the GPU goals on cuda, one command")
     parser.add_argument("--out", default=None, help="the JSON to write (default: by mode, see above)")
@@ -247,6 +252,7 @@ def main() -> None:
         resampling_main(args, wp, mujoco_warp)
         return
     args.out = args.out or str(_output.RESULTS / "env_speed_warp.json")
+    args.device = args.device or "cpu"
 
     repeats = 2 if args.quick else 3
     gpu = wp.get_cuda_device_count() > 0
@@ -293,9 +299,9 @@ def main() -> None:
 
 
 def resampling_main(args: argparse.Namespace, wp, mujoco_warp) -> None:
-    device = "cuda" if args.gpu_check else args.device
-    gpu = device.startswith("cuda")
-    if gpu and not wp.is_cuda_available():
+    device = args.device or ("cuda" if args.gpu_check else "cpu")  # --gpu-check --device cpu: a dry run
+    gpu = args.gpu_check  # the GPU's sizes and episode rates (on cuda unless --device says otherwise)
+    if device.startswith("cuda") and not wp.is_cuda_available():
         raise SystemExit(f"--device {device}: Warp sees no CUDA device here")
     default = "env_speed_warp_gpu.json" if args.gpu_check else "env_speed_warp_resampling.json"
     out = args.out or str(_output.RESULTS / default)
@@ -315,19 +321,17 @@ def resampling_main(args: argparse.Namespace, wp, mujoco_warp) -> None:
         "episode_steps": EPISODE_STEPS,
         "goal": "new tasks for 1,024 worlds (no examples) >= 20x faster per world than the host path",
     }
-    if args.quick:
-        sizes = [64]
-    elif gpu:
-        sizes = [1_024, 8_192, 32_768]
+    if gpu:  # --quick: a smoke run of the same code at sizes a CPU finishes in minutes
+        sizes, episode_worlds = ([64, 128], (64,)) if args.quick else ([1_024, 8_192, 32_768], EPISODE_WORLDS)
     else:
-        sizes = [64, 1_024]
+        sizes = [64] if args.quick else [64, 1_024]
     configs = list(RESAMPLING_CONFIGS)
     if gpu:  # the host path with host examples is the CPU's: 1,024 worlds of it is enough to compare
         result["resampling"] = resampling_side_by_side(device, sizes[:1], repeats, configs)
         result["resampling"] += resampling_side_by_side(
             device, sizes[1:], repeats, ["device_n_example_points_0", "device_n_example_points_100"]
         )
-        result["episodes"] = [episode_rate(device, n, 50 if args.quick else 200, 2) for n in (8_192, 32_768)]
+        result["episodes"] = [episode_rate(device, n, 5 if args.quick else 200, 2) for n in episode_worlds]
         result["gpu_goal"] = ">= 0.5 M env-steps/s at 8k-32k worlds, resampling and 100 examples per reset"
         result["mjx"] = "not measured by this command (MJX is not a dependency of fe-envs)"
     else:
