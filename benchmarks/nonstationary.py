@@ -28,7 +28,8 @@ Reported against the steps since the change (s new-task transitions seen), as me
   of the new task, and the coverage of the 90 % intervals c ± 1.645·``standard_errors`` of c*'s entries
   (in the twin: the stationary coverage), with the factor the standard errors would need for 90 %;
 
-and the online wrapper's speed (full episodes per second, side by side with the bare env). Writes
+and the online wrapper's speed (full episodes per second, side by side with the bare env, by the wall clock
+and by process CPU time, which leaves out the time other processes held a shared machine's cores). Writes
 ``benchmarks/results/nonstationary.json`` and ``nonstationary.png``; ``--speed-only`` measures the speed
 alone (minutes, not the study's quarter of an hour) into ``nonstationary_speed.json``.
 """
@@ -279,9 +280,8 @@ def speed(
             bare(), encoder, source="online", forgetting=0.95, uncertainty=True
         ),
     }
-    if (
-        control_rls
-    ):  # what benchmarks.control's fe_online_rls context costs: a sample every step, a solve every 5
+    if control_rls:
+        # What benchmarks.control's fe_online_rls context costs: a sample every step, a solve every 5.
         from benchmarks.control import RLS
 
         candidates["online, the control study's RLS (β=0.9, a solve every 5 steps)"] = (
@@ -297,35 +297,37 @@ def speed(
         .astype(np.float32)
     )
 
-    def episodes_per_second(env: gym.Env, n: int = 2) -> float:
-        def episode() -> None:
-            env.reset()
-            for action in actions:
-                env.step(action)
+    def clocked(env: gym.Env, n: int = 2) -> tuple[float, float]:
+        """(wall, process CPU) seconds of n episodes: CPU time leaves out the time others' processes
+        held the cores, the steadier measure of what the wrapper costs on a shared machine."""
+
+        def episodes() -> None:
+            for _ in range(n):
+                env.reset()
+                for action in actions:
+                    env.step(action)
 
         env.reset(seed=0)
-        return _timing.rate(episode, n)
+        return _timing.clocks(episodes)
 
-    rates = _timing.interleaved(
-        {name: lambda env=env: episodes_per_second(env) for name, env in candidates.items()},
+    n = 2
+    times = _timing.interleaved(
+        {name: lambda env=env: clocked(env, n) for name, env in candidates.items()},
         repeats,
         shuffle_seed=0,
     )
-    ratios = {
-        name: _timing.median([v / b for v, b in zip(values, rates["bare"], strict=True)])
-        for name, values in rates.items()
-        if name != "bare"
-    }
-    return {
-        "episode_steps": setting.speed_episode_steps,
-        "episodes_per_second": {name: _timing.median(values) for name, values in rates.items()},
-        "ratio_to_bare": ratios,
-        "ratio_to_bare_all_repeats": {
+    out: dict[str, Any] = {"episode_steps": setting.speed_episode_steps}
+    for clock, prefix in ((0, ""), (1, "cpu_")):
+        rates = {name: [n / pair[clock] for pair in values] for name, values in times.items()}
+        per_repeat = {
             name: [v / b for v, b in zip(values, rates["bare"], strict=True)]
             for name, values in rates.items()
             if name != "bare"
-        },
-    }
+        }
+        out[f"{prefix}episodes_per_second"] = {name: _timing.median(v) for name, v in rates.items()}
+        out[f"{prefix}ratio_to_bare"] = {name: _timing.median(v) for name, v in per_repeat.items()}
+        out[f"{prefix}ratio_to_bare_all_repeats"] = per_repeat
+    return out
 
 
 def study(setting: Setting, repeats: int) -> dict[str, Any]:
@@ -436,7 +438,10 @@ def speed_only(args: argparse.Namespace, settings: dict[str, Setting], repeats: 
         encoder = load_pretrained(setting.env_id).eval()
         results[setting.env_id] = speed(setting, encoder, repeats, control_rls=True)
         for candidate, ratio in results[setting.env_id]["ratio_to_bare"].items():
-            print(f"{setting.env_id} {candidate}: {ratio:.2f}x the bare env", flush=True)
+            cpu = results[setting.env_id]["cpu_ratio_to_bare"][candidate]
+            print(
+                f"{setting.env_id} {candidate}: {ratio:.2f}x the bare env (CPU time: {cpu:.2f}x)", flush=True
+            )
     results["load_average_after"] = list(os.getloadavg())
     _output.write_json(out, results)
     print(f"wrote {out}")

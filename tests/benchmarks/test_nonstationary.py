@@ -75,5 +75,7 @@ def test_speed_only_measures_the_wrappers_side_by_side_with_the_bare_env(tmp_pat
     speed = results["fe/PendulumHiP-v0"]
     assert set(speed["episodes_per_second"]) == {"bare", *speed["ratio_to_bare"]}
     assert len(speed["ratio_to_bare"]) == 3  # today's, RLS with uncertainty, the control study's RLS
-    for name, ratios in speed["ratio_to_bare_all_repeats"].items():
-        assert len(ratios) == 2 and all(0 < r < 1.5 for r in ratios), name
+    for clock in ("", "cpu_"):  # wall and process CPU time, both from the same interleaved episodes
+        assert speed[f"{clock}ratio_to_bare"].keys() == speed["ratio_to_bare"].keys()
+        for name, ratios in speed[f"{clock}ratio_to_bare_all_repeats"].items():
+            assert len(ratios) == 2 and all(0 < r < 1.5 for r in ratios), name
