@@ -290,6 +290,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         """Releases the device arrays."""
         self.worlds = None
+        self._device_tasks = None
 
     def _warn_unstable(self, unstable: np.ndarray) -> None:
         worlds = np.flatnonzero(unstable)
