@@ -1,10 +1,10 @@
 """PPO for Box actions, zero-shot across tasks with one flag (after cleanrl's ppo_continuous_action.py).
 
-`--context none|fe|oracle|transformer` chooses what the agent is told about the episode's task: nothing,
-the function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper),
-the true task (TaskContextWrapper; for tag the paper's one-hot "OHE" baseline), or a context vector that a
-transformer computes from the reset's example pairs (fe_envs.rl.learned_context; the paper's
-"PPO + Trans"), trained with the PPO loss. Held-out tasks are evaluated deterministically, with no
+`--context none|fe|oracle` chooses what the agent is told about the episode's task: nothing, the
+function-encoder coefficients of the perturbing function (fe_envs.wrappers.FunctionEncodingWrapper), or
+the true task (TaskContextWrapper; for tag the paper's one-hot "OHE" baseline). The paper's other baseline,
+a context that a transformer learns from the reset's examples ("PPO + Trans"), changes the algorithm and
+is its own file: agents/ppo_transformer.py. Held-out tasks are evaluated deterministically, with no
 training on them, every `--eval-every` updates and at the end; a JSON summary is written beside the
 TensorBoard logs.
 
@@ -28,15 +28,13 @@ from torch.distributions.normal import Normal
 
 import fe_envs
 from fe_envs import rl
-from fe_envs.catalog import family_of
 
 gym.register_envs(fe_envs)
 
 
 @dataclass
-class Args(rl.TransformerArgs, rl.RunArgs):
-    """PPO for Box actions: the arguments every agent takes (fe_envs.rl.RunArgs), the transformer
-    context's (fe_envs.rl.TransformerArgs), then PPO's."""
+class Args(rl.RunArgs):
+    """PPO for Box actions: the arguments every agent takes (fe_envs.rl.RunArgs), then PPO's."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
@@ -69,10 +67,6 @@ class Args(rl.TransformerArgs, rl.RunArgs):
     """the lambda for the general advantage estimation"""
     num_minibatches: int = 32
     """the number of mini-batches"""
-    episode_minibatches: bool = False
-    """deal whole episodes, not single steps, into the mini-batches (fe_envs.rl.episode_minibatches):
-    --context transformer then runs its transformer on a mini-batch's own episodes only (4x fewer example
-    sets on tag's benchmark)"""
     update_epochs: int = 10
     """the K epochs to update the policy"""
     norm_adv: bool = True
@@ -133,7 +127,10 @@ def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.
 
 
 class RunningMeanStd(nn.Module):
-    """Running mean and variance (parallel algorithm), kept in buffers so they save with the model."""
+    """Running mean and variance (parallel algorithm), kept in buffers so they save with the model.
+
+    The arithmetic is numpy's on the buffers' values: a vector step's few rows cost a few microseconds
+    there, where the same dozen torch operations cost a quarter of a millisecond, every step."""
 
     def __init__(self, shape: tuple[int, ...] = ()) -> None:
         super().__init__()
@@ -141,13 +138,21 @@ class RunningMeanStd(nn.Module):
         self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
 
-    def update(self, x: torch.Tensor) -> None:
-        x = x.to(torch.float64)
-        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
-        delta, total = batch_mean - self.mean, self.count + n
-        self.mean += delta * n / total
-        self.var.copy_((self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total)
-        self.count.copy_(total)
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, np.float64)
+        mean, var, count = (b.cpu().numpy() for b in (self.mean, self.var, self.count))
+        batch_mean, batch_var, n = x.mean(0), x.var(0), x.shape[0]
+        delta, total = batch_mean - mean, count + n
+        self.mean.copy_(torch.from_numpy(np.asarray(mean + delta * n / total)))
+        self.var.copy_(
+            torch.from_numpy(np.asarray((var * count + batch_var * n + delta**2 * count * n / total) / total))
+        )
+        self.count.copy_(torch.from_numpy(np.asarray(total)))
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        """``x`` standardised by the statistics and clipped to [-10, 10], float32."""
+        mean, var = self.mean.cpu().numpy(), self.var.cpu().numpy()
+        return np.clip((x - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32)
 
 
 class MLP(nn.Module):
@@ -172,30 +177,25 @@ class MLP(nn.Module):
 
 
 class Agent(nn.Module):
-    """Actor and critic over the observation (whose tail is the context the wrappers appended), or, with
-    a `context_net` (--context transformer), over the observation and the context `inputs` appends."""
+    """Actor and critic over the observation, whose tail is the context the wrappers appended."""
 
-    def __init__(
-        self, obs_dim: int, ctx_dim: int, action_dim: int, args: Args, context_net: nn.Module | None = None
-    ) -> None:
+    def __init__(self, obs_dim: int, ctx_dim: int, action_dim: int, args: Args) -> None:
         super().__init__()
         self.norm_obs = args.norm_obs
         self.obs_rms = RunningMeanStd((obs_dim,))
-        self.context_net = context_net  # its weights are the agent's: the PPO loss trains it
-        net_in = obs_dim + (ctx_dim if context_net is not None else 0)
-        self.critic = MLP(net_in, ctx_dim, 1, args, out_std=1.0)
-        self.actor_mean = MLP(net_in, ctx_dim, action_dim, args, out_std=0.01)
+        self.critic = MLP(obs_dim, ctx_dim, 1, args, out_std=1.0)
+        self.actor_mean = MLP(obs_dim, ctx_dim, action_dim, args, out_std=0.01)
         self.actor_logstd = nn.Parameter(torch.zeros(1, action_dim))
 
-    def inputs(self, obs: torch.Tensor, context: torch.Tensor | None) -> torch.Tensor:
-        """The networks' input: the (normalised) observation, then the learned context if there is one."""
-        return obs if context is None else torch.cat([obs, context], -1)
-
-    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+    def observe(self, raw: np.ndarray, device: torch.device, learn: bool = False) -> torch.Tensor:
+        """The networks' input for the envs' observations `raw`; with `learn`, the normalisation
+        statistics take them in first."""
+        x = np.asarray(raw, np.float32)
         if not self.norm_obs:
-            return obs
-        z = (obs.to(torch.float64) - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
-        return z.clamp(-10.0, 10.0).to(torch.float32)
+            return torch.as_tensor(x, device=device)
+        if learn:
+            self.obs_rms.update(x)
+        return torch.as_tensor(self.obs_rms.normalize(x.astype(np.float64)), device=device)
 
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
         return self.critic(x)
@@ -203,10 +203,40 @@ class Agent(nn.Module):
     def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
         action_mean = self.actor_mean(x)
         action_std = torch.exp(self.actor_logstd.expand_as(action_mean))
-        probs = Normal(action_mean, action_std)
+        # No argument validation: the networks' outputs are finite by construction, and the checks cost
+        # a tenth of an acting step.
+        probs = Normal(action_mean, action_std, validate_args=False)
         if action is None:
             action = probs.sample()
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
+
+
+class RolloutCarry:
+    """What the rollout carries from one vector step to the next besides the observation: which
+    episodes just ended, and (--norm-reward) the discounted return whose running std scales the rewards.
+
+    The rollout and a resumed run's replay both go through `after_step`; the replay leaves the
+    statistics as the checkpoint has them (`learn=False`)."""
+
+    def __init__(self, args: Args, return_rms: RunningMeanStd) -> None:
+        self.gamma, self.norm_reward, self.return_rms = args.gamma, args.norm_reward, return_rms
+        self.discounted_return = np.zeros(args.num_envs)
+        self.episode_over = np.zeros(args.num_envs, dtype=bool)
+
+    def after_step(self, reward, terminations, truncations, learn: bool = True) -> np.ndarray:
+        """The rewards to learn from, scaled by the return's running std (with `learn`)."""
+        self.episode_over = np.logical_or(terminations, truncations)
+        if self.norm_reward:
+            self.discounted_return = self.discounted_return * self.gamma + reward
+            if learn:
+                self.return_rms.update(self.discounted_return)
+                reward = np.clip(reward / np.sqrt(self.return_rms.var.item() + 1e-8), -10.0, 10.0)
+            self.discounted_return[self.episode_over] = 0.0
+        return reward
+
+    def replayed(self, _obs, _actions, _next_obs, reward, terminations, truncations, _infos) -> None:
+        """`after_step` for rl.ActionHistory.replay."""
+        self.after_step(reward, terminations, truncations, learn=False)
 
 
 def greedy_policy(agent: Agent, device: torch.device):
@@ -214,18 +244,24 @@ def greedy_policy(agent: Agent, device: torch.device):
 
     def act(obs: np.ndarray, reset_infos: list[dict] | None = None) -> np.ndarray:
         with torch.no_grad():
-            x = agent.normalize(torch.as_tensor(obs, dtype=torch.float32, device=device))
-            learned = None
-            if agent.context_net is not None:
-                learned = rl.contexts_of_infos(agent.context_net, reset_infos, device)
-            return agent.actor_mean(agent.inputs(x, learned)).cpu().numpy()
+            return agent.actor_mean(agent.observe(obs, device)).cpu().numpy()
 
     return act
+
+
+def evaluate(agent: Agent, args: Args, runner_evals, eval_envs, device: torch.device) -> dict:
+    """The deterministic policy on every evaluation split: tag's every runner, or one vector env a split."""
+    seed, act = args.seed + rl.EVAL_SEED_OFFSET, greedy_policy(agent, device)
+    if runner_evals is not None:
+        return {name: e.run(act, seed) for name, e in runner_evals.items()}
+    return {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
     setup = rl.setup_errors_in_one_line()  # a bad flag, id or budget: one line, not a traceback
+    if args.context == "transformer":
+        raise ValueError("--context transformer is agents/ppo_transformer.py (the same flags otherwise)")
     args.batch_size = int(args.num_envs * args.num_steps)
     args.minibatch_size = int(args.batch_size // args.num_minibatches)
     device, resumed, start_iteration = rl.load_resumed(args)
@@ -244,21 +280,10 @@ if __name__ == "__main__":
     obs_dim = int(np.prod(envs.single_observation_space.shape))
     ctx_dim = obs_dim - int(np.prod(envs.envs[0].unwrapped.observation_space.shape))
     action_dim = int(np.prod(envs.single_action_space.shape))
-    learned = args.context == "transformer"
-    context_net = None
-    if learned:
-        if runner_evals is None:
-            raise ValueError(
-                "--context transformer reads each evaluation episode's examples, which only tag's "
-                f"evaluation (every runner) hands the policy; received --env-id {args.env_id}"
-            )
-        family = family_of(args.env_id)
-        context_net = rl.ExampleSetTransformer.from_args(args, family.n, family.m)
-        ctx_dim = args.transformer_context_dim
-    agent = Agent(obs_dim, ctx_dim, action_dim, args, context_net).to(device)
+    agent = Agent(obs_dim, ctx_dim, action_dim, args).to(device)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     return_rms = RunningMeanStd()  # for --norm-reward
-    discounted_return = np.zeros(args.num_envs)
+    carry = RolloutCarry(args, return_rms)
 
     obs = torch.zeros((args.num_steps, args.num_envs, obs_dim)).to(device)
     actions = torch.zeros((args.num_steps, args.num_envs, action_dim)).to(device)
@@ -266,73 +291,24 @@ if __name__ == "__main__":
     rewards = torch.zeros((args.num_steps, args.num_envs)).to(device)
     dones = torch.zeros((args.num_steps, args.num_envs)).to(device)
     values = torch.zeros((args.num_steps, args.num_envs)).to(device)
-    episode_rows = torch.zeros((args.num_steps, args.num_envs), dtype=torch.long)  # transformer: the episode
 
     # A checkpoint holds the actions taken (rl.ActionHistory): a resumed run replays them, which puts
-    # the envs back mid-episode and the discounted return and the current episodes' examples with them.
-    # One written before that existed holds no actions: the run goes on with new episodes.
+    # the envs back mid-episode and the discounted return with them. One written before that existed
+    # holds no actions: the run goes on with new episodes.
     stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
     exact = resumed is not None and "actions" in resumed["state_dicts"]
     if exact:
         stateful["actions"] = rl.ActionHistory(envs.action_space, args.seed)
     global_step, env_seed = run.restore(stateful)
     history = stateful.setdefault("actions", rl.ActionHistory(envs.action_space, env_seed))
-
-    def observe(raw: np.ndarray) -> torch.Tensor:
-        """Updates the normalisation statistics with `raw`, then returns it normalised."""
-        x = torch.as_tensor(raw, dtype=torch.float32, device=device)
-        if args.norm_obs:
-            agent.obs_rms.update(x)
-        return agent.normalize(x)
-
-    def run_evaluation() -> dict:
-        seed, act = args.seed + rl.EVAL_SEED_OFFSET, greedy_policy(agent, device)
-        if runner_evals is not None:
-            result = {name: e.run(act, seed) for name, e in runner_evals.items()}
-        else:
-            result = {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
-        return run.log.record_eval(writer, result, global_step)
-
-    next_done = torch.zeros(args.num_envs).to(device)
-    # --context transformer: each episode's examples, and the current episodes' contexts (recomputed
-    # when the weights or the episodes change; in the update, again with gradients).
-    episodes = rl.EpisodeContexts(args.num_envs, device)
-    starts: list[dict | None] = [None] * args.num_envs  # --context transformer: each slot's latest reset info
-
-    def note_reset(_obs, infos: dict) -> None:
-        if learned:
-            starts[:] = rl.vector_reset_infos(infos, range(args.num_envs))
-
-    def replayed_step(_obs, _actions, _next_obs, reward, terminations, truncations, infos) -> None:
-        """What the loop carries from step to step, as it was (the statistics are the checkpoint's)."""
-        episode_over = np.logical_or(terminations, truncations)
-        if args.norm_reward:
-            discounted_return[:] = discounted_return * args.gamma + reward
-            discounted_return[episode_over] = 0.0
-        over = np.flatnonzero(episode_over)
-        if learned and len(over):
-            for i, info in zip(over, rl.vector_reset_infos(infos, over), strict=True):
-                starts[i] = info
-        next_done[:] = torch.as_tensor(episode_over, dtype=torch.float32)
-
     if exact:
         print(f"resuming: replaying {len(history):,} vector steps to restore the envs")
-        last_raw = history.replay(envs, replayed_step, note_reset)
-        next_obs = agent.normalize(torch.as_tensor(last_raw, dtype=torch.float32, device=device))
+        next_obs = agent.observe(history.replay(envs, carry.replayed), device)  # the checkpoint's statistics
     else:
-        next_obs_raw, reset_infos = envs.reset(seed=env_seed)
+        next_obs_raw, _ = envs.reset(seed=env_seed)
         envs.action_space.seed(env_seed)
-        next_obs = observe(next_obs_raw)
-        note_reset(next_obs_raw, reset_infos)
-    if learned:
-        for i, info in enumerate(starts):
-            episodes.start(i, info)
-
-    def current_contexts() -> torch.Tensor | None:
-        if not learned:
-            return None
-        with torch.no_grad():
-            return episodes.contexts(agent.context_net, torch.as_tensor(episodes.row))
+        next_obs = agent.observe(next_obs_raw, device, learn=True)
+    next_done = torch.as_tensor(carry.episode_over, dtype=torch.float32, device=device)
 
     final_eval = None
     setup.done()
@@ -340,18 +316,14 @@ if __name__ == "__main__":
         if args.anneal_lr:
             frac = 1.0 - (iteration - 1.0) / args.num_iterations
             optimizer.param_groups[0]["lr"] = frac * args.learning_rate
-        if learned:
-            episodes.keep_current()
-        context = current_contexts()
 
         for step in range(0, args.num_steps):
             global_step += args.num_envs
             obs[step] = next_obs
             dones[step] = next_done
-            episode_rows[step] = torch.as_tensor(episodes.row)
 
             with torch.no_grad():
-                action, logprob, _, value = agent.get_action_and_value(agent.inputs(next_obs, context))
+                action, logprob, _, value = agent.get_action_and_value(next_obs)
                 values[step] = value.flatten()
             actions[step] = action
             logprobs[step] = logprob
@@ -359,45 +331,25 @@ if __name__ == "__main__":
             sent = action.cpu().numpy()
             next_obs_raw, reward, terminations, truncations, infos = envs.step(sent)
             history.append(sent)
-            episode_over = np.logical_or(terminations, truncations)
-            if args.norm_reward:
-                discounted_return = discounted_return * args.gamma + reward
-                return_rms.update(torch.as_tensor(discounted_return))
-                reward = np.clip(reward / np.sqrt(return_rms.var.item() + 1e-8), -10.0, 10.0)
-                discounted_return[episode_over] = 0.0
-            reward = torch.as_tensor(reward, dtype=torch.float32, device=device)
-
+            reward = torch.as_tensor(
+                carry.after_step(reward, terminations, truncations), dtype=torch.float32, device=device
+            )
             run.log.record_episodes(writer, infos, global_step)
             # Truncation is not termination: a time limit cuts an episode that would have gone on, so a
             # truncated step bootstraps with gamma * V(final observation). Under SAME_STEP autoreset
             # `next_obs_raw` already holds the next episode's first observation; the final one is in
             # infos["final_obs"]. Terminated steps bootstrap with nothing.
             for i in np.flatnonzero(truncations & ~terminations):
-                final_obs = torch.as_tensor(
-                    np.asarray(infos["final_obs"][i], np.float32)[None], device=device
-                )
                 with torch.no_grad():
-                    x = agent.inputs(
-                        agent.normalize(final_obs), None if context is None else context[i : i + 1]
-                    )
-                    reward[i] += args.gamma * agent.get_value(x).item()
+                    final_obs = agent.observe(np.asarray(infos["final_obs"][i])[None], device)
+                    reward[i] += args.gamma * agent.get_value(final_obs).item()
             rewards[step] = reward
-            if (
-                learned and episode_over.any()
-            ):  # under SAME_STEP autoreset, infos hold the new episodes' reset
-                for i, info in zip(
-                    np.flatnonzero(episode_over),
-                    rl.vector_reset_infos(infos, np.flatnonzero(episode_over)),
-                    strict=True,
-                ):
-                    episodes.start(int(i), info)
-                context = current_contexts()
-            next_obs = observe(next_obs_raw)
-            next_done = torch.as_tensor(episode_over, dtype=torch.float32, device=device)
+            next_obs = agent.observe(next_obs_raw, device, learn=True)
+            next_done = torch.as_tensor(carry.episode_over, dtype=torch.float32, device=device)
 
         # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)
         with torch.no_grad():
-            next_value = agent.get_value(agent.inputs(next_obs, context)).reshape(1, -1)
+            next_value = agent.get_value(next_obs).reshape(1, -1)
             advantages = torch.zeros_like(rewards).to(device)
             lastgaelam = 0
             for t in reversed(range(args.num_steps)):
@@ -419,25 +371,15 @@ if __name__ == "__main__":
         b_advantages = advantages.reshape(-1)
         b_returns = returns.reshape(-1)
         b_values = values.reshape(-1)
-        b_rows = episode_rows.reshape(-1)
 
         b_inds = np.arange(args.batch_size)
-        b_episodes = rl.step_episodes(dones.cpu().numpy()) if args.episode_minibatches else None
         clipfracs = []
         for _epoch in range(args.update_epochs):
-            if args.episode_minibatches:
-                minibatches = rl.episode_minibatches(b_episodes, args.num_minibatches, rng)
-            else:
-                rng.shuffle(b_inds)
-                minibatches = [
-                    b_inds[start : start + args.minibatch_size]
-                    for start in range(0, args.batch_size, args.minibatch_size)
-                ]
-            for mb_inds in minibatches:
-                # --context transformer: the contexts again, with gradients, so that the loss trains it
-                mb_context = episodes.contexts(agent.context_net, b_rows[mb_inds]) if learned else None
+            rng.shuffle(b_inds)
+            for start in range(0, args.batch_size, args.minibatch_size):
+                mb_inds = b_inds[start : start + args.minibatch_size]
                 _, newlogprob, entropy, newvalue = agent.get_action_and_value(
-                    agent.inputs(b_obs[mb_inds], mb_context), b_actions[mb_inds]
+                    b_obs[mb_inds], b_actions[mb_inds]
                 )
                 logratio = newlogprob - b_logprobs[mb_inds]
                 ratio = logratio.exp()
@@ -496,7 +438,9 @@ if __name__ == "__main__":
         run.report(global_step, args.num_iterations * args.batch_size)
 
         if iteration == args.num_iterations or (args.eval_every and iteration % args.eval_every == 0):
-            final_eval = run_evaluation()
+            final_eval = run.log.record_eval(
+                writer, evaluate(agent, args, runner_evals, eval_envs, device), global_step
+            )
         last = iteration == args.num_iterations
         if args.save_model and (last or (args.checkpoint_every and iteration % args.checkpoint_every == 0)):
             run.save(global_step, iteration, stateful)

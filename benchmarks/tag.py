@@ -4,18 +4,17 @@ Usage:
     python -m benchmarks.tag [--scale tiny|cpu|paper] [--seeds N] [--jobs 2] [--out-dir benchmarks/results]
                              [--work-dir DIR] [--replot RESULT.json]
 
-Runs ``agents/ppo_continuous.py`` on fe/TagPO-v1 (league v1: 121 training and 24 held-out runners)
-with the paper's hyperparameters (the tag command line of docs/agents.md: lr 1e-4, γ 0.9, λ 0.95,
-vf 0.25, ent 0, 4×128 tanh, context again at the last hidden layer, 10 envs × 200 steps, 4
-minibatches, no normalisation, a constant learning rate and an unclipped value loss) once per context
-and seed, as niced subprocesses with one torch thread, at most ``--jobs`` at a time. Each run
-evaluates its deterministic policy (the Gaussian mean) every ``eval_every`` updates against every
-training runner (``train``) and every held-out runner (``test``), ``eval_rounds`` episodes each with
-fixed reset seeds, and the reference taggers on exactly those episodes; this script reads the final
-evaluation and the curve from the agent's JSON summary. Only the number of steps, the evaluation
-schedule and the number of seeds change with ``--scale``. A study can be spread over several
-sittings, as benchmarks.pacman's (finished runs kept in ``<out-dir>/finished/tag<suffix>/``,
-``--max-new-runs``, resumed checkpoints, partial results marked).
+Runs ``agents/ppo_continuous.py`` (the transformer context: ``agents/ppo_transformer.py``) on fe/TagPO-v1
+(league v1: 121 training and 24 held-out runners) with the paper's hyperparameters (the tag command line of
+docs/agents.md: lr 1e-4, γ 0.9, λ 0.95, vf 0.25, ent 0, 4×128 tanh, context again at the last hidden layer, 10
+envs × 200 steps, 4 minibatches, no normalisation, a constant learning rate and an unclipped value loss) once
+per context and seed, as niced subprocesses with one torch thread, at most ``--jobs`` at a time. Each run
+evaluates its deterministic policy (the Gaussian mean) every ``eval_every`` updates against every training
+runner (``train``) and every held-out runner (``test``), ``eval_rounds`` episodes each with fixed reset seeds,
+and the reference taggers on exactly those episodes; this script reads the final evaluation and the curve from
+the agent's JSON summary. Only the number of steps, the evaluation schedule and the number of seeds change
+with ``--scale``. A study can be spread over several sittings, as benchmarks.pacman's (finished runs kept in
+``<out-dir>/finished/tag<suffix>/``, ``--max-new-runs``, resumed checkpoints, partial results marked).
 
 Outputs, in ``--out-dir``: tag.json, tag.png (evaluation return against steps, median over seeds with
 the min–max range shaded, one panel per split) and tag.md (the table, the command, the paper's
@@ -29,7 +28,8 @@ JSON keys (tag.json):
         wall_s, load_average_start, load_average_end
     scale: the budget used (see ``Scale``)
     seeds: the seeds
-    agent_command: the agent's command line shared by every run (context and seed excepted)
+    agent_command: the agent's command line shared by every run (context and seed excepted; the
+        transformer variant runs agents/ppo_transformer.py with the same flags)
     variants: {name: {label, args (the variant's own flags), steps, wall_time_s, sps (per seed),
         wall_time_summary, final: {split: {metric: per-seed list, <metric>_summary: {median, min, max}}},
         curve: {steps, <split>: {metric: seeds × steps}}}}
@@ -70,6 +70,9 @@ TAG_AGENT = [
     "--no-anneal-lr", "--no-clip-vloss",
 ]  # fmt: skip
 
+# The transformer context changes the algorithm: its own file, the same flags (cleanrl's precedent).
+TAG_SCRIPTS = {"transformer": "agents/ppo_transformer.py"}
+
 # name: (label, the variant's own flags)
 TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
     "fe": ("PPO + FE (paper's method)", ["--context", "fe", "--n-example-points", "200"]),
@@ -100,7 +103,7 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
         "PPO + FE, coefficients at λ 0.1 (ours)",
         ["--context", "fe", "--n-example-points", "200", "--encoder-regularization", "0.1"],
     ),
-    # A control for the transformer's mini-batches of whole episodes: the same for FE.
+    # A control for the transformer's mini-batches of whole episodes: the same for FE. Retired (below).
     "fe_episode_minibatches": (
         "PPO + FE, mini-batches of whole episodes (control, one seed)",
         ["--context", "fe", "--n-example-points", "200", "--episode-minibatches"],
@@ -110,8 +113,9 @@ TAG_VARIANTS: dict[str, tuple[str, list[str]]] = {
 # reported, and controls; fe_noise's first seed did not help on held-out runners, docs/results.md).
 TAG_RECORD_SEEDS = {"fe_noise": 1, "fe_bottleneck": 1, "fe_episode_minibatches": 1}
 # Retired records: their flags left agents/ppo_continuous.py after the git tag `one-seed-records`, which
-# reproduces them. Their finished summaries are still read and reported; they are never started.
-TAG_RETIRED = frozenset({"fe_noise", "fe_bottleneck"})
+# reproduces them (--episode-minibatches went with the transformer to agents/ppo_transformer.py). Their
+# finished summaries are still read and reported; they are never started.
+TAG_RETIRED = frozenset({"fe_noise", "fe_bottleneck", "fe_episode_minibatches"})
 
 
 # The comparisons the README and docs/results.md state, each with a paired interval over runners.
@@ -189,7 +193,7 @@ def main() -> None:
     start = time.time()
     variants_run = scale_variants(args.scale)
     spec = [
-        (name, seed, agent_cmd + extra)
+        (name, seed, [TAG_SCRIPTS.get(name, agent_cmd[0]), *agent_cmd[1:], *extra])
         for seed in seeds
         for name, (_, extra) in variants_run.items()
         if seed <= TAG_RECORD_SEEDS.get(name, seed)
@@ -333,7 +337,8 @@ Every run:
 ```bash
 {payload["agent_command"]} --seed S --context none|oracle|fe|transformer
 # fe, fe_lambda, transformer: --n-example-points 200; fe_lambda: --context fe --encoder-regularization 0.1;
-# transformer: --episode-minibatches; the one-seed records: benchmarks/tag.py (TAG_VARIANTS)
+# transformer: agents/ppo_transformer.py in place of agents/ppo_continuous.py, --episode-minibatches;
+# the one-seed records: benchmarks/tag.py (TAG_VARIANTS)
 ```
 
 Each run: a niced process with one torch thread on a shared {meta["cpu_count"]}-core CPU machine \

@@ -76,14 +76,16 @@ def test_ppo_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
     # 15-step episodes: the checkpoint after the first update (20 steps) is mid-episode. No learning-rate
     # annealing: its schedule depends on --total-timesteps, which the parts differ in.
     flags = [*PPO, "--context", context, "--max-episode-steps", "15", "--no-anneal-lr", "--eval-every", "0"]
+    script = "ppo_continuous.py"
     if context == "transformer":
         flags += ["--n-example-points", "20", *TINY_TRANSFORMER]
+        script = "ppo_transformer.py"
     flags += ["--save-model"]
-    whole, _ = run_agent("ppo_continuous.py", tmp_path / "whole", [*flags, "--total-timesteps", "60"])
-    run_agent("ppo_continuous.py", tmp_path / "cut", [*flags, "--total-timesteps", "20"], "first.json")
+    whole, _ = run_agent(script, tmp_path / "whole", [*flags, "--total-timesteps", "60"])
+    run_agent(script, tmp_path / "cut", [*flags, "--total-timesteps", "20"], "first.json")
     (run_dir,) = (tmp_path / "cut" / "runs").iterdir()
     resume = ["--total-timesteps", "60", "--resume", str(run_dir / "checkpoint.pt")]
-    second, _ = run_agent("ppo_continuous.py", tmp_path / "cut", [*flags, *resume], "second.json")
+    second, _ = run_agent(script, tmp_path / "cut", [*flags, *resume], "second.json")
     assert second["resumed_from"]["global_step"] == 20
     assert second["episodes"] == whole["episodes"] and second["eval"] == whole["eval"]
     (whole_dir,) = (tmp_path / "whole" / "runs").iterdir()

@@ -48,8 +48,8 @@ def test_episode_contexts_hand_each_step_its_episodes_context():
 
 
 def test_ppo_loss_reaches_the_transformer():
-    ppo = agent_module("ppo_continuous")
-    args = tyro.cli(ppo.Args, args=["--context", "transformer", "--context-skip", "--hidden-size", "8"])
+    ppo = agent_module("ppo_transformer")
+    args = tyro.cli(ppo.Args, args=["--context-skip", "--hidden-size", "8"])
     net = small_net(args.transformer_context_dim)
     agent = ppo.Agent(2, args.transformer_context_dim, 5, args, net)
     assert any(p is net.head.weight for p in agent.parameters())  # the optimizer gets it
@@ -90,22 +90,21 @@ def test_ppo_transformer_cli_logs_a_return_and_trains_the_transformer(tmp_path):
         "--context-skip",
     ]
     flags += [*PPO_TINY, *TINY_TRANSFORMER, "--save-model", "--seed", "2"]
-    summary, scalars = run_agent("ppo_continuous.py", tmp_path / "trained", flags)
+    summary, scalars = run_agent("ppo_transformer.py", tmp_path / "trained", flags)
     check_run(summary, scalars, {"train", "test"}, steps=40)
     assert summary["args"]["context"] == "transformer"
     assert {"reference/region", "return/runner_1"} <= set(summary["eval"]["test"])
-    assert_training_moved_the_transformer("ppo_continuous.py", tmp_path, flags)
+    assert_training_moved_the_transformer("ppo_transformer.py", tmp_path, flags)
 
 
 def test_transformer_context_needs_an_evaluation_with_examples(tmp_path):
     from tests.agents.test_agents import run_cli
 
-    done = run_cli(
-        "ppo_continuous.py",
-        tmp_path,
-        ["--env-id", "fe/PendulumHiP-v0", "--context", "transformer", *PPO_TINY],
-    )
+    done = run_cli("ppo_transformer.py", tmp_path, ["--env-id", "fe/PendulumHiP-v0", *PPO_TINY])
     assert done.returncode != 0 and "only tag's evaluation" in done.stderr
+    # and ppo_continuous.py points at the file that has it
+    done = run_cli("ppo_continuous.py", tmp_path, ["--env-id", "fe/TagPO-v0", "--context", "transformer"])
+    assert done.returncode != 0 and "agents/ppo_transformer.py" in done.stderr
 
 
 def test_ppo_transformer_run_resumes(tmp_path):  # with episode minibatches, the benchmark's setting
@@ -113,10 +112,10 @@ def test_ppo_transformer_run_resumes(tmp_path):  # with episode minibatches, the
     flags += ["--episode-minibatches"]
     flags += [*PPO_TINY, *TINY_TRANSFORMER, "--save-model", "--checkpoint-every", "1"]
     half = [*flags, "--total-timesteps", "20"]  # the later --total-timesteps wins (tyro)
-    run_agent("ppo_continuous.py", tmp_path, half, summary="first.json")
+    run_agent("ppo_transformer.py", tmp_path, half, summary="first.json")
     (checkpoint,) = (tmp_path / "runs").glob("*/checkpoint.pt")
     summary, scalars = run_agent(
-        "ppo_continuous.py", tmp_path, [*flags, "--resume", str(checkpoint)], "second.json"
+        "ppo_transformer.py", tmp_path, [*flags, "--resume", str(checkpoint)], "second.json"
     )
     check_run(summary, scalars, {"train", "test"}, steps=40)
     assert summary["resumed_from"]["global_step"] == 20

@@ -152,6 +152,6 @@ def test_the_retired_tag_records_keep_their_results_and_lose_their_flags():
     agent = (ROOT / "agents" / "ppo_continuous.py").read_text()
     # The flags left the agent after git tag one-seed-records (which reproduces the runs).
     for name in tag.TAG_RETIRED:
-        flag = next(a for a in tag.TAG_VARIANTS[name][1] if a.startswith("--context-"))
+        flag = next(a for a in tag.TAG_VARIANTS[name][1] if a.startswith(("--context-", "--episode-")))
         assert flag.removeprefix("--").replace("-", "_") not in agent
         assert (ROOT / "benchmarks" / "results" / "finished" / "tag" / f"{name}__1.json").exists()
