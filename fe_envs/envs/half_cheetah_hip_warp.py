@@ -317,27 +317,30 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     def _reset_worlds(self, mask: np.ndarray, exact: np.ndarray | None) -> dict[str, Any]:
         """Draws the masked worlds' tasks and start states exactly as the CPU env's ``reset`` does."""
         worlds = np.flatnonzero(mask)
-        models, tasks, qpos, qvel = [], [], [], []
+        models: list[mujoco.MjModel] = []
+        qpos, qvel = [], []
         n = self.n_example_points
         data_x = np.zeros((self.num_envs, n, 23))
         scale = self._reset_noise_scale
+        # Every stream advances on every reset, as on the CPU; the arithmetic on the draws is batched.
+        tasks = sample_tasks(self._ranges, [self._task_rngs[i] for i in worlds])
+        if exact is not None:
+            tasks = exact[worlds]
+        self._tasks[worlds] = tasks.astype(np.float32)
         for i in worlds:
-            sampled = self._ranges.sample(self._task_rngs[i])  # advances on every reset, as on the CPU
-            ratios = sampled if exact is None else exact[i]
-            if self._device_tasks is None:
-                models.append(self._builder.build(ratios))
-            tasks.append(ratios)
-            self._tasks[i] = ratios.astype(np.float32)
             rng = self._rngs[i]
-            qpos.append(self._init_qpos + rng.uniform(low=-scale, high=scale, size=len(self._init_qpos)))
-            qvel.append(self._init_qvel + scale * rng.standard_normal(len(self._init_qvel)))
+            qpos.append(rng.uniform(low=-scale, high=scale, size=len(self._init_qpos)))
+            qvel.append(rng.standard_normal(len(self._init_qvel)))
             if n > 0:
                 data_x[i] = _example_inputs(n, self._data_rngs[i])
+        qpos = self._init_qpos + np.array(qpos).reshape(len(worlds), -1)
+        qvel = self._init_qvel + scale * np.array(qvel).reshape(len(worlds), -1)
         if self._device_tasks is None:
+            models = [self._builder.build(ratios) for ratios in tasks]
             self.worlds.set_worlds(worlds, models)
         else:
-            self._device_tasks.set_tasks(worlds, np.array(tasks).reshape(len(worlds), len(params.NAMES)))
-        self.worlds.reset_worlds(mask, np.array(qpos), np.array(qvel))
+            self._device_tasks.set_tasks(worlds, tasks)
+        self.worlds.reset_worlds(mask, qpos, qvel)
         all_qpos, all_qvel = self.worlds.state()
         self._obs = self._obs.copy()
         self._obs[mask] = np.concatenate((all_qpos[mask, 1:], all_qvel[mask]), axis=1)
@@ -368,6 +371,21 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         next_qpos, next_qvel = self.worlds.one_step_from(qpos, x[..., 8:17], x[..., 17:])
         y = np.concatenate([next_qpos[..., 1:], next_qvel], axis=2) - x[..., :17]
         return y.transpose(1, 0, 2)
+
+
+def sample_tasks(ranges: params.RatioRanges, rngs: list[np.random.Generator]) -> np.ndarray:
+    """``ranges.sample(rng)`` for each generator, (k, 14): the same draws and arithmetic, batched.
+
+    One uniform draw per generator, as ``RatioRanges.sample`` makes; the band mapping (uniform on the
+    band with its hole cut out) then runs once over every row, element for element the same operations,
+    so the result is bit-identical (tested) at a fraction of the per-world cost.
+    """
+    if not rngs:
+        return np.zeros((0, len(params.NAMES)))
+    widths_below = ranges.hole_low - ranges.low
+    widths = (ranges.high - ranges.low) - (ranges.hole_high - ranges.hole_low)
+    u = np.array([rng.uniform(size=len(params.NAMES)) for rng in rngs]) * widths
+    return np.where(u < widths_below, ranges.low + u, ranges.hole_high + (u - widths_below))
 
 
 def _device_tasks(builder: CheetahModelBuilder, worlds: Any) -> Any:

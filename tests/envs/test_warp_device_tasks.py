@@ -174,3 +174,17 @@ def test_a_geometry_that_is_not_affine_in_the_ratios_is_refused():
 
     with pytest.raises(ValueError, match="not affine"):
         AffineGeometry(squared_bshin, len(params.NAMES), np.linspace(0.6, 1.4, len(params.NAMES)))
+
+
+@pytest.mark.parametrize("ranges", ["train", "ood", {"friction": 1.3, "torso_length": (0.9, 1.1)}], ids=str)
+def test_batched_task_draws_equal_the_samplers_draws_bit_for_bit(ranges):
+    from fe_envs.envs.half_cheetah_hip_warp import sample_tasks
+
+    bands = params.make_ranges(ranges)
+    rngs_a = [np.random.default_rng(seed) for seed in range(50)]
+    rngs_b = [np.random.default_rng(seed) for seed in range(50)]
+    for _ in range(3):  # the streams advance alike too
+        batched = sample_tasks(bands, rngs_a)
+        one_by_one = np.stack([bands.sample(rng) for rng in rngs_b])
+        np.testing.assert_array_equal(batched, one_by_one)
+    assert sample_tasks(bands, []).shape == (0, len(params.NAMES))
