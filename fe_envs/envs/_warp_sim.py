@@ -39,6 +39,29 @@ PER_WORLD_FIELDS = (
 EXAMPLE_WORLDS = 16_384
 
 
+def run_captured(graph: object, fn, device: wp.context.Device) -> object:
+    """Runs ``fn`` (a sequence of kernel launches) through a captured graph; returns the graph to keep.
+
+    The first call (``graph`` None) runs ``fn`` directly, which loads every kernel module it uses (MjWarp
+    builds some kernels anew on each call, and a module must not be loaded while a CUDA stream is being
+    captured), then captures it for the next calls. Where capturing fails, ``False`` is returned and
+    ``fn`` runs directly every time.
+    """
+    if graph is False:
+        fn()
+    elif graph is None:
+        fn()
+        try:
+            with wp.ScopedCapture(device=device) as capture:
+                fn()
+            return capture.graph
+        except Exception:  # noqa: BLE001  (a device or driver without graph capture: launch directly)
+            return False
+    else:
+        wp.capture_launch(graph)
+    return graph
+
+
 class WarpWorlds:
     """``nworld`` copies of one model structure on a Warp device, each with its own physical constants.
 
@@ -86,15 +109,16 @@ class WarpWorlds:
     def reset_worlds(self, mask: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Resets the masked worlds as ``mj_resetData`` does, then sets their qpos (k, nq), qvel (k, nv)."""
         with wp.ScopedDevice(self.device):
-            if self._reset_graph is None:
+            if self._reset_mask is None:
                 # mjw.reset_data builds its kernels anew on every call (≈ 70 ms of Python on this CPU):
                 # captured once, with the mask in a persistent array, a reset is one graph launch.
                 self._reset_mask = wp.zeros(self.nworld, dtype=bool)
-                with wp.ScopedCapture() as capture:
-                    mjw.reset_data(self.model, self.data, reset=self._reset_mask)
-                self._reset_graph = capture.graph
             self._reset_mask.assign(np.asarray(mask, dtype=bool))
-            wp.capture_launch(self._reset_graph)
+            self._reset_graph = run_captured(
+                self._reset_graph,
+                lambda: mjw.reset_data(self.model, self.data, reset=self._reset_mask),
+                self.device,
+            )
         all_qpos, all_qvel = self.data.qpos.numpy(), self.data.qvel.numpy()
         all_qpos[mask], all_qvel[mask] = qpos, qvel
         self.data.qpos.assign(all_qpos)
@@ -133,7 +157,7 @@ class WarpWorlds:
         n = qpos.shape[0]
         chunk = max(1, min(n, EXAMPLE_WORLDS // self.nworld))
         if self._scratch is None or self._scratch.nworld != chunk * self.nworld:
-            self._capture_examples(chunk * self.nworld)
+            self._make_scratch(chunk * self.nworld)
         scratch, inputs = self._scratch, self._scratch_inputs
         next_qpos, next_qvel = np.empty(qpos.shape), np.empty(qvel.shape)
         for start in range(0, n, chunk):
@@ -143,24 +167,26 @@ class WarpWorlds:
             for array, host in zip(inputs, (qpos, qvel, ctrl), strict=True):
                 array.assign(np.pad(host[rows], pad).reshape(chunk * self.nworld, -1).astype(np.float32))
             with wp.ScopedDevice(self.device):
-                wp.capture_launch(self._examples_graph)
+                self._examples_graph = run_captured(self._examples_graph, self._simulate_scratch, self.device)
             next_qpos[rows] = scratch.qpos.numpy().reshape(chunk, self.nworld, -1)[:k]
             next_qvel[rows] = scratch.qvel.numpy().reshape(chunk, self.nworld, -1)[:k]
         return next_qpos, next_qvel
 
-    def _capture_examples(self, nworld: int) -> None:
-        # One graph: reset the scratch worlds, copy the start states and controls in, frame_skip steps.
+    def _make_scratch(self, nworld: int) -> None:
         with wp.ScopedDevice(self.device):
             self._scratch = scratch = mjw.put_data(self._stock, mujoco.MjData(self._stock), nworld=nworld)
             self._scratch_inputs = tuple(wp.zeros_like(a) for a in (scratch.qpos, scratch.qvel, scratch.ctrl))
-            with wp.ScopedCapture() as capture:
-                mjw.reset_data(self.model, scratch)
-                targets = (scratch.qpos, scratch.qvel, scratch.ctrl)
-                for array, source in zip(targets, self._scratch_inputs, strict=True):
-                    wp.copy(array, source)
-                for _ in range(self.frame_skip):
-                    mjw.step(self.model, scratch)
-            self._examples_graph = capture.graph
+        self._examples_graph = None
+
+    def _simulate_scratch(self) -> None:
+        # One graph: reset the scratch worlds, copy the start states and controls in, frame_skip steps.
+        scratch = self._scratch
+        mjw.reset_data(self.model, scratch)
+        targets = (scratch.qpos, scratch.qvel, scratch.ctrl)
+        for array, source in zip(targets, self._scratch_inputs, strict=True):
+            wp.copy(array, source)
+        for _ in range(self.frame_skip):
+            mjw.step(self.model, scratch)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -504,6 +530,7 @@ class DeviceTasks:
                 gear_column=wp.array(np.asarray(gear_columns, dtype=np.int32), dtype=int),
             )
         self._graph = None
+        self._count: wp.array | None = None
 
     def set_tasks(self, worlds: np.ndarray, ratios: np.ndarray) -> None:
         """Gives ``worlds`` (k,) the tasks ``ratios`` (k, p): their constants, then every derived one.
@@ -519,13 +546,10 @@ class DeviceTasks:
         if ratios.shape != (k, self.n_params):
             raise ValueError(f"expected ratios of shape {(k, self.n_params)}, received {ratios.shape}")
         with wp.ScopedDevice(w.device):
-            if self._graph is None:
+            if self._count is None:
                 self._count = wp.zeros(1, dtype=int)
                 self._worlds = wp.zeros(w.nworld, dtype=int)
                 self._ratios = wp.ones((w.nworld, self.n_params), dtype=wp.float64)
-                with wp.ScopedCapture() as capture:
-                    self._launch()
-                self._graph = capture.graph
             index = np.zeros(w.nworld, dtype=np.int32)
             index[:k] = worlds
             padded = np.ones((w.nworld, self.n_params))
@@ -533,7 +557,7 @@ class DeviceTasks:
             self._count.assign(np.array([k], dtype=np.int32))
             self._worlds.assign(index)
             self._ratios.assign(padded)
-            wp.capture_launch(self._graph)
+            self._graph = run_captured(self._graph, self._launch, w.device)
         w.host_copy_stale = True
 
     def _launch(self) -> None:
