@@ -126,35 +126,6 @@ def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.
     return layer
 
 
-class RunningMeanStd(nn.Module):
-    """Running mean and variance (parallel algorithm), kept in buffers so they save with the model.
-
-    The arithmetic is numpy's on the buffers' values: a vector step's few rows cost a few microseconds
-    there, where the same dozen torch operations cost a quarter of a millisecond, every step."""
-
-    def __init__(self, shape: tuple[int, ...] = ()) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
-
-    def update(self, x: np.ndarray) -> None:
-        x = np.asarray(x, np.float64)
-        mean, var, count = (b.cpu().numpy() for b in (self.mean, self.var, self.count))
-        batch_mean, batch_var, n = x.mean(0), x.var(0), x.shape[0]
-        delta, total = batch_mean - mean, count + n
-        self.mean.copy_(torch.from_numpy(np.asarray(mean + delta * n / total)))
-        self.var.copy_(
-            torch.from_numpy(np.asarray((var * count + batch_var * n + delta**2 * count * n / total) / total))
-        )
-        self.count.copy_(torch.from_numpy(np.asarray(total)))
-
-    def normalize(self, x: np.ndarray) -> np.ndarray:
-        """``x`` standardised by the statistics and clipped to [-10, 10], float32."""
-        mean, var = self.mean.cpu().numpy(), self.var.cpu().numpy()
-        return np.clip((x - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32)
-
-
 class MLP(nn.Module):
     """Hidden layers over the whole observation; with `skip`, the context joins again before the output."""
 
@@ -182,7 +153,7 @@ class Agent(nn.Module):
     def __init__(self, obs_dim: int, ctx_dim: int, action_dim: int, args: Args) -> None:
         super().__init__()
         self.norm_obs = args.norm_obs
-        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.obs_rms = rl.RunningMeanStd((obs_dim,))
         self.critic = MLP(obs_dim, ctx_dim, 1, args, out_std=1.0)
         self.actor_mean = MLP(obs_dim, ctx_dim, action_dim, args, out_std=0.01)
         self.actor_logstd = nn.Parameter(torch.zeros(1, action_dim))
@@ -195,7 +166,7 @@ class Agent(nn.Module):
             return torch.as_tensor(x, device=device)
         if learn:
             self.obs_rms.update(x)
-        return torch.as_tensor(self.obs_rms.normalize(x.astype(np.float64)), device=device)
+        return torch.as_tensor(self.obs_rms.normalize(x), device=device)
 
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
         return self.critic(x)
@@ -209,34 +180,6 @@ class Agent(nn.Module):
         if action is None:
             action = probs.sample()
         return action, probs.log_prob(action).sum(1), probs.entropy().sum(1), self.critic(x)
-
-
-class RolloutCarry:
-    """What the rollout carries from one vector step to the next besides the observation: which
-    episodes just ended, and (--norm-reward) the discounted return whose running std scales the rewards.
-
-    The rollout and a resumed run's replay both go through `after_step`; the replay leaves the
-    statistics as the checkpoint has them (`learn=False`)."""
-
-    def __init__(self, args: Args, return_rms: RunningMeanStd) -> None:
-        self.gamma, self.norm_reward, self.return_rms = args.gamma, args.norm_reward, return_rms
-        self.discounted_return = np.zeros(args.num_envs)
-        self.episode_over = np.zeros(args.num_envs, dtype=bool)
-
-    def after_step(self, reward, terminations, truncations, learn: bool = True) -> np.ndarray:
-        """The rewards to learn from, scaled by the return's running std (with `learn`)."""
-        self.episode_over = np.logical_or(terminations, truncations)
-        if self.norm_reward:
-            self.discounted_return = self.discounted_return * self.gamma + reward
-            if learn:
-                self.return_rms.update(self.discounted_return)
-                reward = np.clip(reward / np.sqrt(self.return_rms.var.item() + 1e-8), -10.0, 10.0)
-            self.discounted_return[self.episode_over] = 0.0
-        return reward
-
-    def replayed(self, _obs, _actions, _next_obs, reward, terminations, truncations, _infos) -> None:
-        """`after_step` for rl.ActionHistory.replay."""
-        self.after_step(reward, terminations, truncations, learn=False)
 
 
 def greedy_policy(agent: Agent, device: torch.device):
@@ -282,8 +225,8 @@ if __name__ == "__main__":
     action_dim = int(np.prod(envs.single_action_space.shape))
     agent = Agent(obs_dim, ctx_dim, action_dim, args).to(device)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
-    return_rms = RunningMeanStd()  # for --norm-reward
-    carry = RolloutCarry(args, return_rms)
+    # --norm-reward: rewards over the running std of the discounted return; it keeps the done flags too
+    returns_norm = rl.ReturnNormalizer(args.num_envs, args.gamma, enabled=args.norm_reward)
 
     obs = torch.zeros((args.num_steps, args.num_envs, obs_dim)).to(device)
     actions = torch.zeros((args.num_steps, args.num_envs, action_dim)).to(device)
@@ -295,7 +238,7 @@ if __name__ == "__main__":
     # A checkpoint holds the actions taken (rl.ActionHistory): a resumed run replays them, which puts
     # the envs back mid-episode and the discounted return with them. One written before that existed
     # holds no actions: the run goes on with new episodes.
-    stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
+    stateful = {"agent": agent, "optimizer": optimizer, "return_rms": returns_norm.rms}
     exact = resumed is not None and "actions" in resumed["state_dicts"]
     if exact:
         stateful["actions"] = rl.ActionHistory(envs.action_space, args.seed)
@@ -303,12 +246,14 @@ if __name__ == "__main__":
     history = stateful.setdefault("actions", rl.ActionHistory(envs.action_space, env_seed))
     if exact:
         print(f"resuming: replaying {len(history):,} vector steps to restore the envs")
-        next_obs = agent.observe(history.replay(envs, carry.replayed), device)  # the checkpoint's statistics
+        next_obs = agent.observe(
+            history.replay(envs, returns_norm.replayed), device
+        )  # the checkpoint's statistics
     else:
         next_obs_raw, _ = envs.reset(seed=env_seed)
         envs.action_space.seed(env_seed)
         next_obs = agent.observe(next_obs_raw, device, learn=True)
-    next_done = torch.as_tensor(carry.episode_over, dtype=torch.float32, device=device)
+    next_done = torch.as_tensor(returns_norm.episode_over, dtype=torch.float32, device=device)
 
     final_eval = None
     setup.done()
@@ -332,7 +277,7 @@ if __name__ == "__main__":
             next_obs_raw, reward, terminations, truncations, infos = envs.step(sent)
             history.append(sent)
             reward = torch.as_tensor(
-                carry.after_step(reward, terminations, truncations), dtype=torch.float32, device=device
+                returns_norm.step(reward, terminations, truncations), dtype=torch.float32, device=device
             )
             run.log.record_episodes(writer, infos, global_step)
             # Truncation is not termination: a time limit cuts an episode that would have gone on, so a
@@ -345,7 +290,7 @@ if __name__ == "__main__":
                     reward[i] += args.gamma * agent.get_value(final_obs).item()
             rewards[step] = reward
             next_obs = agent.observe(next_obs_raw, device, learn=True)
-            next_done = torch.as_tensor(carry.episode_over, dtype=torch.float32, device=device)
+            next_done = torch.as_tensor(returns_norm.episode_over, dtype=torch.float32, device=device)
 
         # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)
         with torch.no_grad():

@@ -134,35 +134,6 @@ def layer_init(layer: nn.Linear, std: float = np.sqrt(2), bias_const: float = 0.
     return layer
 
 
-class RunningMeanStd(nn.Module):
-    """Running mean and variance (parallel algorithm), kept in buffers so they save with the model.
-
-    The arithmetic is numpy's on the buffers' values: a vector step's few rows cost a few microseconds
-    there, where the same dozen torch operations cost a quarter of a millisecond, every step."""
-
-    def __init__(self, shape: tuple[int, ...] = ()) -> None:
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
-
-    def update(self, x: np.ndarray) -> None:
-        x = np.asarray(x, np.float64)
-        mean, var, count = (b.cpu().numpy() for b in (self.mean, self.var, self.count))
-        batch_mean, batch_var, n = x.mean(0), x.var(0), x.shape[0]
-        delta, total = batch_mean - mean, count + n
-        self.mean.copy_(torch.from_numpy(np.asarray(mean + delta * n / total)))
-        self.var.copy_(
-            torch.from_numpy(np.asarray((var * count + batch_var * n + delta**2 * count * n / total) / total))
-        )
-        self.count.copy_(torch.from_numpy(np.asarray(total)))
-
-    def normalize(self, x: np.ndarray) -> np.ndarray:
-        """``x`` standardised by the statistics and clipped to [-10, 10], float32."""
-        mean, var = self.mean.cpu().numpy(), self.var.cpu().numpy()
-        return np.clip((x - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32)
-
-
 class MLP(nn.Module):
     """Hidden layers over the whole observation; with `skip`, the context joins again before the output."""
 
@@ -193,7 +164,7 @@ class Agent(nn.Module):
     ) -> None:
         super().__init__()
         self.norm_obs = args.norm_obs
-        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.obs_rms = rl.RunningMeanStd((obs_dim,))
         self.context_net = context_net  # its weights are the agent's: the PPO loss trains it
         self.critic = MLP(obs_dim + ctx_dim, ctx_dim, 1, args, out_std=1.0)
         self.actor_mean = MLP(obs_dim + ctx_dim, ctx_dim, action_dim, args, out_std=0.01)
@@ -211,7 +182,7 @@ class Agent(nn.Module):
             return torch.as_tensor(x, device=device)
         if learn:
             self.obs_rms.update(x)
-        return torch.as_tensor(self.obs_rms.normalize(x.astype(np.float64)), device=device)
+        return torch.as_tensor(self.obs_rms.normalize(x), device=device)
 
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
         return self.critic(x)
@@ -228,38 +199,27 @@ class Agent(nn.Module):
 
 
 class RolloutCarry:
-    """What the rollout carries from one vector step to the next besides the observation: which
-    episodes just ended, each slot's latest reset info (its episode's examples), and (--norm-reward) the
-    discounted return whose running std scales the rewards.
+    """What the rollout carries from one vector step to the next besides the observation: the return's
+    normalisation and the done flags (rl.ReturnNormalizer), and each slot's latest reset info (its
+    episode's examples). The rollout and a resumed run's replay (`learn=False`) go through `after_step`."""
 
-    The rollout and a resumed run's replay both go through `after_step`; the replay leaves the
-    statistics as the checkpoint has them (`learn=False`)."""
-
-    def __init__(self, args: Args, return_rms: RunningMeanStd) -> None:
-        self.gamma, self.norm_reward, self.return_rms = args.gamma, args.norm_reward, return_rms
-        self.discounted_return = np.zeros(args.num_envs)
-        self.episode_over = np.zeros(args.num_envs, dtype=bool)
+    def __init__(self, args: Args) -> None:
+        self.returns = rl.ReturnNormalizer(args.num_envs, args.gamma, enabled=args.norm_reward)
         self.starts: list[dict | None] = [None] * args.num_envs
 
     def reset(self, _obs, infos: dict) -> None:
         self.starts[:] = rl.vector_reset_infos(infos, range(len(self.starts)))
 
     def after_step(self, reward, terminations, truncations, infos, learn: bool = True) -> np.ndarray:
-        """The rewards to learn from, scaled by the return's running std (with `learn`)."""
-        self.episode_over = np.logical_or(terminations, truncations)
-        over = np.flatnonzero(self.episode_over)  # under SAME_STEP autoreset, infos hold their new resets
+        """The rewards to learn from (scaled with `learn`); the new episodes' reset infos kept."""
+        reward = self.returns.step(reward, terminations, truncations, learn)
+        over = np.flatnonzero(self.returns.episode_over)  # under SAME_STEP autoreset, infos hold their resets
         for i, info in zip(over, rl.vector_reset_infos(infos, over) if len(over) else [], strict=True):
             self.starts[i] = info
-        if self.norm_reward:
-            self.discounted_return = self.discounted_return * self.gamma + reward
-            if learn:
-                self.return_rms.update(self.discounted_return)
-                reward = np.clip(reward / np.sqrt(self.return_rms.var.item() + 1e-8), -10.0, 10.0)
-            self.discounted_return[self.episode_over] = 0.0
         return reward
 
     def replayed(self, _obs, _actions, _next_obs, reward, terminations, truncations, infos) -> None:
-        """`after_step` for rl.ActionHistory.replay."""
+        """`after_step` as rl.ActionHistory.replay calls back."""
         self.after_step(reward, terminations, truncations, infos, learn=False)
 
 
@@ -313,8 +273,7 @@ if __name__ == "__main__":
     context_net = rl.ExampleSetTransformer.from_args(args, family.n, family.m)
     agent = Agent(obs_dim, args.transformer_context_dim, action_dim, args, context_net).to(device)
     optimizer = optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
-    return_rms = RunningMeanStd()  # for --norm-reward
-    carry = RolloutCarry(args, return_rms)
+    carry = RolloutCarry(args)  # --norm-reward's return scale, the done flags, the episodes' examples
 
     obs = torch.zeros((args.num_steps, args.num_envs, obs_dim)).to(device)
     actions = torch.zeros((args.num_steps, args.num_envs, action_dim)).to(device)
@@ -327,7 +286,7 @@ if __name__ == "__main__":
     # A checkpoint holds the actions taken (rl.ActionHistory): a resumed run replays them, which puts
     # the envs back mid-episode and the discounted return and the current episodes' examples with them.
     # One written before that existed holds no actions: the run goes on with new episodes.
-    stateful = {"agent": agent, "optimizer": optimizer, "return_rms": return_rms}
+    stateful = {"agent": agent, "optimizer": optimizer, "return_rms": carry.returns.rms}
     exact = resumed is not None and "actions" in resumed["state_dicts"]
     if exact:
         stateful["actions"] = rl.ActionHistory(envs.action_space, args.seed)
@@ -346,7 +305,7 @@ if __name__ == "__main__":
     episodes = rl.EpisodeContexts(args.num_envs, device)
     for i, info in enumerate(carry.starts):
         episodes.start(i, info)
-    next_done = torch.as_tensor(carry.episode_over, dtype=torch.float32, device=device)
+    next_done = torch.as_tensor(carry.returns.episode_over, dtype=torch.float32, device=device)
 
     final_eval = None
     setup.done()
@@ -386,12 +345,12 @@ if __name__ == "__main__":
                     x = agent.inputs(final_obs, context[i : i + 1])
                     reward[i] += args.gamma * agent.get_value(x).item()
             rewards[step] = reward
-            if carry.episode_over.any():
-                for i in np.flatnonzero(carry.episode_over):
+            if carry.returns.episode_over.any():
+                for i in np.flatnonzero(carry.returns.episode_over):
                     episodes.start(int(i), carry.starts[i])
                 context = current_contexts(agent, episodes)
             next_obs = agent.observe(next_obs_raw, device, learn=True)
-            next_done = torch.as_tensor(carry.episode_over, dtype=torch.float32, device=device)
+            next_done = torch.as_tensor(carry.returns.episode_over, dtype=torch.float32, device=device)
 
         # bootstrap value if not done (GAE; a done step's bootstrap is already in its reward)
         with torch.no_grad():

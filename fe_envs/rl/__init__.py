@@ -11,6 +11,7 @@
 ``goals``           goal families (Ms. Pac-Man): relabelling stored transitions, every-goal evaluation
 ``tag_evaluation``  tag: every runner of a split played equally often, and the reference taggers' returns
 ``learned_context`` the transformer context trained by the RL loss
+``normalization``   running observation statistics and the discounted return's scale (PPO's normalisation)
 =================== ==========================================================================================
 
 The agents import this package as ``from fe_envs import rl`` and call ``rl.<name>``; the names below are
@@ -60,6 +61,7 @@ from fe_envs.rl.learned_context import (
     step_episodes,
     vector_reset_infos,
 )
+from fe_envs.rl.normalization import ReturnNormalizer, RunningMeanStd
 from fe_envs.rl.run import Run, load_resumed
 from fe_envs.rl.run_folder import CHECKPOINT_NAME, hold_run, make_run_dir
 from fe_envs.rl.summary import save_model, write_summary
@@ -76,8 +78,10 @@ __all__ = [
     "ExampleSetTransformer",
     "GoalEvaluation",
     "GoalRelabeller",
+    "ReturnNormalizer",
     "Run",
     "RunArgs",
+    "RunningMeanStd",
     "RunLog",
     "RunnerEvaluation",
     "Stateful",
