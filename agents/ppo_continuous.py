@@ -56,9 +56,8 @@ class Args(rl.RunArgs):
     num_steps: int = 2048
     """the number of steps to run in each environment per policy rollout"""
     # cleanrl's defaults, kept here. The paper's tag PPO (Ingebrand et al., ICML 2024, Appendix; the library
-    # defaults of the PPO its code used) anneals neither: constant learning rate, unclipped value loss
-    # (recorded in the project's reference notes, shared/reference/upstream-facts.md, "Tag PPO").
-    # benchmarks/tag.py passes --no-anneal-lr --no-clip-vloss.
+    # defaults of the PPO its code used) anneals neither: constant learning rate, unclipped value loss.
+    # benchmarks/tag.py and docs/agents.md's tag command pass --no-anneal-lr --no-clip-vloss.
     anneal_lr: bool = True
     """anneal the learning rate linearly to 0 (--no-anneal-lr: constant, the paper's tag setting)"""
     gamma: float = 0.99

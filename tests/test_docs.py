@@ -78,10 +78,22 @@ def test_the_path_finder_finds_paths():
     assert not (ROOT / "fe_envs/assets/tag/absent.md").exists()
 
 
+OUTSIDE = ("upstream-facts", "issue tracker", "shared/reference")
+
+
 def test_no_doc_points_outside_the_repository():
     for doc in DOCS:
-        for phrase in ("upstream-facts", "issue tracker", "shared/reference"):
+        for phrase in OUTSIDE:
             assert phrase not in text(doc), (doc.name, phrase)
+
+
+def test_no_source_file_points_outside_the_repository():
+    folders = ("agents", "fe_envs", "benchmarks", "scripts", "examples", "tests")
+    files = [f for d in folders for f in (ROOT / d).rglob("*") if f.suffix in {".py", ".md", ".sh", ".toml"}]
+    files = [f for f in files if "results" not in f.relative_to(ROOT).parts and f != Path(__file__)]
+    assert len(files) > 100  # the walk found the sources
+    offending = [(str(f.relative_to(ROOT)), p) for f in files for p in OUTSIDE if p in f.read_text()]
+    assert not offending, offending
 
 
 def result(name: str) -> dict:
