@@ -10,7 +10,9 @@ import numpy as np
 import warp as wp
 
 # Warp prints a line per kernel module it loads; a library must not write to its users' stdout.
-wp.config.quiet = True
+wp.config.quiet = True  # Warp before 1.20
+if hasattr(wp, "LOG_WARNING"):  # Warp 1.20 ignores `quiet`: its logger prints at INFO by default
+    wp.config.log_level = wp.LOG_WARNING
 
 # The MjWarp Model fields that differ between two compiled hidden-parameter variants (measured by comparing
 # put_model of two variants field by field; each is a plain copy of the MjModel field of the same name).

@@ -9,6 +9,9 @@ round differently), the set_const ones within 1.7e-6 of each field's scale (boun
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -188,3 +191,19 @@ def test_batched_task_draws_equal_the_samplers_draws_bit_for_bit(ranges):
         one_by_one = np.stack([bands.sample(rng) for rng in rngs_b])
         np.testing.assert_array_equal(batched, one_by_one)
     assert sample_tasks(bands, []).shape == (0, len(params.NAMES))
+
+
+def test_making_and_stepping_the_env_prints_nothing(tmp_path):
+    # Warp 1.20 logs every kernel module it loads at INFO, ignoring config.quiet: a library must be silent.
+    script = (
+        "import numpy as np\n"
+        "from fe_envs.envs.half_cheetah_hip_warp import HalfCheetahHiPWarpVectorEnv\n"
+        "env = HalfCheetahHiPWarpVectorEnv(2, n_example_points=2, tasks_on_device=True)\n"
+        "env.reset(seed=0)\n"
+        "env.step(np.zeros((2, 6), np.float32))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, check=True
+    )
+    assert done.stdout == ""
+    assert list(tmp_path.iterdir()) == []  # nothing written into the working directory either
