@@ -2,6 +2,7 @@
 
 Usage:
     python -m benchmarks.agent_speed [--steps 20480] [--rounds 3] [--out benchmarks/results/agent_speed.json]
+                                     [--rows ours sb3 sb3_v5 ours_before] [--before REV]
 
 Each run is its own process with one torch thread, started as a user would start it (``python
 agents/ppo_continuous.py ...``, or SB3's ``PPO.learn`` in a fresh interpreter). A run's cost per step is
@@ -15,7 +16,9 @@ agent's) defaults: one env, 2,048-step rollouts, 10 epochs of 32 mini-batches, Î
 Rows:
 - ``ours``: agents/ppo_continuous.py on fe/HalfCheetahHiP-v0, ``--context none``;
 - ``sb3``: SB3's PPO on fe/HalfCheetahHiP-v0 (through VecNormalize), the same settings;
-- ``sb3_v5``: the same on HalfCheetah-v5, so the env's share of the cost is visible.
+- ``sb3_v5``: the same on HalfCheetah-v5, so the env's share of the cost is visible;
+- ``ours_before``: agents/ppo_continuous.py as it was at git revision ``--before`` (written to a temporary
+  folder and run with today's fe_envs), so that a speed-up of the agent is measured side by side.
 """
 
 from __future__ import annotations
@@ -57,11 +60,30 @@ SB3_SCRIPT = textwrap.dedent(
 )
 
 
-def command(name: str, steps: int, runs_dir: str) -> list[str]:
-    """The process of configuration ``name`` at ``steps`` env steps."""
-    if name == "ours":
+ROWS = ("ours", "sb3", "sb3_v5", "ours_before")
+
+
+def agent_at(rev: str, folder: str) -> str:
+    """agents/ppo_continuous.py as it was at git revision ``rev``, written into ``folder``."""
+    done = subprocess.run(
+        ["git", "show", f"{rev}:agents/ppo_continuous.py"], cwd=_output.ROOT, capture_output=True, text=True
+    )
+    if done.returncode != 0:
+        raise SystemExit(
+            f"--before {rev}: git cannot show agents/ppo_continuous.py there: {done.stderr.strip()}"
+        )
+    path = os.path.join(folder, "ppo_continuous.py")
+    with open(path, "w") as file:
+        file.write(done.stdout)
+    return path
+
+
+def command(name: str, steps: int, runs_dir: str, before: str | None = None) -> list[str]:
+    """The process of configuration ``name`` at ``steps`` env steps (``before``: the old agent's path)."""
+    if name in ("ours", "ours_before"):
+        script = before if name == "ours_before" else "agents/ppo_continuous.py"
         return [
-            sys.executable, "agents/ppo_continuous.py", "--env-id", ENV_ID, "--context", "none",
+            sys.executable, script, "--env-id", ENV_ID, "--context", "none",
             "--total-timesteps", str(steps), "--eval-every", "0", "--eval-episodes", "1",
             "--torch-threads", "1", "--runs-dir", runs_dir,
         ]  # fmt: skip
@@ -87,39 +109,54 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_480, help="env steps of the short run (the long: 2x)")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", default=str(_output.RESULTS / "agent_speed.json"))
+    parser.add_argument("--rows", nargs="+", choices=ROWS, default=["ours", "sb3", "sb3_v5"])
+    parser.add_argument(
+        "--before",
+        default="c2d18eeaea03f5d673d0d43ad6cc5c05fc89b01e",
+        help="git revision of ours_before (default: the "
+        "last commit before the rollout's bookkeeping was sped up)",
+    )
     args = parser.parse_args()
     if args.steps < 2048 or args.rounds < 1:
         parser.error(
             f"expected --steps >= 2048 (one rollout) and --rounds >= 1; received {args.steps}, {args.rounds}"
         )
-    names = ["ours", "sb3", "sb3_v5"]
+    names = list(dict.fromkeys(args.rows))
     per_step: dict[str, list[float]] = {name: [] for name in names}
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as runs_dir:
+        before = agent_at(args.before, runs_dir) if "ours_before" in names else None
         for round_ in range(args.rounds):
             for name in rng.permutation(names):
-                short = cpu_seconds(command(name, args.steps, runs_dir))
-                long = cpu_seconds(command(name, 2 * args.steps, runs_dir))
+                short = cpu_seconds(command(name, args.steps, runs_dir, before))
+                long = cpu_seconds(command(name, 2 * args.steps, runs_dir, before))
                 per_step[name].append((long - short) / args.steps)
                 print(
                     f"round {round_ + 1}: {name} {1 / per_step[name][-1]:.0f} steps per CPU second",
                     flush=True,
                 )
+    pairs = {  # ratio name: (numerator's row, denominator's row), each a speed (> 1: the first is faster)
+        "ours_over_sb3": ("ours", "sb3"),
+        "sb3_fe_over_sb3_v5": ("sb3", "sb3_v5"),
+        "ours_over_ours_before": ("ours", "ours_before"),
+    }
     ratios = {
-        "ours_over_sb3": [s / o for o, s in zip(per_step["ours"], per_step["sb3"], strict=True)],
-        "sb3_fe_over_sb3_v5": [v5 / fe for fe, v5 in zip(per_step["sb3"], per_step["sb3_v5"], strict=True)],
+        ratio: [slow / fast for fast, slow in zip(per_step[a], per_step[b], strict=True)]
+        for ratio, (a, b) in pairs.items()
+        if a in per_step and b in per_step
     }
     payload = {
         "meta": {**_output.machine(), "command": _output.command("benchmarks.agent_speed")},
         "steps": args.steps,
         "rounds": args.rounds,
+        "before": args.before if "ours_before" in names else None,
         "steps_per_cpu_second": {n: float(np.median([1 / c for c in v])) for n, v in per_step.items()},
         "cpu_seconds_per_step": per_step,
         "ratios": {name: {"median": float(np.median(v)), "rounds": v} for name, v in ratios.items()},
         "notes": (
             "speed ratios (> 1: faster): ours_over_sb3 is our PPO's steps per CPU second over SB3's on the "
             "same env; sb3_fe_over_sb3_v5 is SB3's on fe/HalfCheetahHiP-v0 over SB3's on HalfCheetah-v5 "
-            "(the env's share)"
+            "(the env's share); ours_over_ours_before is today's agent over the one at git revision `before`"
         ),
     }
     _output.write_json(args.out, payload)
