@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import mujoco
 import mujoco_warp as mjw
@@ -39,6 +40,8 @@ PER_WORLD_FIELDS = (
 )
 # Example transitions are simulated in batches of at most this many worlds (device memory grows with it).
 EXAMPLE_WORLDS = 16_384
+# When only some worlds reset, their examples run in a model of this many slots (WarpWorlds.subset_worlds).
+SUBSET_WORLDS = 256
 
 
 def run_captured(graph: object, fn, device: wp.context.Device) -> object:
@@ -92,9 +95,10 @@ class WarpWorlds:
         self._reset_graph = None
         self._reset_mask: wp.array | None = None
         self._stock = model
-        self._scratch: mjw.Data | None = None
-        self._scratch_inputs: tuple[wp.array, ...] = ()
-        self._examples_graph = None
+        # (id(model), scratch worlds) -> [scratch Data, its input arrays, its captured graph]
+        self._scratches: dict[tuple[int, int], list] = {}
+        self.subset_worlds = SUBSET_WORLDS
+        self._subset_models: dict[int, mjw.Model] = {}
         # Set when DeviceTasks wrote the batched fields on the device: _host must be read back before use.
         self.host_copy_stale = False
 
@@ -156,39 +160,103 @@ class WarpWorlds:
         Batched model fields are read at ``world % nworld`` (MjWarp's convention), so a scratch Data of
         ``c * nworld`` worlds simulates c states of every world at once.
         """
+        return self._one_step(self.model, self.nworld, qpos, qvel, ctrl)
+
+    def one_step_from_worlds(
+        self, worlds: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``one_step_from`` for some worlds only: ``qpos[k, j]`` simulated with world ``worlds[j]``'s constants.
+
+        When few worlds reset, simulating every world's examples would waste the batch: their constants
+        are gathered on the device into a model of as many slots (the next power of two, at most
+        ``subset_worlds``, in groups beyond) and only those are simulated. Every world at once takes
+        ``one_step_from``.
+
+        Args:
+            worlds: (k,) world indices.
+            qpos, qvel, ctrl: (n, k, ·) start states and controls.
+        """
+        worlds = np.asarray(worlds, dtype=np.int32)
+        if len(worlds) == self.nworld and (worlds == np.arange(self.nworld)).all():
+            return self.one_step_from(qpos, qvel, ctrl)
+        # Slots: the next power of two of the reset worlds (a few sizes, each compiled and captured once).
+        size = min(self.subset_worlds, self.nworld, 1 << int(len(worlds) - 1).bit_length())
+        if size == self.nworld:  # no smaller batch to gather into: every world's slot, the others idle
+            full = [np.zeros((a.shape[0], self.nworld, a.shape[2])) for a in (qpos, qvel, ctrl)]
+            for array, part in zip(full, (qpos, qvel, ctrl), strict=True):
+                array[:, worlds] = part
+            q, v = self.one_step_from(*full)
+            return q[:, worlds], v[:, worlds]
+        if size not in self._subset_models:
+            with wp.ScopedDevice(self.device):
+                batch = dict.fromkeys(PER_WORLD_FIELDS, size)
+                self._subset_models[size] = mjw.put_model(self._stock, batch_sizes=batch)
+        subset_model = self._subset_models[size]
+        next_qpos, next_qvel = np.empty(qpos.shape), np.empty(qvel.shape)
+        for start in range(0, len(worlds), size):
+            group = worlds[start : start + size]
+            slots = np.full(size, group[0], dtype=np.int32)  # unused slots: copies of a used one, discarded
+            slots[: len(group)] = group
+            with wp.ScopedDevice(self.device):
+                index = wp.array(slots, dtype=int)
+                for name in PER_WORLD_FIELDS:
+                    src, dst = getattr(self.model, name), getattr(subset_model, name)
+                    kernel = _gather_rows_3d if src.ndim == 3 else _gather_rows
+                    wp.launch(kernel, dim=dst.shape[:2], inputs=[index, src], outputs=[dst])
+            cols = slice(start, start + len(group))
+            pad = ((0, 0), (0, size - len(group)), (0, 0))
+            q, v = self._one_step(subset_model, size, *(np.pad(a[:, cols], pad) for a in (qpos, qvel, ctrl)))
+            next_qpos[:, cols], next_qvel[:, cols] = q[:, : len(group)], v[:, : len(group)]
+        return next_qpos, next_qvel
+
+    def _one_step(
+        self, model: mjw.Model, nmodel: int, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        # One scratch Data (and its captured graph) per model: c rows of examples of its nmodel worlds.
         n = qpos.shape[0]
-        chunk = max(1, min(n, EXAMPLE_WORLDS // self.nworld))
-        if self._scratch is None or self._scratch.nworld != chunk * self.nworld:
-            self._make_scratch(chunk * self.nworld)
-        scratch, inputs = self._scratch, self._scratch_inputs
+        chunk = max(1, min(n, EXAMPLE_WORLDS // nmodel))
+        key = (id(model), chunk * nmodel)
+        if key not in self._scratches:
+            with wp.ScopedDevice(self.device):
+                scratch = mjw.put_data(self._stock, mujoco.MjData(self._stock), nworld=chunk * nmodel)
+                inputs = tuple(wp.zeros_like(a) for a in (scratch.qpos, scratch.qvel, scratch.ctrl))
+            self._scratches = {k: v for k, v in self._scratches.items() if k[0] != id(model)}  # one per model
+            self._scratches[key] = [scratch, inputs, None]
+        entry = self._scratches[key]
+        scratch, inputs = entry[0], entry[1]
         next_qpos, next_qvel = np.empty(qpos.shape), np.empty(qvel.shape)
         for start in range(0, n, chunk):
             rows = slice(start, min(n, start + chunk))
             k = rows.stop - rows.start
             pad = ((0, chunk - k), (0, 0), (0, 0))  # a short last chunk runs on zero states, discarded
             for array, host in zip(inputs, (qpos, qvel, ctrl), strict=True):
-                array.assign(np.pad(host[rows], pad).reshape(chunk * self.nworld, -1).astype(np.float32))
+                array.assign(np.pad(host[rows], pad).reshape(chunk * nmodel, -1).astype(np.float32))
             with wp.ScopedDevice(self.device):
-                self._examples_graph = run_captured(self._examples_graph, self._simulate_scratch, self.device)
-            next_qpos[rows] = scratch.qpos.numpy().reshape(chunk, self.nworld, -1)[:k]
-            next_qvel[rows] = scratch.qvel.numpy().reshape(chunk, self.nworld, -1)[:k]
+                entry[2] = run_captured(entry[2], lambda: self._simulate(model, scratch, inputs), self.device)
+            next_qpos[rows] = scratch.qpos.numpy().reshape(chunk, nmodel, -1)[:k]
+            next_qvel[rows] = scratch.qvel.numpy().reshape(chunk, nmodel, -1)[:k]
         return next_qpos, next_qvel
 
-    def _make_scratch(self, nworld: int) -> None:
-        with wp.ScopedDevice(self.device):
-            self._scratch = scratch = mjw.put_data(self._stock, mujoco.MjData(self._stock), nworld=nworld)
-            self._scratch_inputs = tuple(wp.zeros_like(a) for a in (scratch.qpos, scratch.qvel, scratch.ctrl))
-        self._examples_graph = None
-
-    def _simulate_scratch(self) -> None:
+    def _simulate(self, model: mjw.Model, scratch: mjw.Data, inputs: tuple[wp.array, ...]) -> None:
         # One graph: reset the scratch worlds, copy the start states and controls in, frame_skip steps.
-        scratch = self._scratch
-        mjw.reset_data(self.model, scratch)
-        targets = (scratch.qpos, scratch.qvel, scratch.ctrl)
-        for array, source in zip(targets, self._scratch_inputs, strict=True):
+        mjw.reset_data(model, scratch)
+        for array, source in zip((scratch.qpos, scratch.qvel, scratch.ctrl), inputs, strict=True):
             wp.copy(array, source)
         for _ in range(self.frame_skip):
-            mjw.step(self.model, scratch)
+            mjw.step(model, scratch)
+
+
+@wp.kernel
+def _gather_rows(index: wp.array(dtype=int), src: wp.array2d(dtype=Any), dst: wp.array2d(dtype=Any)):
+    slot, element = wp.tid()
+    dst[slot, element] = src[index[slot], element]
+
+
+@wp.kernel
+def _gather_rows_3d(index: wp.array(dtype=int), src: wp.array3d(dtype=Any), dst: wp.array3d(dtype=Any)):
+    slot, element = wp.tid()
+    for part in range(dst.shape[2]):
+        dst[slot, element, part] = src[index[slot], element, part]
 
 
 # ---------------------------------------------------------------------------------------------------------

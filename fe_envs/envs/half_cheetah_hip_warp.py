@@ -350,7 +350,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         if n > 0:
             data_y = np.zeros((self.num_envs, n, 17))
             if self.examples_on_device:
-                data_y[mask] = self._device_examples(data_x)[mask]
+                data_y[worlds] = self._device_examples(data_x[worlds], worlds)
             else:
                 for i, model in zip(worlds, models, strict=True):
                     data_y[i] = self._host_examples(model, data_x[i])
@@ -364,11 +364,11 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         next_qpos, next_qvel = self._simulator.next_states(model, qpos, x[:, 8:17], x[:, 17:])
         return np.concatenate([next_qpos[:, 1:], next_qvel], axis=1) - x[:, :17]
 
-    def _device_examples(self, x: np.ndarray) -> np.ndarray:
-        # Every world's examples in one batch of worlds on the device (float32); x is (N, n, 23).
+    def _device_examples(self, x: np.ndarray, worlds: np.ndarray) -> np.ndarray:
+        # The reset worlds' examples in one batch of worlds on the device (float32); x is (k, n, 23).
         x = x.transpose(1, 0, 2)
         qpos = np.concatenate([np.zeros((*x.shape[:2], 1)), x[..., :8]], axis=2)
-        next_qpos, next_qvel = self.worlds.one_step_from(qpos, x[..., 8:17], x[..., 17:])
+        next_qpos, next_qvel = self.worlds.one_step_from_worlds(worlds, qpos, x[..., 8:17], x[..., 17:])
         y = np.concatenate([next_qpos[..., 1:], next_qvel], axis=2) - x[..., :17]
         return y.transpose(1, 0, 2)
 

@@ -207,3 +207,26 @@ def test_making_and_stepping_the_env_prints_nothing(tmp_path):
     )
     assert done.stdout == ""
     assert list(tmp_path.iterdir()) == []  # nothing written into the working directory either
+
+
+@pytest.mark.parametrize(
+    ("worlds", "subset_worlds"),
+    [([3, 0, 2], 2), ([1], 256), ([3, 0, 2], 4)],
+    ids=["gathered-in-two-groups", "one-world-one-slot", "in-place"],
+)
+def test_examples_of_some_worlds_equal_those_of_the_full_batch(env, worlds, subset_worlds):
+    env.reset(seed=9)
+    rng = np.random.default_rng(0)
+    qpos = np.concatenate([np.zeros((5, N, 1)), rng.normal(0, 0.1, (5, N, 8))], axis=2)
+    qvel, ctrl = rng.normal(0, 1, (5, N, 9)), rng.uniform(-1, 1, (5, N, 6))
+    full_qpos, full_qvel = env.worlds.one_step_from(qpos, qvel, ctrl)
+    env.worlds.subset_worlds = subset_worlds
+    worlds = np.array(worlds)
+    try:
+        part = env.worlds.one_step_from_worlds(worlds, qpos[:, worlds], qvel[:, worlds], ctrl[:, worlds])
+    finally:
+        env.worlds.subset_worlds = 256
+    # The same constants and start states in float32: the same simulation.
+    np.testing.assert_allclose(part[0], full_qpos[:, worlds], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(part[1], full_qvel[:, worlds], rtol=0, atol=1e-5)
+    assert np.abs(full_qvel[:, 0] - full_qvel[:, 3]).max() > 1e-3  # the worlds differ: order checked
