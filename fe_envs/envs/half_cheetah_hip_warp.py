@@ -81,7 +81,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
     ``x_velocity``, ``reward_forward``, ``reward_ctrl``; every key with a ``_key`` mask as Gymnasium's
     vector envs write them. Example inputs are drawn as the CPU env draws them; by default their next
     states are simulated on the host with ``mujoco.rollout`` in float64 (the CPU env's simulator, so
-    ``function_data`` equals the CPU env's); with ``examples_on_device=True`` every world's examples run
+    ``function_data`` equals the CPU env's); with ``examples_on_device=True`` the reset worlds' examples run
     in one batch of Warp worlds on the device (float32, within ~1e-4 of the host's). ``reset(options={"hidden_params": ...})`` takes
     an array ``(N, 14)`` (or one vector / name → ratio mapping for every world).
 
