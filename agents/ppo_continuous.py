@@ -14,6 +14,7 @@ The environments (wrapper stack, training tasks, evaluation splits) come from fe
 reads them from the catalog (fe_envs.catalog): any catalog id with Box actions runs unchanged.
 """
 
+import functools
 import os
 from dataclasses import dataclass
 from typing import Literal
@@ -382,8 +383,8 @@ if __name__ == "__main__":
         run.report(global_step, args.num_iterations * args.batch_size)
 
         if iteration == args.num_iterations or (args.eval_every and iteration % args.eval_every == 0):
-            final_eval = run.log.record_eval(
-                writer, evaluate(agent, args, runner_evals, eval_envs, device), global_step
+            final_eval = run.evaluate(
+                functools.partial(evaluate, agent, args, runner_evals, eval_envs, device), global_step
             )
         last = iteration == args.num_iterations
         if args.save_model and (last or (args.checkpoint_every and iteration % args.checkpoint_every == 0)):

@@ -15,6 +15,7 @@ Its evaluation hands the policy each episode's reset examples, which tag's evalu
 other ids are refused.
 """
 
+import functools
 import os
 from dataclasses import dataclass
 from typing import Literal
@@ -452,7 +453,9 @@ if __name__ == "__main__":
         run.report(global_step, args.num_iterations * args.batch_size)
 
         if iteration == args.num_iterations or (args.eval_every and iteration % args.eval_every == 0):
-            final_eval = run.log.record_eval(writer, evaluate(agent, args, runner_evals, device), global_step)
+            final_eval = run.evaluate(
+                functools.partial(evaluate, agent, args, runner_evals, device), global_step
+            )
         last = iteration == args.num_iterations
         if args.save_model and (last or (args.checkpoint_every and iteration % args.checkpoint_every == 0)):
             run.save(global_step, iteration, stateful)

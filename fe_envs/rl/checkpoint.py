@@ -195,6 +195,7 @@ def save_checkpoint(
         "episodes": log.episodes,
         "eval_history": log.eval_history,
         "wall_time_s": float(wall_time),
+        "eval_wall_time_s": float(log.eval_wall_time_s),
     }
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
@@ -299,7 +300,10 @@ def restore(checkpoint: dict, objects: dict[str, Stateful], rng: np.random.Gener
     torch.set_rng_state(checkpoint["rng"]["torch"].cpu())
     if "cuda" in checkpoint["rng"] and torch.cuda.is_available():
         torch.cuda.set_rng_state_all([s.cpu() for s in checkpoint["rng"]["cuda"]])
-    # Checkpoints written before wall time was recorded count their processes' time as 0.
+    # Checkpoints written before wall time (or evaluation time) was recorded count it as 0.
     return RunLog(
-        checkpoint["episodes"], checkpoint["eval_history"], float(checkpoint.get("wall_time_s", 0.0))
+        checkpoint["episodes"],
+        checkpoint["eval_history"],
+        float(checkpoint.get("wall_time_s", 0.0)),
+        float(checkpoint.get("eval_wall_time_s", 0.0)),
     )

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any
 
@@ -53,6 +53,7 @@ class Run:
     log: RunLog = field(default_factory=RunLog)
     start_step: int = 0
     start_time: float = 0.0
+    process_eval_s: float = 0.0  # this process's evaluations, in seconds
 
     @classmethod
     def start(cls, args: Any, device: torch.device, resumed: dict | None) -> Run:
@@ -80,6 +81,16 @@ class Run:
         self.start_time = time.time()
         seed = self.args.seed
         return self.start_step, resume_seed(seed, self.start_step) if self.resumed else seed
+
+    def evaluate(self, evaluation: Callable[[], dict], global_step: int) -> dict:
+        """Runs ``evaluation()`` (split -> metric -> value), logs it (``eval/*``) and returns it; its
+        time is kept apart from training's (the summary's ``eval_wall_time_s`` and ``train_sps``)."""
+        started = time.time()
+        result = evaluation()
+        seconds = time.time() - started
+        self.process_eval_s += seconds
+        self.log.eval_wall_time_s += seconds
+        return self.log.record_eval(self.writer, result, global_step)
 
     def sps(self, global_step: int) -> int:
         """Env steps per second this process has run."""
@@ -123,7 +134,8 @@ class Run:
         write_summary(
             self.args.summary_path or os.path.join(self.run_dir, "summary.json"), args=asdict(self.args),
             run_name=self.run_name, global_step=global_step, start_step=self.start_step, wall_time=wall_time,
-            final_eval=final_eval, log=self.log, encoder=self.encoder_record, resumed_from=self.args.resume,
+            eval_time=self.process_eval_s, final_eval=final_eval, log=self.log, encoder=self.encoder_record,
+            resumed_from=self.args.resume,
         )  # fmt: skip
         for vector_env in envs:
             vector_env.close()

@@ -33,6 +33,7 @@ def write_summary(
     log: RunLog,
     encoder: dict | None,
     resumed_from: str | None,
+    eval_time: float = 0.0,
 ) -> None:
     """Writes the run's JSON summary atomically.
 
@@ -40,7 +41,9 @@ def write_summary(
     been rounded down to whole iterations). ``wall_time_s`` is the whole run's: this process's
     ``process_wall_time_s`` plus, for a resumed run, the earlier processes' time up to the checkpoint
     resumed from (their time after it is lost with them); ``sps`` is this process's, over the
-    ``global_step - start_step`` steps it took.
+    ``global_step - start_step`` steps it took. ``eval_wall_time_s`` is the part of ``wall_time_s`` the
+    evaluations took (those run through ``Run.evaluate``), and ``train_sps`` this process's speed without
+    its ``eval_time`` seconds of evaluation.
     """
     summary = {
         "args": args,
@@ -52,6 +55,8 @@ def write_summary(
         "wall_time_s": log.earlier_wall_time_s + wall_time,
         "process_wall_time_s": wall_time,
         "sps": (global_step - start_step) / wall_time,
+        "eval_wall_time_s": log.eval_wall_time_s,
+        "train_sps": (global_step - start_step) / max(wall_time - eval_time, 1e-9),
         "eval": final_eval,
         "eval_history": log.eval_history,
         "encoder": encoder,

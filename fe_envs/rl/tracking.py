@@ -37,6 +37,8 @@ class RunLog:
     eval_history: list[dict] = field(default_factory=list)
     # Seconds the earlier processes of a resumed run had run when they wrote the checkpoint resumed from.
     earlier_wall_time_s: float = 0.0
+    # Seconds of the run's evaluations so far, over all its processes (part of the wall time, not training).
+    eval_wall_time_s: float = 0.0
 
     def record_episodes(self, writer, infos: dict, global_step: int) -> np.ndarray:
         """Logs the episodes that ended in a SAME_STEP vector step; returns their sub-env indices."""

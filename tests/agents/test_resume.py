@@ -50,6 +50,10 @@ def test_ppo_checkpoints_and_resumes_where_it_stopped(tmp_path):
     assert saved["wall_time_s"] > 0
     assert second["wall_time_s"] == pytest.approx(saved["wall_time_s"] + second["process_wall_time_s"])
     assert first["wall_time_s"] == first["process_wall_time_s"]
+    # Evaluation time is part of the wall time, kept apart, and accumulates across the processes too.
+    assert 0 < saved["eval_wall_time_s"] < saved["wall_time_s"]
+    assert saved["eval_wall_time_s"] < second["eval_wall_time_s"] < second["wall_time_s"]
+    assert second["train_sps"] > second["sps"] > 0
     n = len(first["episodes"]["global_step"])
     assert {k: v[:n] for k, v in second["episodes"].items()} == first["episodes"]  # the whole run's log
     assert second["episodes"]["global_step"][n:] and min(second["episodes"]["global_step"][n:]) > 20
@@ -77,8 +81,9 @@ def test_ppo_resumed_run_is_the_run_that_was_never_stopped(tmp_path, context):
     # annealing: its schedule depends on --total-timesteps, which the parts differ in.
     flags = [*PPO, "--context", context, "--max-episode-steps", "15", "--no-anneal-lr", "--eval-every", "0"]
     script = "ppo_continuous.py"
-    if context == "transformer":
-        flags += ["--n-example-points", "20", *TINY_TRANSFORMER]
+    if context == "transformer":  # its own file, whose only context it is
+        i = flags.index("none")  # PPO's own --context none goes; --context transformer stays
+        flags = [*flags[: i - 1], *flags[i + 1 :], "--n-example-points", "20", *TINY_TRANSFORMER]
         script = "ppo_transformer.py"
     flags += ["--save-model"]
     whole, _ = run_agent(script, tmp_path / "whole", [*flags, "--total-timesteps", "60"])
