@@ -131,9 +131,9 @@ class Args(rl.TransformerArgs, rl.RunArgs):
     eval_every: int = 10_000
     """evaluate on the held-out splits every this many timesteps (0: only at the end); goal envs:
     every goal of every split once, `eval-episodes` envs stepped together"""
-    eval_boltzmann_episodes: int = 3
+    eval_boltzmann_episodes: int | None = None
     """goal envs: also evaluate the Boltzmann policy at --temperature (the paper's evaluation), this many
-    episodes per goal (0: greedy only)"""
+    episodes per goal (0: greedy only); unset: 3 on fe/MsPacmanGoal-v2, else 0 (as before the flag)"""
 
 
 def layer_init(layer: nn.Module, std: float = np.sqrt(2), bias_const: float = 0.0) -> nn.Module:
@@ -356,7 +356,7 @@ if __name__ == "__main__":
         if goal_evals is not None:  # both modes: greedy, and the paper's Boltzmann policy
             policy = lambda t, g: greedy(q_network, dims, device, t, g)  # noqa: E731
             result = goals.evaluate_goal_policy(goal_evals, policy, seed, args.temperature,
-                                                args.eval_boltzmann_episodes, global_step)  # fmt: skip
+                                                choices.eval_boltzmann_episodes, global_step)  # fmt: skip
         else:
             result = {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
         return run.log.record_eval(writer, result, global_step)

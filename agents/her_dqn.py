@@ -18,7 +18,8 @@ What SB3's DQN does differently from the paper's (and from agents/dqn.py): the T
 network's max by default (`--target boltzmann`: the paper's expectation under the Boltzmann policy, by
 the small subclass below), the loss is Huber (not squared), exploration is epsilon-greedy by default
 (`--exploration boltzmann`: the paper's softmax of Q / temperature, the same subclass), evaluation is
-greedy (the paper's was Boltzmann), and the policy's random draws come from SB3's global numpy and
+greedy and Boltzmann-sampled at the temperature (the paper's; `train_boltzmann`, `test_boltzmann`, as
+agents/dqn.py), and the policy's random draws come from SB3's global numpy and
 torch generators, seeded by `--seed`.
 
 Checkpoints (`--save-model`): `<run_dir>/checkpoint.pt` holds the run's log and arguments and SB3's model
@@ -49,6 +50,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import fe_envs
 from fe_envs import rl
 from fe_envs.catalog import family_of
+from fe_envs.rl.goals import boltzmann_actions, boltzmann_episodes, evaluate_goal_policy
 from fe_envs.wrappers.goal import GoalObservationWrapper
 
 gym.register_envs(fe_envs)
@@ -120,6 +122,9 @@ class Args(rl.RunArgs):
     eval_every: int = 10_000
     """evaluate every this many timesteps (0: only at the end), on every goal of every split once,
     `eval-episodes` envs stepped together (rounded up to whole training cycles)"""
+    eval_boltzmann_episodes: int | None = None
+    """also evaluate the Boltzmann policy at --temperature (the paper's), this many episodes per goal;
+    unset: 3 on fe/MsPacmanGoal-v2, else 0 (greedy only, as before the flag)"""
 
 
 class StepInfo(gym.Wrapper):
@@ -401,12 +406,20 @@ if __name__ == "__main__":
     if resumed:  # new episodes and new random draws, from a seed of their own (the envs are not saved)
         model.set_random_seed(env_seed)
 
-    def run_evaluation(step: int) -> dict:
-        def act(obs, _reset_infos: list[dict]) -> np.ndarray:  # it reads the goal from the observation
-            return model.predict(obs, deterministic=True)[0]
+    def run_evaluation(step: int) -> dict:  # greedy, and the paper's Boltzmann policy (fe_envs.rl.goals)
+        def policy(temperature, rng):  # the model reads the goal from the observation
+            def act(obs, _reset_infos: list[dict]) -> np.ndarray:
+                if temperature is None:
+                    return model.predict(obs, deterministic=True)[0]
+                with torch.no_grad():
+                    q = model.q_net(model.policy.obs_to_tensor(obs)[0])
+                return boltzmann_actions(q, temperature, rng)
+
+            return act
 
         seed = args.seed + rl.EVAL_SEED_OFFSET
-        result = {name: evaluation.run(act, seed) for name, evaluation in goal_evals.items()}
+        episodes = boltzmann_episodes(args)  # unset: the paper's mode beside greedy on v2 only
+        result = evaluate_goal_policy(goal_evals, policy, seed, args.temperature, episodes, step)
         return run.log.record_eval(run.writer, result, step)
 
     def save(step: int) -> None:

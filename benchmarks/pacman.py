@@ -42,9 +42,10 @@ future goals in dqn.py itself; ``paper`` the v1 variants on 4 × 84 × 84 frames
 GPU's job); ``tiny`` a smoke test. Each run evaluates every training goal (``train``) and every
 held-out goal (``test``) every ``eval_every`` steps in two modes: greedy, one episode per goal (the
 env is deterministic given the goal), and the paper's, the Boltzmann policy at the training
-temperature, ``--eval-boltzmann-episodes`` (3) episodes per goal (``train_boltzmann``,
-``test_boltzmann``). Every variant plays the same goals. **The goals of issue #27 are read on the
-paper's mode**; both are reported (agents/her_dqn.py, SB3's, is evaluated greedily only).
+temperature, ``--eval-boltzmann-episodes`` (3 at v2; v1's runs are greedy only, as recorded)
+episodes per goal (``train_boltzmann``, ``test_boltzmann``). Every variant plays the same goals.
+**The study's goals are read on the paper's mode**; both are reported, for agents/her_dqn.py (SB3's)
+too.
 
 A study can be spread over several sittings: finished runs' summaries are kept in
 ``<out-dir>/finished/pacman<suffix>/`` (committed, so a later session skips them), runs checkpoint
@@ -140,7 +141,7 @@ VARIANTS: dict[str, Variant] = {
         "DQN + HER (ours: future goals), ψ head, Huber loss (sees the goal)",
         DQN,
         ["--context", "oracle", "--head", "psi", "--relabel", "future"],
-        scales=("tiny", "v2"),
+        scales=("v2",),
     ),
     # Ours, a lever: the misses are far goals out of time (pacman_outcomes.json); a longer horizon than γ
     # 0.9's ten steps. One seed, at the cpu scale.
@@ -183,14 +184,10 @@ class Scale:
     """override of the replay buffer size (tiny only)"""
     env_id: str = ENV_ID
     """the env the variants run on (v2: with ``V2_FLAGS``)"""
-    boltzmann_episodes: int | None = None
-    """override of dqn.py's Boltzmann-evaluation episodes per goal (tiny only)"""
 
 
 SCALES = {
-    "tiny": Scale(
-        "ram", 300, 100, 150, 16, 1, 1, max_episode_steps=10, buffer_size=1_000, boltzmann_episodes=1
-    ),
+    "tiny": Scale("ram", 300, 100, 150, 16, 1, 1, max_episode_steps=10, buffer_size=1_000),
     "cpu": Scale("ram", 250_000, 5_000, 25_000, 16, 3, 5),
     "v2": Scale("ram", 250_000, 0, 25_000, 16, 3, 5, env_id=V2_ID),
     "paper": Scale("pixels", 250_000, 5_000, 25_000, 16, 5, 5),
@@ -240,8 +237,6 @@ def variant_command(variant: Variant, scale: Scale) -> list[str]:
     """The variant's command at the scale (v1's lines unchanged, so finished runs are recognised)."""
     dqn = variant.agent is not HER
     command = variant.agent + budget_flags(scale, dqn) + variant.flags
-    if dqn and scale.boltzmann_episodes is not None:
-        command += ["--eval-boltzmann-episodes", str(scale.boltzmann_episodes)]
     if scale.env_id == ENV_ID:
         return command
     return [scale.env_id if a == ENV_ID else a for a in command] + (V2_FLAGS if dqn else [])

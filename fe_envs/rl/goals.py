@@ -284,13 +284,18 @@ def q_policy(
             q = q_network(torch.as_tensor(base, device=device), ctx)
         if temperature is None:
             return q.argmax(1).cpu().numpy()
-        logits = q.double().cpu().numpy() / temperature
-        p = np.exp(logits - logits.max(1, keepdims=True))
-        cumulative = np.cumsum(p / p.sum(1, keepdims=True), 1)
-        u = rng.random((len(p), 1))
-        return np.minimum((cumulative < u).sum(1), p.shape[1] - 1)
+        return boltzmann_actions(q, temperature, rng)
 
     return act
+
+
+def boltzmann_actions(q: torch.Tensor, temperature: float, rng: np.random.Generator) -> np.ndarray:
+    """One action per row of Q-values (n, A), drawn from softmax(Q / temperature) with ``rng``."""
+    logits = q.double().cpu().numpy() / temperature
+    p = np.exp(logits - logits.max(1, keepdims=True))
+    cumulative = np.cumsum(p / p.sum(1, keepdims=True), 1)
+    u = rng.random((len(p), 1))
+    return np.minimum((cumulative < u).sum(1), p.shape[1] - 1)
 
 
 def evaluate_goal_policy(
@@ -455,7 +460,18 @@ PAPER_DQN = {
 }
 # What an unset (None) choice of dqn.py means: the paper's at its time scale (fe/MsPacmanGoal-v2), and
 # everywhere else what dqn.py did before the flag existed, so earlier runs and checkpoints stay as they were.
-CHOICES_BEFORE = {"target_weights": "online", "relabel_replacement": True, "end_on_success": True}
+CHOICES_BEFORE = {
+    "target_weights": "online",
+    "relabel_replacement": True,
+    "end_on_success": True,
+    "eval_boltzmann_episodes": 0,
+}
+CHOICES_V2 = {
+    "target_weights": "target",
+    "relabel_replacement": False,
+    "end_on_success": False,
+    "eval_boltzmann_episodes": 3,
+}
 
 
 def at_paper_time_scale(env_id: str) -> bool:
@@ -470,7 +486,7 @@ def resolve_choices(args: Any) -> Any:
     import dataclasses
 
     paper = at_paper_time_scale(args.env_id)
-    unset = {name: PAPER_DQN[name] if paper else before for name, before in CHOICES_BEFORE.items()}
+    unset = CHOICES_V2 if paper else CHOICES_BEFORE
     resolved = dataclasses.replace(args, **{n: v for n, v in unset.items() if getattr(args, n) is None})
     train_goals = split_goals(args.env_id, {})
     if not resolved.end_on_success and train_goals is None:
@@ -494,11 +510,19 @@ def paper_deviations(args: Any) -> dict[str, dict[str, Any]]:
     """Each choice of the resolved ``args`` that differs from the paper's DQN: name -> ours, the paper's."""
     ours = {name: getattr(args, name) for name in PAPER_DQN}
     deviations = {n: {"ours": v, "paper": PAPER_DQN[n]} for n, v in ours.items() if v != PAPER_DQN[n]}
-    if args.eval_boltzmann_episodes > 0:
+    if args.eval_boltzmann_episodes:
         deviations.pop("eval_boltzmann_episodes")
     if args.learning_starts < args.train_frequency * args.num_envs:  # learning from the first cycle
         deviations.pop("learning_starts", None)
     return deviations
+
+
+def boltzmann_episodes(args: Any) -> int:
+    """``args.eval_boltzmann_episodes``, unset (None): 3 on fe/MsPacmanGoal-v2 (the paper's evaluation
+    beside greedy), 0 elsewhere (greedy only, as before the flag)."""
+    if args.eval_boltzmann_episodes is not None:
+        return args.eval_boltzmann_episodes
+    return CHOICES_V2["eval_boltzmann_episodes"] if at_paper_time_scale(args.env_id) else 0
 
 
 def make_training_envs(args: Any, encoder: Any, with_eval: bool, run_dir: str | None):

@@ -91,6 +91,7 @@ def test_unset_choices_are_the_papers_at_v2_and_the_earlier_behaviour_elsewhere(
     assert (v2.target_weights, v2.relabel_replacement, v2.end_on_success) == ("target", False, False)
     v1 = goals.resolve_choices(agent_args(env_id="fe/MsPacmanGoal-v1"))
     assert (v1.target_weights, v1.relabel_replacement, v1.end_on_success) == ("online", True, True)
+    assert (v2.eval_boltzmann_episodes, v1.eval_boltzmann_episodes) == (3, 0)  # v1's summaries: as before
     given = goals.resolve_choices(agent_args(target_weights="online", end_on_success=True))
     assert (given.target_weights, given.end_on_success) == ("online", True)
     assert agent_args().target_weights is None  # the run's own args (its checkpoint) keep them unset
