@@ -441,7 +441,7 @@ def transition_goal_info(infos: dict[str, Any], n: int) -> tuple[np.ndarray, np.
     return position, caught, goal
 
 
-# The paper's DQN for Ms. Pac-Man (its code, ../shared/reference/upstream-facts.md), where agents/dqn.py
+# The paper's DQN for Ms. Pac-Man (as its code has it), where agents/dqn.py
 # has a flag for it; the loop's shape (cycles, gradient steps, batch, γ, τ, lr) is dqn.py's default.
 PAPER_DQN = {
     "exploration": "boltzmann",

@@ -221,3 +221,32 @@ def test_the_v2_study_runs_the_papers_choices_and_v1_commands_still_match_the_fi
     assert "--buffer-size 1000000" in line and "--learning-starts 0" in line and "--loss huber" in line
     assert {"her_ours", "oracle_mse", "fe_mse"} <= set(scale_variants("v2"))
     assert "--relabel future" in " ".join(variant_command(VARIANTS["her_ours"], SCALES["v2"]))
+
+
+def test_the_benchmark_tables_the_papers_mode_where_the_summaries_have_it():
+    from benchmarks._agent_runs import collect_variant
+    from benchmarks.pacman import METRICS, SAMPLED, SPLITS, sampled_table
+
+    def metrics(success):
+        return {"success_rate": success, "final_distance": 9.0, "return": -1.0}
+
+    both = {
+        "train": metrics(0.5),
+        "test": metrics(0.25),
+        "train_boltzmann": metrics(0.75),
+        "test_boltzmann": metrics(0.625),
+    }
+    run = {
+        "eval": both,
+        "eval_history": [{"global_step": 10, **both}],
+        "wall_time_s": 1.0,
+        "sps": 1.0,
+        "global_step": 10,
+    }
+    variant = collect_variant({1: run}, SPLITS + SAMPLED, list(METRICS), "oracle", [])
+    table = sampled_table({"oracle": variant})
+    assert "`train_boltzmann` success" in table and "0.75" in table and "0.62" in table
+    old = collect_variant(
+        {1: {**run, "eval": {k: both[k] for k in SPLITS}}}, SPLITS, list(METRICS), "old", []
+    )
+    assert "No run of this study has the Boltzmann evaluation" in sampled_table({"old": old})
