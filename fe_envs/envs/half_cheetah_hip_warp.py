@@ -150,7 +150,7 @@ class HalfCheetahHiPWarpVectorEnv(gym.vector.VectorEnv):
         except ImportError as error:
             raise ImportError(
                 "HalfCheetahHiPWarpVectorEnv needs MuJoCo Warp: pip install mujoco-warp==4.0.0 "
-                f"'warp-lang>=1.20,<1.21' (tested with mujoco 4.0.1); importing it failed: {error}"
+                f"'warp-lang>=1.20,<1.21' (tested with mujoco 4.1.0, the lock's); importing it failed: {error}"
             ) from error
 
         self.num_envs = num_envs
