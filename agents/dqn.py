@@ -351,7 +351,7 @@ if __name__ == "__main__":
     history = stateful.setdefault("actions", rl.ActionHistory(envs.action_space, env_seed))
     next_eval = (global_step // args.eval_every + 1) * args.eval_every if args.eval_every else 0
 
-    def run_evaluation() -> dict:
+    def evaluation() -> dict:  # run.evaluate logs it and keeps its time apart from training's
         seed, act = args.seed + rl.EVAL_SEED_OFFSET, greedy(q_network, dims, device)
         if goal_evals is not None:  # both modes: greedy, and the paper's Boltzmann policy
             policy = lambda t, g: greedy(q_network, dims, device, t, g)  # noqa: E731
@@ -359,7 +359,7 @@ if __name__ == "__main__":
                                                 choices.eval_boltzmann_episodes, global_step)  # fmt: skip
         else:
             result = {name: rl.evaluate(e, seed, act) for name, e in eval_envs.items()}
-        return run.log.record_eval(writer, result, global_step)
+        return result
 
     def soft_update_target() -> None:  # Polyak averaging
         for target_param, q_param in zip(target_network.parameters(), q_network.parameters(), strict=True):
@@ -472,10 +472,10 @@ if __name__ == "__main__":
                 run.report(global_step, num_iterations * args.num_envs)
 
         if args.eval_every and global_step >= next_eval and iteration < num_iterations:
-            run_evaluation()
+            run.evaluate(evaluation, global_step)
             next_eval += args.eval_every
         if iteration == num_iterations:
-            final_eval = run_evaluation()
+            final_eval = run.evaluate(evaluation, global_step)
         # Periodically (a step count crossed a multiple of --checkpoint-every) and at the end.
         crossed = args.checkpoint_every and global_step % args.checkpoint_every < args.num_envs
         if args.save_model and (crossed or iteration == num_iterations):
