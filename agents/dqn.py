@@ -481,6 +481,6 @@ if __name__ == "__main__":
         if args.save_model and (crossed or iteration == num_iterations):
             run.save(global_step, iteration, stateful)
 
-    run.finish(q_network, global_step, final_eval, [envs, *eval_envs.values(), *(goal_evals or {}).values()])
-    summary = args.summary_path or os.path.join(run.run_dir, "summary.json")
-    goals.note_in_summary(summary, "paper_deviations", goal_evals and goals.paper_deviations(choices))
+    deviations = {"paper_deviations": goal_evals and goals.paper_deviations(choices)}
+    all_envs = [envs, *eval_envs.values(), *(goal_evals or {}).values()]
+    run.finish(q_network, global_step, final_eval, all_envs, extra=deviations)

@@ -537,16 +537,3 @@ def make_training_envs(args: Any, encoder: Any, with_eval: bool, run_dir: str | 
     video_dir = os.path.join(run_dir, "videos") if args.capture_video and run_dir else None
     kwargs = {**family_of(args.env_id).train_kwargs, "end_on_success": False}
     return make_vec(args.env_id, args.num_envs, args, encoder, kwargs, video_dir=video_dir), {}
-
-
-def note_in_summary(path: str, key: str, value: Any) -> None:
-    """Adds ``key`` to the run's JSON summary (written by ``Run.finish``), atomically."""
-    import json
-
-    from fe_envs.atomic import atomic_path
-
-    with open(path) as f:
-        summary = json.load(f)
-    summary[key] = value
-    with atomic_path(path) as tmp, open(tmp, "w") as f:
-        json.dump(summary, f, indent=2)

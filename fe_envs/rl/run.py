@@ -125,8 +125,10 @@ class Run:
         global_step: int,
         final_eval: dict | None,
         envs: Iterable[gym.vector.VectorEnv],
+        extra: dict | None = None,
     ) -> None:
-        """Saves the model (``--save-model``), writes the JSON summary and closes ``envs`` and the logs."""
+        """Saves the model (``--save-model``), writes the JSON summary (with the agent's ``extra`` keys) and
+        closes ``envs`` and the logs."""
         wall_time = time.time() - self.start_time
         self.writer.add_scalar("charts/SPS", int((global_step - self.start_step) / wall_time), global_step)
         if self.args.save_model:
@@ -135,7 +137,7 @@ class Run:
             self.args.summary_path or os.path.join(self.run_dir, "summary.json"), args=asdict(self.args),
             run_name=self.run_name, global_step=global_step, start_step=self.start_step, wall_time=wall_time,
             eval_time=self.process_eval_s, final_eval=final_eval, log=self.log, encoder=self.encoder_record,
-            resumed_from=self.args.resume,
+            resumed_from=self.args.resume, extra=extra,
         )  # fmt: skip
         for vector_env in envs:
             vector_env.close()

@@ -34,6 +34,7 @@ def write_summary(
     encoder: dict | None,
     resumed_from: str | None,
     eval_time: float = 0.0,
+    extra: dict | None = None,
 ) -> None:
     """Writes the run's JSON summary atomically.
 
@@ -43,7 +44,8 @@ def write_summary(
     resumed from (their time after it is lost with them); ``sps`` is this process's, over the
     ``global_step - start_step`` steps it took. ``eval_wall_time_s`` is the part of ``wall_time_s`` the
     evaluations took (those run through ``Run.evaluate``), and ``train_sps`` this process's speed without
-    its ``eval_time`` seconds of evaluation.
+    its ``eval_time`` seconds of evaluation. ``extra``: the agent's own keys (e.g. DQN's
+    ``paper_deviations``), added as they are.
     """
     summary = {
         "args": args,
@@ -61,6 +63,7 @@ def write_summary(
         "eval_history": log.eval_history,
         "encoder": encoder,
         "episodes": log.episodes,
+        **(extra or {}),
     }
     with atomic_path(path) as tmp, open(tmp, "w") as f:
         json.dump(summary, f, indent=2)
