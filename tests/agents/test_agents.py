@@ -160,6 +160,9 @@ def test_dqn(tmp_path, obs_type, context, extra):
         assert 0.0 <= metrics["success_rate"] <= 1.0
         assert metrics["final_distance"] >= 0.0
     assert len(summary["eval_history"]) == 2  # at step 20 and at the end
+    # Where the run departs from the paper's DQN, written with the summary (v0: the earlier defaults)
+    assert summary["paper_deviations"]["target_weights"] == {"ours": "online", "paper": "target"}
+    assert 0 < summary["eval_wall_time_s"] < summary["wall_time_s"]
 
 
 def test_ppo_prints_progress_and_captures_video(tmp_path):
