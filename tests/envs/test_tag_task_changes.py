@@ -165,17 +165,6 @@ def test_the_option_survives_pickling_and_gym_make(env_id):
         assert [("task_change" in i) for i in infos] == [False, False, False, True]
 
 
-def test_vector_envs_report_the_switch_per_env():
-    envs = gym.vector.SyncVectorEnv(
-        [lambda: TagPOEnv(n_example_points=0, task_change_every=2)] * 2,
-        autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
-    )
-    envs.reset(seed=[0, 1])
-    masks = [envs.step(np.zeros((2, 5), np.float32))[4].get("_task_change") for _ in range(3)]
-    assert masks[:2] == [None, None]
-    np.testing.assert_array_equal(masks[2], [True, True])
-
-
 @pytest.mark.parametrize(
     "kwargs, message",
     [

@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import fe_envs  # noqa: F401  (registers the ids)
 from fe_envs.envs.half_cheetah_hip import WHOLE_STATE, HalfCheetahHiPEnv
 from fe_envs.envs.pendulum_hip import PendulumHiPEnv
+from fe_envs.envs.tag import TagPOEnv
 
 ENVS = {
     "pendulum": (PendulumHiPEnv, {"n_example_points": 8}),
@@ -173,13 +174,14 @@ def test_the_option_survives_pickling_and_gym_make(env_id):
         assert [("task_change" in i) for i in infos] == [False, False, False, True]
 
 
-def test_vector_envs_report_the_change_per_env():
+@pytest.mark.parametrize(("env_class", "action_dim"), [(PendulumHiPEnv, 1), (TagPOEnv, 5)])
+def test_vector_envs_report_the_change_per_env(env_class, action_dim):  # tag: the runner switched
     envs = gym.vector.SyncVectorEnv(
-        [lambda: PendulumHiPEnv(n_example_points=0, task_change_every=2)] * 2,
+        [lambda: env_class(n_example_points=0, task_change_every=2)] * 2,
         autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
     )
     envs.reset(seed=[0, 1])
-    masks = [envs.step(np.zeros((2, 1), np.float32))[4].get("_task_change") for _ in range(3)]
+    masks = [envs.step(np.zeros((2, action_dim), np.float32))[4].get("_task_change") for _ in range(3)]
     assert masks[:2] == [None, None]  # steps 1 and 2 under the reset's task, then a change before step 3
     np.testing.assert_array_equal(masks[2], [True, True])
 
