@@ -14,6 +14,7 @@ from torch import nn
 from fe_envs.encoder import _checks, solvers
 
 if TYPE_CHECKING:
+    from fe_envs.encoder.fixed_inputs import FixedInputs
     from fe_envs.encoder.persistence import EncodedFunction
 
 # The most values an intermediate tensor holds when computing without gradients (16 MiB of float32):
@@ -396,6 +397,15 @@ class FunctionEncoder(nn.Module):
             coefficients, _ = self.encode(xs_t, ys_t, method)
         self._check_overflow(coefficients, "coefficients", xs_t, ys_t)
         return self._answer(coefficients[0] if unbatched else coefficients, like=xs)
+
+    def fixed_inputs(self, xs: Any) -> FixedInputs:
+        """The basis at inputs ``xs`` (d, n), computed once: ``.coefficients(ys)`` then gives the
+        coefficients of any function sampled there (as ``compute_coefficients(xs, ys)``) for the price of
+        one product. For examples that come at the same inputs every time; see
+        ``fe_envs.encoder.fixed_inputs``. Valid while the encoder's weights do not change."""
+        from fe_envs.encoder.fixed_inputs import FixedInputs
+
+        return FixedInputs(self, xs)
 
     def predict(self, xs: Any, coefficients: Any) -> Any:
         """f̂ at ``xs`` for the given coefficients.

@@ -177,7 +177,11 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
                 raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+        from fe_envs.encoder.fixed_inputs import ReusedInputs
+
         self.encoder = resolve_encoder(encoder, env).eval()
+        # Examples at the same inputs as the previous reset's reuse the basis there (fixed_inputs.py).
+        self._examples = ReusedInputs(self.encoder)
         self.source = source
         self.update_every = int(update_every)
         self.sample_every = int(sample_every)
@@ -286,7 +290,7 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"function_data must be x of shape (N, {n}) and y of shape (N, {m}) for this encoder; "
                 f"got x {x.shape} and y {y.shape}"
             )
-        return self.encoder.compute_coefficients(x, y).astype(np.float32)
+        return self._examples.coefficients(x, y).astype(np.float32)
 
     def _set_coefficients(self, coefficients: np.ndarray) -> None:
         # The observed (normalised, flattened) vector is computed once per change, not once per step.

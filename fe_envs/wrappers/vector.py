@@ -76,7 +76,11 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
         base = env.single_observation_space
         if not is_flat_box(base):
             raise ValueError(f"FunctionEncodingVectorWrapper needs 1-D Box observations, got {base}")
+        from fe_envs.encoder.fixed_inputs import ReusedInputs
+
         self.encoder = resolve_encoder(encoder, env).eval()
+        # Examples at the same inputs as the previous reset's reuse the basis there (fixed_inputs.py).
+        self._examples = ReusedInputs(self.encoder)
         env_id = env.spec.id if env.spec is not None else None
         check_encoder_fits(
             self.encoder, env_id, base, env.single_action_space, None, allow_other_env=allow_other_env
@@ -198,7 +202,7 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
                 y = torch.as_tensor(data["y"], device=device)[rows]
                 self._check_tensors(x, y, "info['function_data']")
                 with torch.no_grad():
-                    c = self.encoder.compute_coefficients(x, y)
+                    c = self._examples.coefficients(x, y)
                 self._coefficients[rows] = c.to(self._coefficients.dtype)
             return
         rows = np.flatnonzero(np.asarray(mask))
@@ -206,7 +210,7 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
             # One batched solve for every sub-environment that started an episode.
             x, y = np.asarray(data["x"])[rows], np.asarray(data["y"])[rows]
             x, y = self._check_data(x, y, "info['function_data']")
-            self._coefficients[rows] = self.encoder.compute_coefficients(x, y)
+            self._coefficients[rows] = self._examples.coefficients(x, y)
 
     def _observed(self) -> Any:
         """The coefficients as observed: normalised if asked, flattened, (num_envs, size)."""

@@ -1,0 +1,128 @@
+"""FixedInputs and ReusedInputs: the basis at repeated inputs computed once gives the same coefficients."""
+
+import numpy as np
+import pytest
+import torch
+
+import fe_envs.encoder.model as model_module
+from fe_envs.encoder import FunctionEncoder
+from fe_envs.encoder.fixed_inputs import FixedInputs, ReusedInputs
+
+LAYOUTS = ["shared", "per_output"]
+METHODS = ["least_squares", "inner_product"]
+
+
+def make_encoder(method="least_squares", layout="shared", residual=False, regularization=1e-3):
+    torch.manual_seed(0)
+    return FunctionEncoder(
+        2,
+        3,
+        n_basis=6,
+        method=method,
+        layout=layout,
+        residual=residual,
+        hidden_size=16,
+        n_layers=2,
+        regularization=regularization,
+    )
+
+
+def data(points=50, functions=None, seed=0):
+    rng = np.random.default_rng(seed)
+    xs = rng.uniform(-1, 1, (points, 2)).astype(np.float32)
+    shape = (points, 3) if functions is None else (functions, points, 3)
+    return xs, rng.normal(size=shape).astype(np.float32)
+
+
+@pytest.mark.parametrize("residual", [False, True])
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("method", METHODS)
+def test_coefficients_equal_compute_coefficients(method, layout, residual):
+    encoder = make_encoder(method, layout, residual)
+    xs, ys = data(functions=4)
+    fixed = encoder.fixed_inputs(xs)
+    expected = encoder.compute_coefficients(np.broadcast_to(xs, (4, *xs.shape)), ys)
+    np.testing.assert_allclose(fixed.coefficients(ys), expected, rtol=1e-4, atol=1e-5)
+    one = fixed.coefficients(ys[1])
+    assert one.shape == encoder.coefficient_shape and isinstance(one, np.ndarray)
+    np.testing.assert_allclose(one, encoder.compute_coefficients(xs, ys[1]), rtol=1e-4, atol=1e-5)
+    # Tensors in, tensors out.
+    as_tensor = fixed.coefficients(torch.as_tensor(ys[1]))
+    assert isinstance(as_tensor, torch.Tensor)
+    np.testing.assert_allclose(as_tensor.numpy(), one, rtol=1e-6, atol=1e-7)
+
+
+def test_points_in_several_blocks_give_the_one_block_answer(monkeypatch):
+    encoder = make_encoder()
+    xs, ys = data(points=300)
+    whole = encoder.fixed_inputs(xs).coefficients(ys)
+    # The widest intermediate is the basis output, m·k = 18 values a point: 40 points a block, 8 blocks.
+    monkeypatch.setattr(model_module, "CHUNK_ELEMENTS", 18 * 40)
+    blocked = encoder.fixed_inputs(xs)
+    assert len(blocked._rows) == 8
+    np.testing.assert_allclose(blocked.coefficients(ys), whole, rtol=1e-4, atol=1e-5)
+
+
+def test_a_singular_gram_without_regularisation_gives_the_minimum_norm_answer():
+    encoder = make_encoder(regularization=0.0)
+    xs, ys = data(points=1)  # 1 point, 3 outputs, 6 basis functions: G has rank 3 at most
+    np.testing.assert_allclose(
+        encoder.fixed_inputs(xs).coefficients(ys), encoder.compute_coefficients(xs, ys), atol=1e-4
+    )
+
+
+def test_matches_only_the_same_inputs_and_weights():
+    encoder = make_encoder()
+    xs, _ = data()
+    fixed = encoder.fixed_inputs(xs)
+    assert fixed.matches(xs.copy()) and fixed.matches(np.stack([xs, xs]))
+    assert fixed.matches(torch.as_tensor(xs))
+    other = xs.copy()
+    other[3, 1] += 1e-3
+    assert not fixed.matches(other) and not fixed.matches(np.stack([xs, other]))
+    assert not fixed.matches(xs[:-1])
+    with torch.no_grad():  # an optimiser step changes the basis in place
+        next(encoder.parameters()).add_(0.1)
+    assert not fixed.matches(xs)
+
+
+def test_bad_values_are_refused_with_the_expected_shapes():
+    encoder = make_encoder()
+    xs, ys = data()
+    fixed = encoder.fixed_inputs(xs)
+    with pytest.raises(ValueError, match=r"values at the 50 fixed inputs, shape \(50, 3\).*got \(49, 3\)"):
+        fixed.coefficients(ys[:-1])
+    bad = ys.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        fixed.coefficients(bad)
+    with pytest.raises(ValueError, match=r"one set of inputs, xs of shape \(d, n\); got \(2, 50, 2\)"):
+        FixedInputs(encoder, np.stack([xs, xs]))
+
+
+def test_reused_inputs_switch_on_the_second_sight_and_drop_stale_weights():
+    encoder = make_encoder()
+    reuse = ReusedInputs(encoder)
+    xs, ys = data()
+    first = reuse.coefficients(xs, ys)
+    assert reuse.fixed is None
+    np.testing.assert_allclose(reuse.coefficients(xs.copy(), ys), first, rtol=1e-4, atol=1e-5)
+    assert reuse.fixed is not None
+    # Other inputs are encoded as usual, and the fixed inputs are kept.
+    xs2, ys2 = data(seed=1)
+    np.testing.assert_allclose(reuse.coefficients(xs2, ys2), encoder.compute_coefficients(xs2, ys2))
+    assert reuse.fixed.matches(xs)
+    # A batch at the fixed inputs.
+    batch = np.stack([ys, ys2])
+    np.testing.assert_allclose(
+        reuse.coefficients(np.stack([xs, xs]), batch),
+        encoder.compute_coefficients(np.stack([xs, xs]), batch),
+        rtol=1e-4,
+        atol=1e-5,
+    )
+    # New weights: the old basis is not used again.
+    with torch.no_grad():
+        next(encoder.parameters()).mul_(2.0)
+    np.testing.assert_allclose(
+        reuse.coefficients(xs, ys), encoder.compute_coefficients(xs, ys), rtol=1e-4, atol=1e-5
+    )
