@@ -9,10 +9,10 @@ the networks at every input. For tag's 10,000 examples with the 256-function enc
 milliseconds instead of about 0.3 s; the price is memory, the basis at the inputs (d·m·k floats: 51 MB
 there).
 
-`FixedInputs` is that computation for one set of inputs; `ReusedInputs` is what the wrappers use: it
-encodes examples as usual and switches to a `FixedInputs` when a reset's inputs equal the previous
-one's. A `FixedInputs` stops matching any inputs once the encoder's weights or statistics change in
-place (an optimiser step, ``load_state_dict``): `ReusedInputs` then encodes as usual again.
+`FixedInputs` is that computation for one set of inputs; `ExampleCoefficients` is what the wrappers use:
+plain encodings, or, for an env that declares its example inputs fixed (`declares_fixed_inputs`), a
+`FixedInputs` kept from reset to reset. A `FixedInputs` stops matching any inputs once the encoder's
+weights or statistics change in place (an optimiser step, ``load_state_dict``), and is then rebuilt.
 """
 
 from __future__ import annotations
@@ -141,32 +141,45 @@ class FixedInputs:
         return encoder._answer(c[0] if unbatched else c, like=ys)
 
 
-class ReusedInputs:
-    """``encoder.compute_coefficients``, switching to a `FixedInputs` once the inputs repeat.
+class ExampleCoefficients:
+    """The coefficients of each reset's examples, as the wrappers compute them.
 
-    Each call encodes ``(xs, ys)`` as usual until a call's inputs equal the previous call's; from then on,
-    calls at those inputs cost one product (`FixedInputs`), and calls at other inputs are encoded as usual
-    (the fixed inputs are kept). A call with new inputs costs one comparison more than a plain encoding.
+    With ``fixed_inputs=False`` (the default) every call is ``encoder.compute_coefficients(xs, ys)``. With
+    ``fixed_inputs=True``, for an environment that gives its examples at the same inputs at every reset
+    (it says so: ``example_inputs == "fixed"``), every call goes through a `FixedInputs` at the call's
+    inputs, built on the first call and kept while the inputs (and the encoder's weights) stay the same:
+    the first reset costs about one plain encoding, every later one a product. Either way a call's result
+    depends on its data alone, never on what came before, so ``reset(seed=s)`` twice gives the same
+    observation to the last bit.
     """
 
-    def __init__(self, encoder: FunctionEncoder) -> None:
+    def __init__(self, encoder: FunctionEncoder, fixed_inputs: bool = False) -> None:
         self.encoder = encoder
+        self.fixed_inputs = bool(fixed_inputs)
         self.fixed: FixedInputs | None = None
-        self._previous: Any = None
 
     def coefficients(self, xs: Any, ys: Any) -> Any:
-        if self.fixed is not None and self.fixed.matches(xs):
-            return self.fixed.coefficients(ys)
-        if self.fixed is not None and _weights_version(self.encoder) != self.fixed._version:
-            self.fixed = None  # computed with weights the encoder no longer has
-        one = xs[0] if xs.ndim == 3 else xs
-        if self.fixed is None and self._previous is not None and _equal(self._previous, one):
-            fixed = FixedInputs(self.encoder, one)
-            if fixed.matches(xs):  # every function of a batch at the repeated inputs
-                self.fixed = fixed
-                return fixed.coefficients(ys)
-        self._previous = one.clone() if isinstance(one, torch.Tensor) else np.array(one, copy=True)
-        return self.encoder.compute_coefficients(xs, ys)
+        if not self.fixed_inputs:
+            return self.encoder.compute_coefficients(xs, ys)
+        if self.fixed is None or not self.fixed.matches(xs):
+            one = xs[0] if xs.ndim == 3 else xs
+            self.fixed = FixedInputs(self.encoder, one)
+            if not self.fixed.matches(xs):  # a batch whose functions are at different inputs: one by one
+                rows = [FixedInputs(self.encoder, x).coefficients(y) for x, y in zip(xs, ys, strict=True)]
+                return torch.stack(rows) if isinstance(rows[0], torch.Tensor) else np.stack(rows)
+        return self.fixed.coefficients(ys)
+
+
+def declares_fixed_inputs(env: Any) -> bool:
+    """Whether ``env`` (an env or a vector env, wrapped or not) gives its examples at the same inputs at
+    every reset: its ``example_inputs`` attribute is ``"fixed"`` (``fe/TagPO-*``'s option)."""
+    if hasattr(env, "get_attr") and hasattr(env, "num_envs"):
+        try:
+            values = env.get_attr("example_inputs")
+        except AttributeError:
+            return False
+        return all(value == "fixed" for value in values)
+    return getattr(getattr(env, "unwrapped", env), "example_inputs", None) == "fixed"
 
 
 def _weights_version(encoder: FunctionEncoder) -> tuple[int, ...]:

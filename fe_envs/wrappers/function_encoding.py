@@ -177,11 +177,11 @@ class FunctionEncodingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < least:
                 raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
-        from fe_envs.encoder.fixed_inputs import ReusedInputs
+        from fe_envs.encoder.fixed_inputs import ExampleCoefficients, declares_fixed_inputs
 
         self.encoder = resolve_encoder(encoder, env).eval()
-        # Examples at the same inputs as the previous reset's reuse the basis there (fixed_inputs.py).
-        self._examples = ReusedInputs(self.encoder)
+        # An env whose examples are at the same inputs every reset: the basis there is kept (fixed_inputs.py).
+        self._examples = ExampleCoefficients(self.encoder, declares_fixed_inputs(env))
         self.source = source
         self.update_every = int(update_every)
         self.sample_every = int(sample_every)

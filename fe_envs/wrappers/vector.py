@@ -76,11 +76,11 @@ class FunctionEncodingVectorWrapper(gym.vector.VectorWrapper):
         base = env.single_observation_space
         if not is_flat_box(base):
             raise ValueError(f"FunctionEncodingVectorWrapper needs 1-D Box observations, got {base}")
-        from fe_envs.encoder.fixed_inputs import ReusedInputs
+        from fe_envs.encoder.fixed_inputs import ExampleCoefficients, declares_fixed_inputs
 
         self.encoder = resolve_encoder(encoder, env).eval()
-        # Examples at the same inputs as the previous reset's reuse the basis there (fixed_inputs.py).
-        self._examples = ReusedInputs(self.encoder)
+        # An env whose examples are at the same inputs every reset: the basis there is kept (fixed_inputs.py).
+        self._examples = ExampleCoefficients(self.encoder, declares_fixed_inputs(env))
         env_id = env.spec.id if env.spec is not None else None
         check_encoder_fits(
             self.encoder, env_id, base, env.single_action_space, None, allow_other_env=allow_other_env

@@ -1,4 +1,4 @@
-"""FixedInputs and ReusedInputs: the basis at repeated inputs computed once gives the same coefficients."""
+"""FixedInputs and ExampleCoefficients: the basis at fixed inputs, computed once, gives the coefficients."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import torch
 
 import fe_envs.encoder.model as model_module
 from fe_envs.encoder import FunctionEncoder
-from fe_envs.encoder.fixed_inputs import FixedInputs, ReusedInputs
+from fe_envs.encoder.fixed_inputs import ExampleCoefficients, FixedInputs, declares_fixed_inputs
 
 LAYOUTS = ["shared", "per_output"]
 METHODS = ["least_squares", "inner_product"]
@@ -100,29 +100,45 @@ def test_bad_values_are_refused_with_the_expected_shapes():
         FixedInputs(encoder, np.stack([xs, xs]))
 
 
-def test_reused_inputs_switch_on_the_second_sight_and_drop_stale_weights():
+def test_example_coefficients_depend_on_the_call_alone_and_follow_new_weights():
     encoder = make_encoder()
-    reuse = ReusedInputs(encoder)
     xs, ys = data()
-    first = reuse.coefficients(xs, ys)
-    assert reuse.fixed is None
-    np.testing.assert_allclose(reuse.coefficients(xs.copy(), ys), first, rtol=1e-4, atol=1e-5)
-    assert reuse.fixed is not None
-    # Other inputs are encoded as usual, and the fixed inputs are kept.
     xs2, ys2 = data(seed=1)
-    np.testing.assert_allclose(reuse.coefficients(xs2, ys2), encoder.compute_coefficients(xs2, ys2))
-    assert reuse.fixed.matches(xs)
-    # A batch at the fixed inputs.
-    batch = np.stack([ys, ys2])
-    np.testing.assert_allclose(
-        reuse.coefficients(np.stack([xs, xs]), batch),
-        encoder.compute_coefficients(np.stack([xs, xs]), batch),
-        rtol=1e-4,
-        atol=1e-5,
+    assert ExampleCoefficients(encoder).coefficients(xs, ys).tobytes() == (
+        encoder.compute_coefficients(xs, ys).tobytes()
     )
+    fixed = ExampleCoefficients(encoder, fixed_inputs=True)
+    first = fixed.coefficients(xs, ys)
+    # The same call again, after calls at other inputs and in batches, gives the same bits.
+    np.testing.assert_allclose(
+        fixed.coefficients(xs2, ys2), encoder.compute_coefficients(xs2, ys2), atol=1e-5
+    )
+    batch = fixed.coefficients(np.stack([xs, xs2]), np.stack([ys, ys2]))  # functions at different inputs
+    np.testing.assert_allclose(batch[0], first, atol=1e-6)
+    np.testing.assert_allclose(
+        fixed.coefficients(np.stack([xs, xs]), np.stack([ys, ys2]))[0], first, atol=1e-6
+    )
+    assert fixed.coefficients(xs.copy(), ys).tobytes() == first.tobytes()
+    assert ExampleCoefficients(encoder, fixed_inputs=True).coefficients(xs, ys).tobytes() == first.tobytes()
+    np.testing.assert_allclose(first, encoder.compute_coefficients(xs, ys), rtol=1e-4, atol=1e-5)
     # New weights: the old basis is not used again.
     with torch.no_grad():
         next(encoder.parameters()).mul_(2.0)
     np.testing.assert_allclose(
-        reuse.coefficients(xs, ys), encoder.compute_coefficients(xs, ys), rtol=1e-4, atol=1e-5
+        fixed.coefficients(xs, ys), encoder.compute_coefficients(xs, ys), rtol=1e-4, atol=1e-5
     )
+
+
+def test_only_envs_that_say_so_have_fixed_inputs():
+    import gymnasium as gym
+
+    import fe_envs  # noqa: F401  (registers the ids)
+
+    assert declares_fixed_inputs(gym.make("fe/TagPO-v1", n_example_points=4, example_inputs="fixed"))
+    assert not declares_fixed_inputs(gym.make("fe/TagPO-v1", n_example_points=4))
+    assert not declares_fixed_inputs(gym.make("fe/PendulumHiP-v0"))
+    fixed = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("fe/TagPO-v1", n_example_points=4, example_inputs="fixed")]
+    )
+    assert declares_fixed_inputs(fixed)
+    assert not declares_fixed_inputs(gym.vector.SyncVectorEnv([lambda: gym.make("fe/PendulumHiP-v0")]))
