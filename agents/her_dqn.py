@@ -390,7 +390,7 @@ if __name__ == "__main__":
         name: rl.GoalEvaluation(
             make_env(split_id or args.env_id, args, kwargs), goals[name], args.eval_episodes
         )
-        for name, (split_id, kwargs) in family.eval_splits.items()
+        for name, (split_id, kwargs) in rl.chosen_splits(args, family.eval_splits).items()
     }
 
     # On resume, restore replaces the model with the checkpoint's (and its buffer, if saved).

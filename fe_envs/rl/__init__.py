@@ -32,6 +32,7 @@ from fe_envs.rl.checkpoint import (
 )
 from fe_envs.rl.environments import (
     EVAL_SEED_OFFSET,
+    chosen_splits,
     env_kwargs,
     evaluate,
     load_run_encoder,
@@ -87,6 +88,7 @@ __all__ = [
     "Stateful",
     "TransformerArgs",
     "contexts_of_infos",
+    "chosen_splits",
     "env_kwargs",
     "episode_minibatches",
     "eval_line",

@@ -49,6 +49,9 @@ class RunArgs:
     stepped together (every runner or goal is played)"""
     eval_rounds: int = 1
     """tag: episodes per runner of each split and evaluation (each its own reset seed)"""
+    eval_splits: tuple[str, ...] | None = None
+    """the evaluation splits played (default: every split of the env's family); a run that makes a choice
+    names `train validation`, so it never plays the held-out tasks (fe/TagPO-v2)"""
     capture_video: bool = False
     """record the first training env's episodes into `<run_dir>/videos` (needs moviepy)"""
     track: bool = False

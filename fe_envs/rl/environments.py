@@ -22,6 +22,11 @@ from fe_envs.rl.learned_context import TRANSFORMER_EXAMPLES
 from fe_envs.wrappers import with_context
 from fe_envs.wrappers.pretrained import pretrained_path
 
+STATISTICS_SEEDS = 5_000_000
+"""``--encoder-regularization`` refits the coefficient statistics on training tasks reset with seeds from
+here on (apart from every run's and every evaluation split's seeds)."""
+STATISTICS_FUNCTIONS, STATISTICS_POINTS = 256, 1000
+"""Training tasks and example points per task of that refit (the recipe's: up to 1000 of each)."""
 EVAL_SEED_OFFSET = 1_000_003
 """Evaluation episodes are reset with ``seed + EVAL_SEED_OFFSET``: they never reuse a training seed."""
 
@@ -115,6 +120,24 @@ def make_vec(
     )
 
 
+def chosen_splits(args: Any, splits: Mapping[str, Any]) -> dict[str, Any]:
+    """The evaluation splits ``args.eval_splits`` names (all of ``splits`` when it is None), in their order.
+
+    Raises:
+        ValueError: if ``args.eval_splits`` names a split the env's family does not have.
+    """
+    names = getattr(args, "eval_splits", None)
+    if names is None:
+        return dict(splits)
+    unknown = [name for name in names if name not in splits]
+    if unknown or not names:
+        raise ValueError(
+            f"--eval-splits must name splits of {args.env_id}, one or more of {sorted(splits)}; "
+            f"received {list(names)}"
+        )
+    return {name: entry for name, entry in splits.items() if name in names}
+
+
 def make_run_envs(
     args: Any,
     encoder: Any,
@@ -131,7 +154,7 @@ def make_run_envs(
     envs = make_vec(
         args.env_id, args.num_envs, args, encoder, family.train_kwargs, action_wrappers, video_dir
     )
-    splits = (family.eval_splits or {"train": (None, {})}) if with_eval else {}
+    splits = chosen_splits(args, family.eval_splits or {"train": (None, {})}) if with_eval else {}
     eval_envs = {
         name: make_vec(split_id or args.env_id, args.eval_episodes, args, encoder, kwargs, action_wrappers)
         for name, (split_id, kwargs) in splits.items()
@@ -217,5 +240,24 @@ def load_run_encoder(args) -> tuple[FunctionEncoder | None, dict | None]:
                 f"{encoder.config['method']!r}"
             )
         encoder.config["regularization"] = float(regularization)
+        refit_coefficient_statistics(encoder, args.env_id)
         record["regularization"] = float(regularization)
+        record["coefficient_statistics"] = (
+            f"refit at this λ on {STATISTICS_FUNCTIONS} training tasks of {STATISTICS_POINTS} examples"
+        )
     return encoder, record
+
+
+def refit_coefficient_statistics(encoder: FunctionEncoder, env_id: str) -> None:
+    """Sets the encoder's coefficient mean and std (what the wrapper standardises with) from training tasks
+    of ``env_id`` (the family's ``train_kwargs``), at the encoder's current settings: a λ other than the
+    one it was trained with moves the coefficients, and the stored statistics would then be another λ's."""
+    family = family_of(env_id)
+    env = gym.make(env_id, **{**family.train_kwargs, "n_example_points": STATISTICS_POINTS})
+    xs, ys = [], []
+    for i in range(STATISTICS_FUNCTIONS):
+        data = env.reset(seed=STATISTICS_SEEDS + i)[1]["function_data"]
+        xs.append(data["x"])
+        ys.append(data["y"])
+    env.close()
+    encoder.fit_coefficient_statistics(np.stack(xs), np.stack(ys))

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from fe_envs.catalog import family_of
-from fe_envs.rl.environments import make_env, stack_observations
+from fe_envs.rl.environments import chosen_splits, make_env, stack_observations
 
 
 def split_goals(env_id: str, kwargs: Mapping[str, Any]) -> np.ndarray | None:
@@ -324,7 +324,7 @@ def goal_evaluations(args: Any, encoder: Any) -> dict[str, GoalEvaluation] | Non
     goals = evaluation_goals(args.env_id)
     if goals is None:
         return None
-    splits = family_of(args.env_id).eval_splits
+    splits = chosen_splits(args, family_of(args.env_id).eval_splits)
     return {
         name: GoalEvaluation(make_env(split_id or args.env_id, args, encoder, kwargs), goals[name],
                              args.eval_episodes)

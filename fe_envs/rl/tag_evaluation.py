@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from fe_envs.catalog import family_of
-from fe_envs.rl.environments import make_env, stack_observations
+from fe_envs.rl.environments import chosen_splits, make_env, stack_observations
 
 
 def toward(position: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -148,7 +148,7 @@ def runner_evaluations(
     if family.entry_point != "fe_envs.envs.tag:TagPOEnv":  # every league version
         return None
     out = {}
-    for name, (split_id, kwargs) in family.eval_splits.items():
+    for name, (split_id, kwargs) in chosen_splits(args, family.eval_splits).items():
         env_id = split_id or args.env_id
         raw_kwargs = {**kwargs, "n_example_points": 0}
         if args.max_episode_steps is not None:

@@ -19,10 +19,10 @@ from fe_envs.envs.tag_league import default_league
 gym.register_envs(fe_envs)
 
 
-def evaluations(context: str, n_envs: int, rounds: int = 2, encoder=None):
+def evaluations(context: str, n_envs: int, rounds: int = 2, encoder=None, eval_splits=None):
     args = SimpleNamespace(
         env_id="fe/TagPO-v0", context=context, context_source="examples", n_example_points=20,
-        max_episode_steps=None, eval_rounds=rounds, eval_episodes=n_envs,
+        max_episode_steps=None, eval_rounds=rounds, eval_episodes=n_envs, eval_splits=eval_splits,
     )  # fmt: skip
     return rl.runner_evaluations(args, encoder)
 
@@ -42,6 +42,15 @@ def test_every_runner_of_each_split_is_played_equally_often():
         assert sorted(counts) == sorted(runners)
         assert set(counts.values()) == {2}
         assert len({e["seed"] for e in evals[split].episodes}) == 2 * len(runners)  # a seed per episode
+
+
+def test_eval_splits_choose_the_splits_played_and_unknown_names_are_refused():
+    evals = evaluations("none", n_envs=2, eval_splits=("train",))
+    assert set(evals) == {"train"}
+    evals["train"].close()
+    with pytest.raises(ValueError, match=r"--eval-splits must name splits of fe/TagPO-v0, one or more of "
+                       r"\['test', 'train'\]; received \['validation'\]"):  # fmt: skip
+        evaluations("none", n_envs=2, eval_splits=("validation",))
 
 
 def test_two_variants_of_a_seed_play_the_same_episodes():
