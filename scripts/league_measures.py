@@ -1,6 +1,6 @@
 """How the runners of a tag league differ: paths, action fields, the square's symmetries, the split.
 
-Used by ``scripts/train_league.py`` (to choose the v1 split and write the statistics) and by the tests
+Used by ``scripts/train_league.py`` (to choose the v1 and v2 splits and write the statistics) and by the tests
 (to check the mirror rule on the shipped league). Numpy only.
 
 Two distances between runners, both in arena units:
@@ -226,15 +226,21 @@ def tagger_returns(paths: np.ndarray) -> dict[str, list[float]]:
     }
 
 
-# --- league v1's statistics (fe_envs/assets/tag/README.md) ------------------------------------
+# --- the statistics of leagues v1 and v2 (fe_envs/assets/tag/README.md) ----------------------
 
 
-def split_summary(values: np.ndarray, train: np.ndarray, test: np.ndarray) -> dict[str, dict[str, float]]:
+def league_splits(league: RunnerLeague) -> dict[str, np.ndarray]:
+    """Split name -> league indices: train, validation (where the league has one), test."""
+    named = {"train": league.train_ids, "validation": league.validation_ids, "test": league.test_ids}
+    return {name: np.array(ids) for name, ids in named.items() if ids}
+
+
+def split_summary(values: np.ndarray, splits: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     """Mean, min and max of a per-runner figure over each split."""
     return {
         name: {"mean": round(float(values[ids].mean()), 3), "min": round(float(values[ids].min()), 3),
                "max": round(float(values[ids].max()), 3)}
-        for name, ids in (("train", train), ("test", test))
+        for name, ids in splits.items()
     }  # fmt: skip
 
 
@@ -250,22 +256,35 @@ def distance_summary(plain: np.ndarray, train: np.ndarray, test: np.ndarray) -> 
     }
 
 
-def v1_stats(
+def orbit_league_stats(
     league: RunnerLeague, anchors: np.ndarray, design: dict, order: np.ndarray, distances: list[np.ndarray]
 ) -> dict:
-    """v1's statistics: per-runner lists (league order) and the summaries of the assets README."""
-    train, test = np.array(league.train_ids), np.array(league.test_ids)
+    """v1's and v2's statistics: per-runner lists (league order) and the summaries of the assets README.
+
+    Where the league has validation runners the mirror rule is checked for them too
+    (``mirror_rule_validation``): no training runner is near one, so validation returns say what held-out
+    returns will.
+    """
+    splits = league_splits(league)
+    train, test = splits["train"], splits["test"]
     paths = centre_paths(league)
     speed = np.linalg.norm(np.diff(paths, axis=1), axis=-1).mean(axis=1) / 0.1
     returns = tagger_returns(paths)
     names = ("path", "action")
+    rules = {}
+    if "validation" in splits:
+        rules["mirror_rule_validation"] = {
+            name: mirror_rule(d, train, splits["validation"])
+            for name, d in zip(names, distances, strict=True)
+        }
     return {
         "mirror_rule": {name: mirror_rule(d, train, test) for name, d in zip(names, distances, strict=True)},
+        **rules,
         "distances": {
             name: distance_summary(d[0], train, test) for name, d in zip(names, distances, strict=True)
         },
-        "speed": split_summary(speed, train, test),
-        "returns_summary": {k: split_summary(np.array(v), train, test) for k, v in returns.items()},
+        "speed": split_summary(speed, splits),
+        "returns_summary": {k: split_summary(np.array(v), splits) for k, v in returns.items()},
         "per_runner": {
             "anchor": anchors.round(3).tolist(),
             "pull": design["pull"][order].round(4).tolist(),
@@ -279,17 +298,19 @@ def v1_stats(
     }
 
 
-def v1_markdown(stats: dict) -> str:
-    """The summary tables of league v1 for fe_envs/assets/tag/README.md."""
+def orbit_league_markdown(stats: dict) -> str:
+    """The summary tables of league v1 or v2 for fe_envs/assets/tag/README.md."""
+    splits = list(stats["speed"])  # train, (validation,) test
+    titles = {"train": "training runners", "validation": "validation runners", "test": "held-out runners"}
 
     def row(label: str, figures: dict[str, dict[str, float]]) -> str:
         cells = [
-            f"{figures[s]['mean']:.3f} ({figures[s]['min']:.3f} to {figures[s]['max']:.3f})"
-            for s in ("train", "test")
+            f"{figures[s]['mean']:.3f} ({figures[s]['min']:.3f} to {figures[s]['max']:.3f})" for s in splits
         ]
-        return f"| {label} | {cells[0]} | {cells[1]} |"
+        return f"| {label} | " + " | ".join(cells) + " |"
 
-    lines = ["| per runner: mean (min to max) | training runners | held-out runners |", "|---|---|---|"]
+    lines = ["| per runner: mean (min to max) | " + " | ".join(titles[s] for s in splits) + " |"]
+    lines.append("|---|" + "---|" * len(splits))
     lines.append(row("mean speed on the path from the centre (max 1.1)", stats["speed"]))
     for key, label in (
         ("stay_at_centre", "return: tagger stays at the centre"),
@@ -319,4 +340,12 @@ def v1_markdown(stats: dict) -> str:
     ):
         lines.append(f"| {label} | {rule['path'][key]:.4f} | {rule['action'][key]:.4f} |")
     lines.append(f"| rule holds | {rule['path']['holds']} | {rule['action']['holds']} |")
+    if "mirror_rule_validation" in stats:
+        rule = stats["mirror_rule_validation"]
+        key = "min_test_to_training_image"
+        lines.append(
+            "| smallest distance from a validation runner to a training runner or its image "
+            f"| {rule['path'][key]:.4f} | {rule['action'][key]:.4f} |"
+        )
+        lines.append(f"| rule holds for validation | {rule['path']['holds']} | {rule['action']['holds']} |")
     return "\n".join(lines)

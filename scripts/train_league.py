@@ -1,4 +1,4 @@
-"""Train the runner leagues of ``fe/TagPO-v0`` and ``fe/TagPO-v1`` and measure how their members differ.
+"""Train the runner leagues of ``fe/TagPO-v0``, ``-v1`` and ``-v2`` and measure how their members differ.
 
 Method (numpy only, single-threaded): every runner is a small MLP ``2 -> H -> H -> 5`` on its own
 position, trained by antithetic evolution strategies (OpenAI-ES with centred ranks and Adam). A
@@ -19,6 +19,9 @@ where ``w_t`` is the runner's speed around its anchor (+ = anticlockwise; v0 has
   held-out runner closer to a training runner or to its rotated or mirrored image, in path distance
   and in action distance, than the median distance from a training runner to its nearest other
   training runner, images included); see ``scripts/league_measures.py``.
+- v2: v1's design with six held-out orbits (v1's three and three that cross ring and pull) and two
+  validation orbits between the rings, for choices made without the held-out runners. The training
+  candidates are drawn away from both sets and dropped until the mirror rule holds for both.
 
 Half of the training games start both players at the centre (the ego setting); the other half
 start them at random positions, so that each policy is sensible over the whole arena, where the
@@ -28,11 +31,12 @@ Usage::
 
     OMP_NUM_THREADS=1 nice -n 10 python scripts/train_league.py                 # v0
     OMP_NUM_THREADS=1 nice -n 10 python scripts/train_league.py --version v1    # v1
+    OMP_NUM_THREADS=1 nice -n 10 python scripts/train_league.py --version v2    # v2
 
-writes ``runners.npz`` + ``league_stats.json`` (v0) or ``runners_v1.npz`` + ``league_stats_v1.json``
-(v1) into ``fe_envs/assets/tag`` (``--out-dir``) and prints the measurements as Markdown for
-``fe_envs/assets/tag/README.md``. The ``.npz`` files are written with fixed zip timestamps, so two
-runs with the same arguments write the same bytes.
+writes ``runners.npz`` + ``league_stats.json`` (v0), ``runners_v1.npz`` + ``league_stats_v1.json``
+(v1) or ``runners_v2.npz`` + ``league_stats_v2.json`` (v2) into ``fe_envs/assets/tag`` (``--out-dir``)
+and prints the measurements as Markdown for ``fe_envs/assets/tag/README.md``. The ``.npz`` files are
+written with fixed zip timestamps, so two runs with the same arguments write the same bytes.
 """
 
 from __future__ import annotations
@@ -75,10 +79,29 @@ V0_TRAIN_IDS = np.setdiff1d(np.arange(len(V0_ANCHORS)), V0_TEST_IDS)
 # orbit's 8 anchors lie evenly round a circle. Inner: weak pull (roams); middle: strong (tight loops);
 # outer: medium.
 V1_TEST_ORBITS = ((0.25, 0.06, 0.03), (0.5, 0.3, -0.02), (0.75, 0.13, 0.01))
+# v2's held-out orbits: v1's three, then an inner ring of loopers, a middle ring of roamers and an outer
+# ring of tight loopers, each turning the other way from v1's on its ring: six archetypes. Its validation
+# orbits lie between the rings at medium pulls, at least 0.15 in design distance (`parameter_gap`) from
+# every held-out runner.
+V2_TEST_ORBITS = V1_TEST_ORBITS + ((0.25, 0.25, -0.02), (0.5, 0.07, 0.02), (0.75, 0.3, -0.03))
+V2_VALIDATION_ORBITS = ((0.375, 0.1, -0.03), (0.625, 0.2, 0.02))
 REPO = Path(__file__).resolve().parents[1]
 PRESETS = {
     "v0": {"iterations": 300, "files": ("runners.npz", "league_stats.json")},
-    "v1": {"iterations": 120, "files": ("runners_v1.npz", "league_stats_v1.json")},
+    "v1": {
+        "iterations": 120,
+        "files": ("runners_v1.npz", "league_stats_v1.json"),
+        "test_orbits": V1_TEST_ORBITS,
+        "validation_orbits": (),
+        "train_candidates": 136,
+    },
+    "v2": {
+        "iterations": 120,
+        "files": ("runners_v2.npz", "league_stats_v2.json"),
+        "test_orbits": V2_TEST_ORBITS,
+        "validation_orbits": V2_VALIDATION_ORBITS,
+        "train_candidates": 200,
+    },
 }
 
 
@@ -96,20 +119,31 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--lr", type=float, default=0.03, help="Adam step size")
     parser.add_argument("--pull-min", type=float, default=0.04, help="weakest pull towards a region")
     parser.add_argument("--pull-max", type=float, default=0.4, help="strongest pull towards a region")
-    v1 = parser.add_argument_group("v1 only")
-    v1.add_argument("--train-candidates", type=int, default=136, help="training runners trained")
+    v1 = parser.add_argument_group("v1 and v2 only")
+    v1.add_argument("--train-candidates", type=int, help="training runners trained (v1 136, v2 200)")
     v1.add_argument("--min-train", type=int, default=96, help="fewest training runners accepted")
-    v1.add_argument("--test-orbits", type=int, default=3, help="held-out orbits of 8 (1 to 3)")
+    v1.add_argument("--test-orbits", type=int, help="held-out orbits of 8 (v1 1 to 3, v2 1 to 6; all)")
+    v1.add_argument("--validation-orbits", type=int, help="validation orbits of 8 (v2 0 to 2; all)")
     v1.add_argument("--spin-max", type=float, default=0.04, help="largest |spin| of a candidate")
     v1.add_argument("--anchor-max", type=float, default=0.8, help="anchors lie in [-a, a]^2")
     v1.add_argument("--hole", type=float, default=0.15, help="parameter gap kept round held-out runners")
     v1.add_argument("--grid", type=int, default=64, help="side of the action-distance grid")
     v1.add_argument("--candidates-cache", type=Path, default=None, help="trained candidates (.npz)")
     args = parser.parse_args(argv)
+    preset = PRESETS[args.version]
     if args.iterations is None:
-        args.iterations = PRESETS[args.version]["iterations"]
-    if not 1 <= args.test_orbits <= len(V1_TEST_ORBITS):
-        parser.error(f"--test-orbits must be in 1..{len(V1_TEST_ORBITS)}, got {args.test_orbits}")
+        args.iterations = preset["iterations"]
+    if args.version == "v0":
+        return args
+    if args.train_candidates is None:
+        args.train_candidates = preset["train_candidates"]
+    for name, low in (("test_orbits", 1), ("validation_orbits", 0)):
+        most = len(preset[name])
+        if getattr(args, name) is None:
+            setattr(args, name, most)
+        if not low <= getattr(args, name) <= most:
+            flag = "--" + name.replace("_", "-")
+            parser.error(f"{flag} must be in {low}..{most} for {args.version}, got {getattr(args, name)}")
     return args
 
 
@@ -122,19 +156,22 @@ def v0_pulls(args: argparse.Namespace) -> np.ndarray:
     return np.geomspace(args.pull_min, args.pull_max, len(V0_ANCHORS))[order]
 
 
-def v1_test_design(orbits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Anchors ``(8 k, 2)``, pulls and spins ``(8 k,)`` of v1's held-out orbits.
+def orbit_design(orbits: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+    """Designs ``(8 k, 4)`` = (anchor x, anchor y, ln pull, spin) of whole orbits, each given as the
+    (radius, pull, spin) of its member at 22.5 degrees.
 
     A reflection reverses the sense of turning, so the reflected members have the opposite spin.
     """
     anchors, pulls, spins = [], [], []
-    for radius, pull, spin in V1_TEST_ORBITS[:orbits]:
+    for radius, pull, spin in orbits:
         first = radius * np.array([np.cos(np.pi / 8), np.sin(np.pi / 8)])
         for symmetry in lm.SYMMETRIES:
             anchors.append(symmetry @ first)
             pulls.append(pull)
             spins.append(spin * np.linalg.det(symmetry))
-    return np.array(anchors), np.array(pulls), np.array(spins)
+    return (
+        np.column_stack([np.reshape(anchors, (-1, 2)), np.log(pulls), spins]) if anchors else np.zeros((0, 4))
+    )
 
 
 def parameter_gap(a: np.ndarray, b: np.ndarray, spin_max: float) -> np.ndarray:
@@ -147,26 +184,30 @@ def parameter_gap(a: np.ndarray, b: np.ndarray, spin_max: float) -> np.ndarray:
     return np.linalg.norm((a - b) * scale, axis=-1)
 
 
-def v1_design(args: argparse.Namespace) -> dict[str, np.ndarray]:
-    """The v1 candidates: held-out orbits first, then training candidates drawn away from them."""
-    test_anchor, test_pull, test_spin = v1_test_design(args.test_orbits)
-    test = np.column_stack([test_anchor, np.log(test_pull), test_spin])
+def orbit_league_design(args: argparse.Namespace) -> dict[str, np.ndarray]:
+    """v1's and v2's candidates: the held-out orbits first, then the validation orbits (v2), then training
+    candidates drawn away from both."""
+    preset = PRESETS[args.version]
+    test = orbit_design(preset["test_orbits"][: args.test_orbits])
+    validation = orbit_design(preset["validation_orbits"][: args.validation_orbits])
+    fixed = np.vstack([test, validation])
     rng = np.random.default_rng([args.seed, 2])
     chosen: list[np.ndarray] = []
     low = [-args.anchor_max, -args.anchor_max, np.log(args.pull_min), -args.spin_max]
     high = [args.anchor_max, args.anchor_max, np.log(args.pull_max), args.spin_max]
     while len(chosen) < args.train_candidates:
         draw = rng.uniform(low, high)
-        if parameter_gap(test, draw, args.spin_max).min() >= args.hole:
+        if parameter_gap(fixed, draw, args.spin_max).min() >= args.hole:
             chosen.append(draw)
-    design = np.vstack([test, np.array(chosen)])
-    n_test = len(test)
+    design = np.vstack([fixed, np.array(chosen)])
+    n_test, n_fixed = len(test), len(fixed)
     return {
         "anchors": design[:, :2],
         "pull": np.exp(design[:, 2]),
         "spin": design[:, 3],
         "test_candidates": np.arange(n_test),
-        "train_candidates": np.arange(n_test, len(design)),
+        "validation_candidates": np.arange(n_test, n_fixed),
+        "train_candidates": np.arange(n_fixed, len(design)),
     }
 
 
@@ -402,7 +443,7 @@ def run_v0(args: argparse.Namespace) -> None:
 
 
 def trained_candidates(args: argparse.Namespace, design: dict) -> dict[str, np.ndarray]:
-    """Trains v1's candidates, or loads them from ``--candidates-cache`` if that file exists.
+    """Trains v1's or v2's candidates, or loads them from ``--candidates-cache`` if that file exists.
 
     The cache lets the selection and statistics be rerun without the half hour of training.
     """
@@ -416,8 +457,10 @@ def trained_candidates(args: argparse.Namespace, design: dict) -> dict[str, np.n
     return weights
 
 
-def run_v1(args: argparse.Namespace) -> None:
-    design = v1_design(args)
+def run_orbits(args: argparse.Namespace) -> None:
+    """v1 and v2: train the candidates, keep the training runners that satisfy the mirror rule against the
+    held-out and validation runners, write the league (training runners first, held-out runners last)."""
+    design = orbit_league_design(args)
     start, cpu_start = time.perf_counter(), time.process_time()
     weights = trained_candidates(args, design)
     seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
@@ -426,21 +469,28 @@ def run_v1(args: argparse.Namespace) -> None:
     grid = lm.symmetric_grid(args.grid)
     paths = lm.centre_paths(candidates)
     distances = [lm.path_distances(paths), lm.action_distances(lm.action_fields(candidates, grid), grid)]
-    test = design["test_candidates"]
-    kept = lm.choose_training(distances, design["train_candidates"], test, args.min_train)
-    order = np.concatenate([kept, test])  # league index -> candidate index: training runners first
-    train_ids, test_ids = np.arange(len(kept)), np.arange(len(kept), len(order))
-    league = RunnerLeague({k: w[order] for k, w in weights.items()}, train_ids, test_ids)
+    test, validation = design["test_candidates"], design["validation_candidates"]
+    excluded = np.concatenate([test, validation])
+    kept = lm.choose_training(distances, design["train_candidates"], excluded, args.min_train)
+    # League index -> candidate index: training runners first, then validation, then held out.
+    order = np.concatenate([kept, validation, test])
+    n_train, n_known = len(kept), len(kept) + len(validation)
+    train_ids, test_ids = np.arange(n_train), np.arange(n_known, len(order))
+    validation_ids = np.arange(n_train, n_known)
+    league = RunnerLeague({k: w[order] for k, w in weights.items()}, train_ids, test_ids, validation_ids)
     anchors = design["anchors"][order]
     arrays = {key: league.weights[key] for key in LAYER_KEYS}
+    arrays.update(train_ids=train_ids, test_ids=test_ids)
+    if len(validation_ids):  # v1's file has no validation array (and stays byte for byte as it was)
+        arrays["validation_ids"] = validation_ids
     arrays.update(
-        train_ids=train_ids,
-        test_ids=test_ids,
         anchors=anchors.astype(np.float32),
         pull=design["pull"][order].astype(np.float32),
         spin=design["spin"][order].astype(np.float32),
     )
-    stats = lm.v1_stats(league, anchors, design, order, [d[:, order][:, :, order] for d in distances])
+    stats = lm.orbit_league_stats(
+        league, anchors, design, order, [d[:, order][:, :, order] for d in distances]
+    )
     stats["candidates"] = {
         "trained": len(every),
         "training_dropped": len(design["train_candidates"]) - len(kept),
@@ -450,12 +500,12 @@ def run_v1(args: argparse.Namespace) -> None:
     stats["total_seconds"] = round(time.perf_counter() - start, 1)
     write(args, arrays, stats)
     print(f"trained {len(every)} candidates in {seconds:.1f} s; kept {len(kept)} training runners")
-    print(lm.v1_markdown(stats))
+    print(lm.orbit_league_markdown(stats))
 
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
-    (run_v0 if args.version == "v0" else run_v1)(args)
+    (run_v0 if args.version == "v0" else run_orbits)(args)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 A runner sees only its own 2-D position and answers with a deterministic action in ``[0, 1]^5``.
 The weights live in ``fe_envs/assets/tag/runners.npz`` (league v0, of ``fe/TagPO-v0``) and
-``runners_v1.npz`` (league v1, of ``fe/TagPO-v1``), made by ``scripts/train_league.py``; see
+``runners_v1.npz`` and ``runners_v2.npz`` (leagues v1 and v2, of ``fe/TagPO-v1`` and ``-v2``), made by ``scripts/train_league.py``; see
 ``fe_envs/assets/tag/README.md``. No torch is needed here, so forked vector-env workers are safe.
 """
 
@@ -43,15 +43,17 @@ def mlp_actions(weights: Mapping[str, np.ndarray], x: np.ndarray) -> np.ndarray:
 
 
 class RunnerLeague:
-    """A frozen set of runner policies with a train/test split.
+    """A frozen set of runner policies with a train / (validation /) test split.
 
     Args:
         weights: The stacked MLP arrays (leading axis = runner index), see `mlp_actions`.
         train_ids: League indices of the training runners.
-        test_ids: League indices of the held-out runners (disjoint from ``train_ids``).
+        test_ids: League indices of the held-out runners.
+        validation_ids: League indices of the validation runners (league v2), on which choices are made
+            without the held-out runners; empty for leagues without them.
 
     Raises:
-        ValueError: If arrays are missing or inconsistent, or the split is not a partition.
+        ValueError: If arrays are missing or inconsistent, or the three sets do not partition the league.
     """
 
     def __init__(
@@ -59,6 +61,7 @@ class RunnerLeague:
         weights: Mapping[str, np.ndarray],
         train_ids: np.ndarray,
         test_ids: np.ndarray,
+        validation_ids: np.ndarray = (),
     ) -> None:
         missing = [key for key in LAYER_KEYS if key not in weights]
         if missing:
@@ -70,11 +73,12 @@ class RunnerLeague:
         self.weights = {key: _read_only(weights[key].astype(np.float32)) for key in LAYER_KEYS}
         self.train_ids: tuple[int, ...] = tuple(int(i) for i in train_ids)
         self.test_ids: tuple[int, ...] = tuple(int(i) for i in test_ids)
-        split = sorted(self.train_ids + self.test_ids)
+        self.validation_ids: tuple[int, ...] = tuple(int(i) for i in validation_ids)
+        split = sorted(self.train_ids + self.validation_ids + self.test_ids)
         if split != list(range(self.size)):
             raise ValueError(
-                f"expected train_ids and test_ids to partition range({self.size}), received "
-                f"train {self.train_ids} and test {self.test_ids}"
+                f"expected train_ids, validation_ids and test_ids to partition range({self.size}), "
+                f"received train {self.train_ids}, validation {self.validation_ids} and test {self.test_ids}"
             )
         self._single = [{key: self.weights[key][i] for key in LAYER_KEYS} for i in range(self.size)]
 
@@ -83,7 +87,7 @@ class RunnerLeague:
         """Loads a league written by ``scripts/train_league.py``."""
         with np.load(path) as data:
             arrays = {key: data[key] for key in data.files}
-        return cls(arrays, arrays["train_ids"], arrays["test_ids"])
+        return cls(arrays, arrays["train_ids"], arrays["test_ids"], arrays.get("validation_ids", ()))
 
     def actions(self, runner: int, x: np.ndarray) -> np.ndarray:
         """Actions of runner ``runner`` at positions ``x`` ``(d, 2)``: float32, shape ``(d, 5)``."""
@@ -104,7 +108,7 @@ def _read_only(array: np.ndarray) -> np.ndarray:
     return array
 
 
-LEAGUE_FILES: dict[str, str] = {"v0": "runners.npz", "v1": "runners_v1.npz"}
+LEAGUE_FILES: dict[str, str] = {"v0": "runners.npz", "v1": "runners_v1.npz", "v2": "runners_v2.npz"}
 """League version -> its file in ``fe_envs/assets/tag``."""
 
 

@@ -18,7 +18,7 @@ import pytest
 import fe_envs  # noqa: F401  (registers fe/TagPO-v1)
 from fe_envs.catalog import family_of
 from fe_envs.envs.tag import TagPOEnv
-from fe_envs.envs.tag_league import league_path, load_league
+from fe_envs.envs.tag_league import RunnerLeague, league_path, load_league
 
 SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
 V1 = load_league("v1")
@@ -35,6 +35,17 @@ def load_script(name: str):
 
 
 measures = load_script("league_measures")
+
+
+def shipped_distances(league: RunnerLeague, stats: dict) -> dict[str, np.ndarray]:
+    """The path and action distances ``(8, R, R)`` of a shipped league, as its script measured them."""
+    grid = measures.symmetric_grid(stats["arguments"]["grid"])
+    return {
+        "path": measures.path_distances(measures.centre_paths(league)),
+        "action": measures.action_distances(measures.action_fields(league, grid), grid),
+    }
+
+
 TINY = ["--iterations", "2", "--pairs", "2", "--games", "2", "--horizon", "4", "--hidden", "4"]
 TINY += ["--train-candidates", "40", "--min-train", "4", "--test-orbits", "1", "--grid", "8"]
 
@@ -60,6 +71,33 @@ def test_generator_is_deterministic_and_its_split_is_disjoint(tmp_path: Path) ->
     assert train | test == set(range(size))
     rule = outputs[0][1]["mirror_rule"]
     assert rule["path"]["holds"] and rule["action"]["holds"]
+
+
+def test_v2_generator_is_deterministic_and_keeps_three_disjoint_sets(tmp_path: Path) -> None:
+    script = load_script("train_league")
+    tiny = [a if a != "4" or TINY[i - 1] != "--min-train" else "1" for i, a in enumerate(TINY)]
+    outputs = []
+    for run in ("a", "b"):
+        script.main(["--version", "v2", "--out-dir", str(tmp_path / run), *tiny, "--validation-orbits", "1"])
+        stats = json.loads((tmp_path / run / "league_stats_v2.json").read_text())
+        for timing in ("training_seconds", "training_cpu_seconds", "total_seconds"):
+            stats.pop(timing)
+        outputs.append(((tmp_path / run / "runners_v2.npz").read_bytes(), stats))
+    assert outputs[0] == outputs[1]
+    league = RunnerLeague.from_file(tmp_path / "a" / "runners_v2.npz")
+    train, validation, test = set(league.train_ids), set(league.validation_ids), set(league.test_ids)
+    assert len(test) == 8 and len(validation) == 8 and train
+    # League order: training runners first, then validation, then held out.
+    assert max(train) < min(validation) and max(validation) < min(test)
+    for key in ("mirror_rule", "mirror_rule_validation"):
+        rule = outputs[0][1][key]
+        assert rule["path"]["holds"] and rule["action"]["holds"], key
+
+
+def test_a_league_without_a_partition_is_refused() -> None:
+    weights = {key: V1.weights[key][:4] for key in V1.weights}
+    with pytest.raises(ValueError, match=r"validation_ids and test_ids to partition range\(4\)"):
+        RunnerLeague(weights, np.array([0, 1]), np.array([2, 3]), np.array([1]))
 
 
 def test_choose_training_drops_the_runners_that_break_the_mirror_rule() -> None:
@@ -99,13 +137,7 @@ def test_v1_league_is_large_and_its_split_is_disjoint() -> None:
 
 def test_shipped_v1_league_satisfies_the_mirror_rule() -> None:
     train, test = np.array(V1.train_ids), np.array(V1.test_ids)
-    paths = measures.centre_paths(V1)
-    grid = measures.symmetric_grid(V1_STATS["arguments"]["grid"])
-    distances = {
-        "path": measures.path_distances(paths),
-        "action": measures.action_distances(measures.action_fields(V1, grid), grid),
-    }
-    for name, by_symmetry in distances.items():
+    for name, by_symmetry in shipped_distances(V1, V1_STATS).items():
         rule = measures.mirror_rule(by_symmetry, train, test)
         assert rule["holds"], (name, rule)
         # The README's figures are these (recomputed from the shipped weights).
@@ -143,11 +175,11 @@ def test_v1_env_plays_league_v1_and_v0_keeps_its_league() -> None:
 
 
 def test_bad_league_version_raises() -> None:
-    with pytest.raises(ValueError, match=r"expected league_version in \('v0', 'v1'\), received 'v2'"):
-        TagPOEnv(league_version="v2")
+    with pytest.raises(ValueError, match=r"expected league_version in \('v0', 'v1', 'v2'\), received 'v3'"):
+        TagPOEnv(league_version="v3")
 
 
-@pytest.mark.parametrize("env_id", ["fe/TagPO-v0", "fe/TagPO-v1"])
+@pytest.mark.parametrize("env_id", ["fe/TagPO-v0", "fe/TagPO-v1", "fe/TagPO-v2"])
 def test_encoder_cards_report_the_training_runners_mse_they_have(env_id: str) -> None:
     from fe_envs.encoder import FunctionEncoder
     from fe_envs.wrappers.pretrained import pretrained_path
@@ -158,3 +190,46 @@ def test_encoder_cards_report_the_training_runners_mse_they_have(env_id: str) ->
     mse = split_mse.training_runners_mse(env_id, FunctionEncoder.load(path), card)
     assert mse == pytest.approx(card["training_runners_mse"], rel=1e-4)
     assert card["held_out_over_training"] == pytest.approx(card["held_out_mse"] / mse, rel=1e-4)
+
+
+# --- league v2 and fe/TagPO-v2 ---------------------------------------------------------------------
+
+V2 = load_league("v2")
+V2_STATS = json.loads((league_path("v2").parent / "league_stats_v2.json").read_text())
+
+
+def test_shipped_v2_league_has_six_held_out_and_two_validation_orbits_under_the_mirror_rule() -> None:
+    train, validation, test = (np.array(ids) for ids in (V2.train_ids, V2.validation_ids, V2.test_ids))
+    assert len(test) == 48 and len(validation) == 16 and len(train) >= 96
+    assert V2.size == family_of("fe/TagPO-v2").task_dim == len(V2_STATS["per_runner"]["pull"])
+    for name, by_symmetry in shipped_distances(V2, V2_STATS).items():
+        for key, others in (("mirror_rule", test), ("mirror_rule_validation", validation)):
+            rule = measures.mirror_rule(by_symmetry, train, others)
+            assert rule["holds"], (name, key, rule)
+            assert rule == V2_STATS[key][name]  # the README's figures, recomputed from the shipped weights
+
+
+def test_v2_env_draws_each_set_and_its_splits_reach_the_evaluation() -> None:
+    from fe_envs.evaluation import splits
+
+    for adversary_set, ids in (
+        ("validation", V2.validation_ids),
+        ("test", V2.test_ids),
+        ("train", V2.train_ids),
+    ):
+        env = TagPOEnv(adversary_set, n_example_points=0, league_version="v2")
+        seen = {env.reset(seed=seed)[1]["adversary_id"] for seed in range(400)}
+        assert seen <= set(ids) and len(seen) > len(ids) // 2, adversary_set
+    standard = splits("fe/TagPO-v2")
+    assert sorted(standard) == ["test", "train", "validation"]
+    assert standard["validation"].env_kwargs == {"adversary_set": "validation"}
+    assert not set(standard["validation"].seeds) & set(standard["test"].seeds)
+
+
+def test_v2_league_produces_the_documented_actions() -> None:
+    # fe_envs/assets/tag/README.md pins training runner 0's action at the centre; retraining changes it.
+    np.testing.assert_allclose(
+        V2.actions(0, np.zeros((1, 2), np.float32))[0],
+        [0.824248, 0.002703, 0.999676, 0.002595, 0.978031],
+        atol=1e-6,
+    )
