@@ -47,6 +47,9 @@ class Args(rl.RunArgs):
     n_example_points: int | None = None
     """fe with examples: example points per reset (default: 200 on tag, whose env default of 10,000 costs
     0.32 s a reset to encode on CPU; the environment's default elsewhere)"""
+    example_inputs: Literal["uniform", "fixed"] = "uniform"
+    """tag: example positions drawn anew at every reset, or the same at every reset ("fixed": the encoder's
+    basis there is computed once, and 10,000 examples cost about 10 ms a reset instead of 0.2 s)"""
 
     total_timesteps: int = 1_000_000
     """total timesteps of the experiment"""

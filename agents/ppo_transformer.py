@@ -52,6 +52,9 @@ class Args(rl.TransformerArgs, rl.RunArgs):
     """a tag id of fe_envs.catalog (its evaluation hands the policy each episode's examples)"""
     n_example_points: int | None = None
     """example points per reset the transformer reads (default: 200, the paper's transformer's)"""
+    example_inputs: Literal["uniform", "fixed"] = "uniform"
+    """tag: example positions drawn anew at every reset, or the same at every reset ("fixed": the encoder's
+    basis there is computed once, and 10,000 examples cost about 10 ms a reset instead of 0.2 s)"""
 
     total_timesteps: int = 1_000_000
     """total timesteps of the experiment"""

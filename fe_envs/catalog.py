@@ -181,6 +181,7 @@ FAMILIES: tuple[Family, ...] = (
         # The env's 10,000 runner actions take 0.32 s to encode at every reset on CPU (an agent at 130
         # steps/s instead of 370); 200 is what the tag studies give both the encoder and the transformer.
         agent_example_points=200,
+        agent_options=("example_inputs",),
     ),
     # League v1 (fe/TagPO-v1): the same game against a league large enough to test runners never trained
     # against. Its own family: another league size (info["task"]) and its own encoder; v0 is as it was.
@@ -212,6 +213,36 @@ FAMILIES: tuple[Family, ...] = (
         # The env's 10,000 runner actions take 0.32 s to encode at every reset on CPU (an agent at 130
         # steps/s instead of 370); 200 is what the tag studies give both the encoder and the transformer.
         agent_example_points=200,
+        agent_options=("example_inputs",),
+    ),
+    # League v2 (fe/TagPO-v2): six held-out orbits and two validation orbits, so that choices are made
+    # without the held-out runners (issue 28): 233 runners, 169 training, 16 validation, 48 held out. The v1
+    # encoder's recipe, on v2's training runners.
+    Family(
+        name="tag_po_v2",
+        entry_point="fe_envs.envs.tag:TagPOEnv",
+        registrations=(Registration("fe/TagPO-v2", 50, {"league_version": "v2"}),),
+        n=2,
+        m=5,
+        task_dim=233,
+        recipe=Recipe(
+            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 256, "hidden_size": 256, "n_layers": 3},
+            n_functions=800,
+            n_points=2000,
+            n_steps=2000,
+            n_examples=200,
+            n_queries=800,
+            test_env_kwargs={"adversary_set": "test"},
+            n_test_functions=48,
+        ),
+        train_kwargs={"adversary_set": "train"},
+        eval_splits={
+            "train": (None, {"adversary_set": "train"}),
+            "validation": (None, {"adversary_set": "validation"}),
+            "test": (None, {"adversary_set": "test"}),
+        },
+        agent_example_points=200,
+        agent_options=("example_inputs",),
     ),
     Family(
         name="ms_pacman_goal",

@@ -10,7 +10,9 @@ compared pairwise. The standard splits of a family (:func:`splits`):
 - ``"test"``: held-out tasks. Tag and Ms. Pac-Man: the held-out runners and goals, which no run trains on.
   Half-Cheetah and the pendulum: in-distribution tasks from a reserved block of seeds (a training run's
   resets are seeded below it and then drawn from the env's own stream, so no run meets them);
-- ``"ood"``: tasks drawn outside the training ranges, where the family has an OOD id.
+- ``"ood"``: tasks drawn outside the training ranges, where the family has an OOD id;
+- ``"validation"``: where the family has one (``fe/TagPO-v2``'s validation runners), tasks no run trains
+  on for making choices, so that the held-out tasks are evaluated once, after every choice.
 
 :func:`evaluate` runs a policy — a Stable-Baselines3 model (anything with ``predict``) or a callable from
 a batch of observations to a batch of actions — under the wrapper stack you pass, and returns per-task
@@ -40,7 +42,7 @@ from fe_envs.catalog import Family, family_of
 
 # Seed blocks of the standard splits: task i of a split is reset with seed BLOCK + i. Far above the seeds
 # that runs start from (0-99 and their vector envs' offsets), and apart so splits never share a task.
-SEED_BLOCKS = {"train": 1_000_000, "test": 2_000_000, "ood": 3_000_000}
+SEED_BLOCKS = {"train": 1_000_000, "test": 2_000_000, "ood": 3_000_000, "validation": 4_000_000}
 DEFAULT_TASKS = 50
 
 Policy = Any  # an object with ``predict(obs, deterministic=...)``, or a callable (batch of obs) -> actions
@@ -95,7 +97,8 @@ def _test_kwargs(family: Family) -> Mapping[str, Any] | None:
 
 
 def splits(env_id: str, n_tasks: int = DEFAULT_TASKS) -> dict[str, Split]:
-    """The standard splits (``train``, ``test``, and ``ood`` where the family has one) of ``env_id``.
+    """The standard splits (``train``, ``test``, and ``ood`` and ``validation`` where the family has them)
+    of ``env_id``.
 
     Args:
         env_id: any registered fe_envs id; its family decides the splits, and an OOD id's own family is
@@ -117,6 +120,8 @@ def splits(env_id: str, n_tasks: int = DEFAULT_TASKS) -> dict[str, Split]:
     }
     if family.ood_id is not None:
         entries["ood"] = (family.ood_id, train)
+    if "validation" in family.eval_splits:
+        entries["validation"] = (main, dict(family.eval_splits["validation"][1]))
     return {
         name: Split(name, target, kwargs, tuple(range(SEED_BLOCKS[name], SEED_BLOCKS[name] + n_tasks)))
         for name, (target, kwargs) in entries.items()

@@ -47,7 +47,7 @@ def training_runners_mse(env_id: str, encoder: FunctionEncoder, card: dict) -> f
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("env_id", choices=["fe/TagPO-v0", "fe/TagPO-v1"])
+    parser.add_argument("env_id", choices=["fe/TagPO-v0", "fe/TagPO-v1", "fe/TagPO-v2"])
     parser.add_argument("--encoder", type=Path, default=None, help="a .pt with its card (default: shipped)")
     parser.add_argument("--write", action="store_true", help="record the figures on the card")
     args = parser.parse_args()

@@ -20,6 +20,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from collections.abc import Mapping
 from numbers import Integral
@@ -46,12 +47,27 @@ from fe_envs.envs.tag_physics import ACTION_DIM, REWARD_SCALE, WALL, TagGame, va
 
 __all__ = ["ADVERSARY_SETS", "LEAGUE_VERSIONS", "TagParallelEnv", "TagPOEnv", "env", "parallel_env"]
 
-ADVERSARY_SETS = ("train", "test", "all")
-"""Values of `adversary_set`: the league's training runners, its held-out runners, or both."""
+ADVERSARY_SETS = ("train", "validation", "test", "all")
+"""Values of `adversary_set`: the league's training, validation (league v2) or held-out runners, or all."""
 LEAGUE_VERSIONS = tuple(LEAGUE_FILES)
-"""Values of `league_version`: `"v0"` (`fe/TagPO-v0`) and `"v1"` (`fe/TagPO-v1`)."""
-_ENV_IDS = {"v0": "fe/TagPO-v0", "v1": "fe/TagPO-v1"}
+"""Values of `league_version`: `"v0"`, `"v1"` and `"v2"` (`fe/TagPO-v0`, `-v1`, `-v2`)."""
+EXAMPLE_INPUTS = ("uniform", "fixed")
+"""Values of `example_inputs`: fresh uniform positions at every reset, or the same positions every time."""
+FIXED_INPUTS_SEED = 20_240_721
+"""Seed of the positions of `example_inputs="fixed"` (the same in every env and process)."""
+_ENV_IDS = {"v0": "fe/TagPO-v0", "v1": "fe/TagPO-v1", "v2": "fe/TagPO-v2"}
 _RESET_OPTIONS = ("adversary",)
+
+
+@functools.lru_cache(maxsize=4)
+def fixed_example_inputs(n: int) -> np.ndarray:
+    """The `n` positions of `example_inputs="fixed"`, float32 `(n, 2)` in `[-1, 1]^2`, read-only.
+
+    The first `n` draws of one seeded stream: the positions for `n` are the first `n` of any larger set.
+    """
+    x = np.random.default_rng(FIXED_INPUTS_SEED).uniform(-1.0, 1.0, (n, 2)).astype(np.float32)
+    x.flags.writeable = False
+    return x
 
 
 class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
@@ -111,20 +127,28 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     |---|---|---|---|---|---|
     | `"v0"` | `fe/TagPO-v0` | 16 | 11 | 5 | held out: 1, 6, 8, 13, 15 |
     | `"v1"` | `fe/TagPO-v1` | 145 | 121 | 24 | training first, held out last: 121 to 144 |
+    | `"v2"` | `fe/TagPO-v2` | 233 | 169 | 48 | training, then validation 169 to 184, held out 185 to 232 |
 
     v0's runners differ by region (a cell of a 4 x 4 grid) and pull towards it; v1's by a region
     anywhere in the arena, a pull and a preferred sense of turning, and no held-out runner of v1
     is close to a training runner or to a rotated or mirrored copy of one (the README's mirror
-    rule). `info` carries, as fresh float32 arrays:
+    rule). v2 holds six held-out orbits (archetypes) instead of three, and two validation orbits
+    (16 runners, `adversary_set="validation"`) that obey the same rule: choices (an encoder setting, a
+    learning rate) are made on them, and the held-out runners are evaluated once, after. `info`
+    carries, as fresh float32 arrays:
 
     - on reset, `info["function_data"] = {"x": (N, 2), "y": (N, 5)}`: `N` positions uniform
       in `[-1, 1]^2` and the runner's actions there (one batched evaluation). The positions come
       from a generator spawned from the reset seed (fresh OS entropy if the env was never seeded),
-      separate from the one that draws runners, so the sequence of runners does not depend on `N`. Absent when `n_example_points=0`.
+      separate from the one that draws runners, so the sequence of runners does not depend on `N`.
+      With `example_inputs="fixed"` the positions are the same at every reset (drawn once from
+      `FIXED_INPUTS_SEED`; the first `N` of a larger set), so an encoder computes its basis there once
+      (`FunctionEncoder.fixed_inputs`, which the wrappers use by themselves) and 10,000 examples cost
+      milliseconds a reset. Absent when `n_example_points=0`.
     - on every step, `info["function_sample"] = {"x": (2,), "y": (5,)}`: the runner's position
       when it acted and its action.
     - on reset and step, `info["task"]`: one-hot of the runner's league index, shape `(L,)`
-      (`(16,)` for v0, `(145,)` for v1), and `info["adversary_id"]`: that index as an `int`.
+      (`(16,)` for v0, `(145,)` for v1, `(233,)` for v2), and `info["adversary_id"]`: that index as an `int`.
     - with `task_change_every` or `task_change_rate`, on the step whose runner is the first new
       one, `info["task_change"] = {"step": int, "task": float32 (L,)}`: the step's number in the
       episode (1 for the first step after reset) and the new runner's one-hot (the key is absent
@@ -143,10 +167,11 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     ## Arguments
     | Parameter | Type | Default | Description |
     |---|---|---|---|
-    | `adversary_set` | `str` | `"train"` | Runners to draw from: `"train"`, `"test"` or `"all"`. |
+    | `adversary_set` | `str` | `"train"` | Runners to draw from: `"train"`, `"validation"` (league v2 only), `"test"` or `"all"`. |
     | `n_example_points` | `int` | `10_000` | `N` of `info["function_data"]`, at most 1 000 000 (16 MB); `0` turns it off. |
     | `render_mode` | `str` or `None` | `None` | `"rgb_array"`: `render()` returns a 256 x 256 picture of the arena (walls grey, tagger red, runner blue with its last 20 positions as a line); `"human"`: the same picture in a pygame window, at 10 frames per second. |
-    | `league_version` | `str` | `"v0"` | The league played: `"v0"` or `"v1"` (see the table above). |
+    | `league_version` | `str` | `"v0"` | The league played: `"v0"`, `"v1"` or `"v2"` (see the table above). |
+    | `example_inputs` | `str` | `"uniform"` | `"uniform"`: new example positions at every reset; `"fixed"`: the same positions at every reset. |
     | `task_change_every` | `int` or `None` | `None` | switch the runner within an episode every N steps, 1 to 10⁹ (None: never) |
     | `task_change_rate` | `float` | `0.0` | switch the runner before each step after the first with this probability, in [0, 1] (0: never; exclusive with `task_change_every`) |
 
@@ -154,6 +179,7 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
     - `fe/TagPO-v0`: `TagPOEnv()` with `max_episode_steps=50`. Other sets through keyword
       arguments, e.g. `gym.make("fe/TagPO-v0", adversary_set="test")`.
     - `fe/TagPO-v1`: `TagPOEnv(league_version="v1")` with `max_episode_steps=50`.
+    - `fe/TagPO-v2`: `TagPOEnv(league_version="v2")` with `max_episode_steps=50`.
 
     ## Version History
     - v0: Initial version: 16-runner league (11 train, 5 test) evolved by
@@ -169,7 +195,13 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
       a near-copy of a training runner or of its mirror image), large enough to test runners
       never trained against, with its own encoder (`tag_po_v1.pt`). Same game, physics, spaces
       and rewards as v0; `info["task"]` has shape `(145,)`. Later, without changing any rollout
-      of valid inputs: the `task_change_every` and `task_change_rate` options (off by default).
+      of valid inputs: the `task_change_every` and `task_change_rate` options (off by default);
+      the `example_inputs` option (default `"uniform"`, as before). Since v2 exists,
+      `gym.make("fe/TagPO-v1")` logs Gymnasium's deprecation warning that a newer version exists;
+      every v1 rollout is what it was.
+    - v2: league v2 (six held-out orbits, two validation orbits, `adversary_set="validation"`), with
+      its own encoder (`tag_po_v2.pt`). Same game, physics, spaces and rewards as v1;
+      `info["task"]` has shape `(233,)`.
 
     Args:
         adversary_set: Which runners `reset` draws from.
@@ -178,10 +210,12 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         league_version: Which shipped league the runners come from.
         task_change_every: Steps between switches of the runner within an episode (None: never).
         task_change_rate: Probability of a switch before each step after the first (0: never).
+        example_inputs: Where the examples are: `"uniform"` or `"fixed"` positions.
 
     Raises:
-        ValueError: If `adversary_set` is not one of `ADVERSARY_SETS`, `league_version` not one
-            of `LEAGUE_VERSIONS`, `n_example_points` is not a non-negative integer,
+        ValueError: If `adversary_set` is not one of `ADVERSARY_SETS` (or is `"validation"` for a
+            league without validation runners), `league_version` not one of `LEAGUE_VERSIONS`,
+            `example_inputs` not one of `EXAMPLE_INPUTS`, `n_example_points` is not a non-negative integer,
             `render_mode` is not in `metadata["render_modes"]`, `task_change_every` is not a
             whole number from 1 to 10⁹, `task_change_rate` not a number in [0, 1], or both are
             given.
@@ -197,7 +231,10 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         league_version: str = "v0",
         task_change_every: int | None = None,
         task_change_rate: float = 0.0,
+        example_inputs: str = "uniform",
     ) -> None:
+        if example_inputs not in EXAMPLE_INPUTS:
+            raise ValueError(f"expected example_inputs in {EXAMPLE_INPUTS}, received {example_inputs!r}")
         if adversary_set not in ADVERSARY_SETS:
             raise ValueError(f"expected adversary_set in {ADVERSARY_SETS}, received {adversary_set!r}")
         if league_version not in LEAGUE_VERSIONS:
@@ -213,7 +250,9 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             league_version=league_version,
             task_change_every=task_change_every,
             task_change_rate=task_change_rate,
+            example_inputs=example_inputs,
         )
+        self.example_inputs = example_inputs
         self.adversary_set = adversary_set
         self.league_version = league_version
         self.n_example_points = check_n_example_points(n_example_points)
@@ -221,9 +260,15 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self.league = load_league(league_version)
         self.adversary_ids: tuple[int, ...] = {
             "train": self.league.train_ids,
+            "validation": self.league.validation_ids,
             "test": self.league.test_ids,
             "all": tuple(range(self.league.size)),
         }[adversary_set]
+        if not self.adversary_ids:
+            raise ValueError(
+                f"league {league_version} has no {adversary_set} runners; validation runners are in league "
+                "v2 (fe/TagPO-v2)"
+            )
         self.observation_space = spaces.Box(-WALL, WALL, shape=(2,), dtype=np.float32)
         self.action_space = spaces.Box(0.0, 1.0, shape=(ACTION_DIM,), dtype=np.float32)
         # The space info["task"] lies in (every fe_envs env declares one; the oracle wrapper reads it).
@@ -267,7 +312,10 @@ class TagPOEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._next_change = self.task_changes.next_change(1, self._change_rng)
         info = self._task_info()
         if self.n_example_points:
-            x = self._example_rng.uniform(-1.0, 1.0, (self.n_example_points, 2)).astype(np.float32)
+            if self.example_inputs == "fixed":
+                x = fixed_example_inputs(self.n_example_points).copy()
+            else:
+                x = self._example_rng.uniform(-1.0, 1.0, (self.n_example_points, 2)).astype(np.float32)
             info["function_data"] = {"x": x, "y": self.league.actions(requested, x)}
         if self.render_mode == "human":
             self.render()

@@ -72,8 +72,8 @@ def test_check_env_passes_without_warnings() -> None:
     assert [str(w.message) for w in caught] == []
 
 
-def test_making_v0_warns_that_v1_exists() -> None:
-    with pytest.warns(DeprecationWarning, match=r"fe/TagPO-v0 is out of date.*`v1`"):
+def test_making_v0_warns_that_a_newer_version_exists() -> None:
+    with pytest.warns(DeprecationWarning, match=r"fe/TagPO-v0 is out of date.*`v2`"):
         gym.make(ENV_ID, n_example_points=0)
 
 
@@ -258,11 +258,38 @@ def test_bad_reset_options_raise(adversary_set: str, options: dict, match: str) 
         ({"n_example_points": -1}, "n_example_points to be an int >= 0"),
         ({"n_example_points": 10.0}, "n_example_points to be an int >= 0"),
         ({"n_example_points": True}, "n_example_points to be an int >= 0"),
+        ({"example_inputs": "grid"}, r"expected example_inputs in \('uniform', 'fixed'\), received 'grid'"),
+        ({"adversary_set": "validation"}, "league v0 has no validation runners; .* league v2"),
     ],
 )
 def test_bad_constructor_arguments_raise(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         TagPOEnv(**kwargs)
+
+
+def test_fixed_example_inputs_are_the_same_at_every_reset_and_change_nothing_else() -> None:
+    fixed = TagPOEnv(n_example_points=300, example_inputs="fixed")
+    uniform = TagPOEnv(n_example_points=300)
+    seen = []
+    for seed in (0, 1, 2):
+        _, info = fixed.reset(seed=seed)
+        _, plain = uniform.reset(seed=seed)
+        seen.append(info["function_data"]["x"])
+        # The same runner and the same actions of it at the (fixed) positions.
+        assert info["adversary_id"] == plain["adversary_id"]
+        np.testing.assert_array_equal(
+            info["function_data"]["y"], LEAGUE.actions(info["adversary_id"], info["function_data"]["x"])
+        )
+    assert all(np.array_equal(seen[0], x) for x in seen[1:])
+    assert not np.array_equal(seen[0], plain["function_data"]["x"])
+    # Fresh, writable copies; the first N of a larger fixed set; the option survives pickling.
+    seen[0][0] = 5.0
+    _, info = fixed.reset(seed=0)
+    assert info["function_data"]["x"][0, 0] != 5.0
+    larger = TagPOEnv(n_example_points=1000, example_inputs="fixed").reset(seed=0)[1]["function_data"]["x"]
+    np.testing.assert_array_equal(larger[:300], info["function_data"]["x"])
+    copy = pickle.loads(pickle.dumps(fixed))
+    np.testing.assert_array_equal(copy.reset(seed=9)[1]["function_data"]["x"], info["function_data"]["x"])
 
 
 def test_zero_example_points_turns_function_data_off() -> None:

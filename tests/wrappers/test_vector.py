@@ -55,3 +55,29 @@ def test_staggered_resets_re_encode_only_the_envs_that_reset(autoreset, normaliz
             started = info_a["_function_data"]
             partial_resets += 0 < started.sum() < len(EPISODE_LENGTHS)
     assert partial_resets >= 4  # the check above saw steps where some sub-envs reset and others did not
+
+
+def test_examples_at_the_same_inputs_every_reset_give_the_plain_coefficients():
+    """fe/TagPO-v1 with fixed example inputs: both wrappers keep the basis at them
+    (fe_envs.encoder.fixed_inputs) and observe what a plain encoding of the reset's examples gives."""
+    import fe_envs  # noqa: F401  (registers fe/TagPO-v1)
+    from fe_envs.wrappers.pretrained import load_pretrained
+
+    encoder = load_pretrained("fe/TagPO-v1")
+    kwargs = {"n_example_points": 2000, "example_inputs": "fixed"}
+    single = FunctionEncodingWrapper(gym.make("fe/TagPO-v1", **kwargs), encoder, normalize=False)
+    batched = FunctionEncodingVectorWrapper(
+        SyncVectorEnv([lambda: gym.make("fe/TagPO-v1", **kwargs)] * 2), encoder, normalize=False
+    )
+    for seed in (0, 1, 2):
+        obs, info = single.reset(seed=seed)
+        data = info["function_data"]
+        np.testing.assert_allclose(obs[2:], encoder.compute_coefficients(data["x"], data["y"]), atol=1e-4)
+        obs, info = batched.reset(seed=seed)
+        data = info["function_data"]
+        plain = encoder.compute_coefficients(data["x"], data["y"])
+        np.testing.assert_allclose(obs[:, 2:], plain, atol=1e-4)
+    assert single._examples.fixed is not None and batched._examples.fixed is not None
+    # The same seed, the same observation to the last bit (the first reset took the same path).
+    assert single.reset(seed=0)[0].tobytes() == single.reset(seed=0)[0].tobytes()
+    assert batched.reset(seed=0)[0].tobytes() == batched.reset(seed=0)[0].tobytes()
