@@ -128,7 +128,35 @@ def tag_held_out_difference(x: str, y: str) -> float:
 
 
 # (document, the text as written with {} for the figure, the figure from the JSON, its format)
+def tag_context_ms(name: str) -> float:
+    return 1e3 * result("tag_context_cost.json")["results"][name]["cpu_s"]
+
+
 FIGURES: list[tuple[str, str, Callable[[], float], str]] = [
+    (
+        "README.md",
+        "every reset, {}× cheaper to encode at 10,000",
+        lambda: result("tag_context_cost.json")["fixed_speedup_10000"],
+        ".1f",
+    ),
+    (
+        "docs/results.md",
+        "10,000 examples\n  costs {} ms of CPU",
+        lambda: tag_context_ms("fe_10000_fixed"),
+        ".2f",
+    ),
+    (
+        "docs/results.md",
+        "({}× less), an agent step",
+        lambda: result("tag_context_cost.json")["fixed_speedup_10000"],
+        ".1f",
+    ),
+    (
+        "docs/tag.md",
+        "instead of the networks at 10,000 points, {} ms of CPU",
+        lambda: tag_context_ms("fe_10000_fixed"),
+        ".2f",
+    ),
     ("README.md", "intervals): FE − none\n{} [", lambda: tag_held_out_difference("fe", "none"), "+.2f"),
     ("README.md", "λ-0.1 FE − none {} [", lambda: tag_held_out_difference("fe_lambda", "none"), "+.2f"),
     (
