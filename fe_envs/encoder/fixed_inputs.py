@@ -17,6 +17,7 @@ weights or statistics change in place (an optimiser step, ``load_state_dict``), 
 
 from __future__ import annotations
 
+import weakref
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -28,6 +29,11 @@ if TYPE_CHECKING:
     from fe_envs.encoder.model import FunctionEncoder
 
 _PROJECT = {"shared": "fdm,dmk->fk", "per_output": "fdm,dmk->fmk"}
+_SHARED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""encoder -> the `FixedInputs` built for it in this process (at most `_SHARED_PER_ENCODER`), most recent
+last: the wrappers of one agent's envs (training and evaluation, each with its own wrapper) share one
+basis instead of holding one copy each (51 MB for tag's 10,000 examples)."""
+_SHARED_PER_ENCODER = 4
 
 
 class FixedInputs:
@@ -163,11 +169,25 @@ class ExampleCoefficients:
             return self.encoder.compute_coefficients(xs, ys)
         if self.fixed is None or not self.fixed.matches(xs):
             one = xs[0] if xs.ndim == 3 else xs
-            self.fixed = FixedInputs(self.encoder, one)
+            self.fixed = shared_fixed_inputs(self.encoder, one)
             if not self.fixed.matches(xs):  # a batch whose functions are at different inputs: one by one
                 rows = [FixedInputs(self.encoder, x).coefficients(y) for x, y in zip(xs, ys, strict=True)]
                 return torch.stack(rows) if isinstance(rows[0], torch.Tensor) else np.stack(rows)
         return self.fixed.coefficients(ys)
+
+
+def shared_fixed_inputs(encoder: FunctionEncoder, xs: Any) -> FixedInputs:
+    """A `FixedInputs` of ``encoder`` at ``xs``: one built before in this process if it matches (the same
+    inputs and weights), else a new one, kept for the next caller. The same inputs give the same bits
+    either way (the computation depends on the inputs and weights alone)."""
+    built = _SHARED.setdefault(encoder, [])
+    for fixed in built:
+        if fixed.matches(xs):
+            return fixed
+    fixed = FixedInputs(encoder, xs)
+    built.append(fixed)
+    del built[:-_SHARED_PER_ENCODER]
+    return fixed
 
 
 def declares_fixed_inputs(env: Any) -> bool:

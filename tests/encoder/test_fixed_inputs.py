@@ -142,3 +142,18 @@ def test_only_envs_that_say_so_have_fixed_inputs():
     )
     assert declares_fixed_inputs(fixed)
     assert not declares_fixed_inputs(gym.vector.SyncVectorEnv([lambda: gym.make("fe/PendulumHiP-v0")]))
+
+
+def test_wrappers_of_one_encoder_share_one_basis_per_set_of_inputs():
+    encoder = make_encoder()
+    xs, ys = data()
+    xs2, ys2 = data(seed=1)
+    a, b = ExampleCoefficients(encoder, fixed_inputs=True), ExampleCoefficients(encoder, fixed_inputs=True)
+    first = a.coefficients(xs, ys)
+    assert b.coefficients(xs, ys).tobytes() == first.tobytes() and a.fixed is b.fixed
+    b.coefficients(xs2, ys2)
+    assert b.fixed is not a.fixed and a.coefficients(xs, ys).tobytes() == first.tobytes()
+    # Another encoder never gets this one's basis.
+    other = ExampleCoefficients(make_encoder(layout="per_output"), fixed_inputs=True)
+    other.coefficients(xs, ys)
+    assert other.fixed is not a.fixed
