@@ -113,6 +113,20 @@ class Family:
         return tuple(r.id for r in self.registrations)
 
 
+# Leagues v1 and v2: 121 (169) training runners to span, not 11: more basis functions, functions and steps
+# than v0's. Held-out MSE on v1 falls with the basis size (32: 0.064, 64: 0.033, 128: 0.015, 256 with 800
+# functions: 0.0058; assets/encoders/README.md, benchmarks/results/tag_encoder_trials.json).
+TAG_LEAGUE_RECIPE = Recipe(
+    encoder={"input_dim": 2, "output_dim": 5, "n_basis": 256, "hidden_size": 256, "n_layers": 3},
+    n_functions=800,
+    n_points=2000,
+    n_steps=2000,
+    n_examples=200,
+    n_queries=800,
+    test_env_kwargs={"adversary_set": "test"},
+    n_test_functions=48,
+)
+
 FAMILIES: tuple[Family, ...] = (
     Family(
         name="half_cheetah_hip",
@@ -192,19 +206,7 @@ FAMILIES: tuple[Family, ...] = (
         n=2,
         m=5,
         task_dim=145,
-        # 121 training runners to span, not 11: more basis functions, functions and steps than v0's. Held-out
-        # MSE falls with the basis size (32: 0.064, 64: 0.033, 128: 0.015, 256 with 800 functions: 0.0058;
-        # assets/encoders/README.md, benchmarks/results/tag_encoder_trials.json).
-        recipe=Recipe(
-            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 256, "hidden_size": 256, "n_layers": 3},
-            n_functions=800,
-            n_points=2000,
-            n_steps=2000,
-            n_examples=200,
-            n_queries=800,
-            test_env_kwargs={"adversary_set": "test"},
-            n_test_functions=48,
-        ),
+        recipe=TAG_LEAGUE_RECIPE,
         train_kwargs={"adversary_set": "train"},
         eval_splits={
             "train": (None, {"adversary_set": "train"}),
@@ -225,16 +227,7 @@ FAMILIES: tuple[Family, ...] = (
         n=2,
         m=5,
         task_dim=233,
-        recipe=Recipe(
-            encoder={"input_dim": 2, "output_dim": 5, "n_basis": 256, "hidden_size": 256, "n_layers": 3},
-            n_functions=800,
-            n_points=2000,
-            n_steps=2000,
-            n_examples=200,
-            n_queries=800,
-            test_env_kwargs={"adversary_set": "test"},
-            n_test_functions=48,
-        ),
+        recipe=TAG_LEAGUE_RECIPE,
         train_kwargs={"adversary_set": "train"},
         eval_splits={
             "train": (None, {"adversary_set": "train"}),

@@ -5,26 +5,9 @@ import pytest
 import torch
 
 import fe_envs.encoder.model as model_module
-from fe_envs.encoder import FunctionEncoder
 from fe_envs.encoder.fixed_inputs import ExampleCoefficients, FixedInputs, declares_fixed_inputs
 
-LAYOUTS = ["shared", "per_output"]
-METHODS = ["least_squares", "inner_product"]
-
-
-def make_encoder(method="least_squares", layout="shared", residual=False, regularization=1e-3):
-    torch.manual_seed(0)
-    return FunctionEncoder(
-        2,
-        3,
-        n_basis=6,
-        method=method,
-        layout=layout,
-        residual=residual,
-        hidden_size=16,
-        n_layers=2,
-        regularization=regularization,
-    )
+from .test_maths import LAYOUTS, METHODS, make_encoder
 
 
 def data(points=50, functions=None, seed=0):
