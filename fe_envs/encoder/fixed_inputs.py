@@ -65,7 +65,8 @@ class FixedInputs:
             gram_sum = torch.zeros(
                 (*encoder.coefficient_shape, encoder.n_basis), dtype=torch.float64, device=xs_t.device
             )
-            for _, rows in encoder._blocks(1, d):
+            self._rows = [rows for _, rows in encoder._blocks(1, d)]  # the blocks of points, kept for b
+            for rows in self._rows:
                 xs_n = encoder.normalize_x(xs_t[rows])
                 g = encoder.basis(xs_n)
                 basis.append(g)
@@ -77,7 +78,6 @@ class FixedInputs:
             encoder._check_overflow(self.basis, "the basis at xs", xs_t)
             self._factor: torch.Tensor | None = None
             self._inverse: torch.Tensor | None = None
-            self._rows = [rows for _, rows in encoder._blocks(1, d)]
             if self.method == "least_squares":
                 self._prepare_solve(gram_sum / d, encoder.config["regularization"])
 
